@@ -1,0 +1,123 @@
+"""The cup with a handle and its predetermined grasp, as data in the cup's frame.
+
+The paper grasps from one predetermined direction; that direction, the grasp point on the
+handle and the physical properties come from `assets/objects/cup/cup.json` (written by
+scripts/generate_cup.py), so the task code never hard-codes them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.envs.scene import ManiSkillScene
+from mani_skill.utils.structs.actor import Actor
+from mani_skill.utils.structs.pose import Pose
+
+from ..paths import CUP_DIR
+
+
+@dataclass(frozen=True)
+class CupSpec:
+    """Everything the tasks need to know about the cup, in the cup frame (origin at the bottom
+    centre, z up, handle toward +x)."""
+
+    mass: float
+    density: float
+    static_friction: float
+    dynamic_friction: float
+    restitution: float
+    color: tuple[float, float, float, float]
+    outer_radius: float
+    height: float
+    grasp_point: np.ndarray
+    approach_direction: np.ndarray
+    """unit vector the hand's z axis points along at the grasp"""
+    closing_axis: np.ndarray
+    """unit vector along which the fingers travel at the grasp"""
+    pregrasp_distance: float
+    grasp_width: float
+
+    @property
+    def grasp_rotation(self) -> np.ndarray:
+        """Rotation matrix of the grasp frame in the cup frame, columns (x, y = closing, z = approach)."""
+        z = self.approach_direction
+        y = self.closing_axis
+        return np.stack([np.cross(y, z), y, z], axis=1)
+
+
+@lru_cache(maxsize=1)
+def load_cup_spec() -> CupSpec:
+    data = json.loads((CUP_DIR / "cup.json").read_text())
+    grasp = data["grasp"]
+    return CupSpec(
+        mass=data["mass"],
+        density=data["density"],
+        static_friction=data["static_friction"],
+        dynamic_friction=data["dynamic_friction"],
+        restitution=data["restitution"],
+        color=tuple(data["color"]),
+        outer_radius=data["outer_radius"],
+        height=data["height"],
+        grasp_point=np.asarray(grasp["point"], dtype=np.float64),
+        approach_direction=np.asarray(grasp["approach_direction"], dtype=np.float64),
+        closing_axis=np.asarray(grasp["closing_axis"], dtype=np.float64),
+        pregrasp_distance=grasp["pregrasp_distance"],
+        grasp_width=grasp["grasp_width"],
+    )
+
+
+def build_cup(scene: ManiSkillScene, name: str = "cup", initial_pose: sapien.Pose | None = None) -> Actor:
+    """A dynamic cup actor: visual mesh plus the CoACD convex decomposition for collisions."""
+    spec = load_cup_spec()
+    builder = scene.create_actor_builder()
+    material = sapien.pysapien.physx.PhysxMaterial(spec.static_friction, spec.dynamic_friction, spec.restitution)
+    builder.add_multiple_convex_collisions_from_file(
+        str(CUP_DIR / "cup_collision.obj"), material=material, density=spec.density
+    )
+    builder.add_visual_from_file(
+        str(CUP_DIR / "cup_visual.obj"), material=sapien.render.RenderMaterial(base_color=list(spec.color))
+    )
+    builder.initial_pose = initial_pose or sapien.Pose(p=[0, 0, 0.0])
+    cup = builder.build(name=name)
+    _set_mass(cup, spec.mass)
+    return cup
+
+
+def _set_mass(cup: Actor, mass: float) -> None:
+    """Scale mass and inertia to the spec: PhysX cooks slightly different hulls than trimesh, so a
+    density derived offline lands a few percent off the mug's real mass."""
+    for obj in cup._objs:
+        body = obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        ratio = mass / body.mass
+        body.set_mass(mass)
+        body.set_inertia(body.inertia * ratio)
+
+
+def grasp_frame_world(cup_pose: Pose, spec: CupSpec | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The grasp point, approach direction and closing axis in the world frame, batched.
+
+    Returns (point [B, 3], approach [B, 3], closing [B, 3]) for a batched ManiSkill `Pose`.
+    """
+    spec = spec or load_cup_spec()
+    rot = cup_pose.to_transformation_matrix()[..., :3, :3]
+    dtype, device = rot.dtype, rot.device
+
+    def to_world(v: np.ndarray) -> torch.Tensor:
+        return torch.einsum("bij,j->bi", rot, torch.as_tensor(v, dtype=dtype, device=device))
+
+    point = cup_pose.p + to_world(spec.grasp_point)
+    return point, to_world(spec.approach_direction), to_world(spec.closing_axis)
+
+
+def grasp_pose_world(cup_pose: Pose, spec: CupSpec | None = None) -> Pose:
+    """The TCP pose that grasps the handle (z along the approach, y along the closing axis)."""
+    spec = spec or load_cup_spec()
+    local = np.eye(4)
+    local[:3, :3] = spec.grasp_rotation
+    local[:3, 3] = spec.grasp_point
+    return cup_pose * Pose.create(sapien.Pose(local), device=cup_pose.device)

@@ -1,0 +1,1 @@
+"""The RCGrasp tasks (registered with ManiSkill on import)."""

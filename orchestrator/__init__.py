@@ -1,0 +1,1 @@
+"""Orchestrator (issue 6)."""

@@ -1,0 +1,103 @@
+#!/usr/bin/env bash
+# Idempotent set-up for ms_rcgrasp on a Debian 12 (bookworm) machine with no GPU.
+#
+# Why each step exists (see docs/setup.md):
+#  - SAPIEN 3 needs a Vulkan device even for state observations; bookworm's own Mesa 22.3 lavapipe
+#    lacks the external-memory extensions SAPIEN uses, Mesa 25 from bookworm-backports has them.
+#  - torch is installed first and pinned to the CPU wheel on this machine's disk, so that resolving
+#    the project does not pull a multi-GB CUDA build.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${RCGRASP_VENV:-$ROOT/.venv}"
+PYTHON="${PYTHON:-python3.11}"
+TORCH_VERSION="${RCGRASP_TORCH_VERSION:-2.13.0}"
+STAMP="$VENV/.rcgrasp-installed"
+
+log() { printf '[bootstrap] %s\n' "$*"; }
+
+as_root() {
+  if [ "$(id -u)" -eq 0 ]; then "$@"; elif command -v sudo >/dev/null; then sudo "$@"; else
+    log "need root for: $*"; return 1; fi
+}
+
+have_backports_mesa() {
+  local v
+  v=$(dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null || true)
+  [ -n "$v" ] && dpkg --compare-versions "$v" ge 24 && dpkg -s libvulkan1 libegl1 libgl1 >/dev/null 2>&1
+}
+
+install_system_packages() {
+  if have_backports_mesa; then
+    log "system Vulkan packages present (mesa-vulkan-drivers $(dpkg-query -W -f='${Version}' mesa-vulkan-drivers))"
+    return
+  fi
+  if ! command -v apt-get >/dev/null; then
+    log "not a Debian system: install Mesa >= 24 lavapipe (mesa-vulkan-drivers), libvulkan1, libegl1, libgl1 yourself"
+    return
+  fi
+  local src=/etc/apt/sources.list.d/bookworm-backports.sources
+  if [ ! -f "$src" ]; then
+    log "adding bookworm-backports apt source"
+    as_root tee "$src" >/dev/null <<'SRC'
+Types: deb
+URIs: http://deb.debian.org/debian
+Suites: bookworm-backports
+Components: main
+Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
+SRC
+  fi
+  log "installing libvulkan1, vulkan-tools, libegl1, libgl1 and Mesa from bookworm-backports"
+  as_root apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq libvulkan1 vulkan-tools libegl1 libgl1 libgomp1 >/dev/null
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers >/dev/null
+}
+
+install_python_env() {
+  if [ ! -x "$VENV/bin/python" ]; then
+    log "creating virtual environment $VENV"
+    "$PYTHON" -m venv "$VENV"
+  fi
+  local pip="$VENV/bin/python -m pip"
+  local want
+  want="$(sha1sum "$ROOT/pyproject.toml" | cut -d' ' -f1)"
+  if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then
+    log "python environment up to date"
+    return
+  fi
+  $pip install -q --upgrade pip
+  if ! "$VENV/bin/python" -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$TORCH_VERSION')" 2>/dev/null; then
+    log "installing torch==$TORCH_VERSION (CPU wheel) before the project"
+    $pip install -q "torch==$TORCH_VERSION"
+  fi
+  log "installing ms_rcgrasp with dev extras"
+  $pip install -q -e "$ROOT[dev]"
+  echo "$want" >"$STAMP"
+}
+
+check_render_device() {
+  log "checking that SAPIEN finds a Vulkan render device"
+  if ! "$VENV/bin/python" - <<'PY'
+import sys
+try:
+    import sapien.render as r
+    r.RenderSystem("cpu")
+except Exception as exc:  # noqa: BLE001 - any failure here means the same fix
+    print(f"SAPIEN could not create a CPU render device: {exc}", file=sys.stderr)
+    sys.exit(1)
+PY
+  then
+    cat >&2 <<'MSG'
+[bootstrap] ERROR: no usable Vulkan device for SAPIEN.
+  Debian 12's own mesa-vulkan-drivers (Mesa 22.3) is too old. Fix:
+    add the bookworm-backports apt source (see docs/setup.md) and run
+    apt-get install -y libvulkan1 libegl1 libgl1 && apt-get install -y -t bookworm-backports mesa-vulkan-drivers
+MSG
+    exit 1
+  fi
+  log "render device OK"
+}
+
+install_system_packages
+install_python_env
+check_render_device

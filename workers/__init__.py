@@ -1,0 +1,1 @@
+"""Rollout workers (issue 5)."""
