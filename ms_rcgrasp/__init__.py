@@ -4,6 +4,6 @@ Importing the package registers the `rcgrasp_arm` agent and the RCGrasp-* enviro
 ManiSkill, the way importing `mani_skill.envs` registers ManiSkill's own.
 """
 
-from . import agents  # noqa: F401  (registers the agent)
+from . import agents, tasks  # noqa: F401  (registers the agent and the envs)
 
 __version__ = "0.1.0"

@@ -66,7 +66,7 @@ LINKS = (
     Link("base_link", 4.0, Shape("cylinder", (0.075, 0.10), (0, 0, 0.05)), DARK),
     Link("link1", 3.5, Shape("cylinder", (0.065, 0.15), (0, 0, 0.075)), WHITE,
          (Shape("cylinder", (0.06, 0.13), (0, 0, 0.15), (math.pi / 2, 0, 0)),)),
-    Link("link2", 3.0, Shape("box", (0.08, 0.07, 0.27), (0, 0, 0.135)), ORANGE,
+    Link("link2", 3.0, Shape("box", (0.08, 0.07, 0.22), (0, 0, 0.11)), ORANGE,
          (Shape("cylinder", (0.05, 0.10), (0, 0, 0.27), (math.pi / 2, 0, 0)),)),
     Link("link3", 1.8, Shape("box", (0.07, 0.07, 0.08), (0, 0, 0.04)), WHITE),
     Link("link4", 1.4, Shape("cylinder", (0.038, 0.18), (0, 0, 0.09)), ORANGE,

@@ -15,6 +15,7 @@ import numpy as np
 import sapien
 import torch
 from mani_skill.envs.scene import ManiSkillScene
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
@@ -104,14 +105,16 @@ def grasp_frame_world(cup_pose: Pose, spec: CupSpec | None = None) -> tuple[torc
     Returns (point [B, 3], approach [B, 3], closing [B, 3]) for a batched ManiSkill `Pose`.
     """
     spec = spec or load_cup_spec()
-    rot = cup_pose.to_transformation_matrix()[..., :3, :3]
-    dtype, device = rot.dtype, rot.device
+    local = np.stack([spec.grasp_point, spec.approach_direction, spec.closing_axis])
+    point, approach, closing = rotate_vectors(cup_pose.q, local).unbind(1)
+    return cup_pose.p + point, approach, closing
 
-    def to_world(v: np.ndarray) -> torch.Tensor:
-        return torch.einsum("bij,j->bi", rot, torch.as_tensor(v, dtype=dtype, device=device))
 
-    point = cup_pose.p + to_world(spec.grasp_point)
-    return point, to_world(spec.approach_direction), to_world(spec.closing_axis)
+def rotate_vectors(quaternions: torch.Tensor, vectors: np.ndarray) -> torch.Tensor:
+    """Rotate K local vectors [K, 3] by each of B quaternions (wxyz) [B, 4]: [B, K, 3]."""
+    v = torch.as_tensor(vectors, dtype=quaternions.dtype, device=quaternions.device)
+    q = quaternions[:, None, :].expand(-1, v.shape[0], -1)
+    return quaternion_apply(q, v.expand(quaternions.shape[0], -1, -1))
 
 
 def grasp_pose_world(cup_pose: Pose, spec: CupSpec | None = None) -> Pose:
@@ -121,3 +124,17 @@ def grasp_pose_world(cup_pose: Pose, spec: CupSpec | None = None) -> Pose:
     local[:3, :3] = spec.grasp_rotation
     local[:3, 3] = spec.grasp_point
     return cup_pose * Pose.create(sapien.Pose(local), device=cup_pose.device)
+
+
+def nearest_equivalent_grasp(grasp: np.ndarray, hand: np.ndarray) -> np.ndarray:
+    """The grasp pose (4x4) equivalent to `grasp` that is closest in roll to the hand pose `hand`.
+
+    A parallel gripper is symmetric under a half turn about its approach axis, so the grasp with
+    the closing axis flipped is the same grasp; IK and the scripted operator aim for the nearer one.
+    """
+    if grasp[:3, 1] @ hand[:3, 1] >= 0:
+        return grasp
+    flipped = grasp.copy()
+    flipped[:3, 0] *= -1
+    flipped[:3, 1] *= -1
+    return flipped

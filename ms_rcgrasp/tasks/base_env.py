@@ -30,7 +30,7 @@ class Workspace:
     """Where things stand, in the world frame (table top at z = 0, robot at the table's -x edge)."""
 
     robot_base: tuple[float, float, float] = (-0.615, 0.0, 0.0)
-    cup_distance: tuple[float, float] = (0.40, 0.50)
+    cup_distance: tuple[float, float] = (0.45, 0.55)
     """range of the cup's distance from the robot base along +x, m"""
     cup_lateral: tuple[float, float] = (-0.12, 0.12)
     """range of the cup's y offset from the robot base, m"""
@@ -136,8 +136,10 @@ class RCGraspBaseEnv(BaseEnv):
         quat = torch.stack([torch.cos(yaw / 2), torch.zeros(b), torch.zeros(b), torch.sin(yaw / 2)], dim=1)
         self.cup.set_pose(Pose.create_from_pq(xyz, quat))
 
-    def _after_control_step(self):
+    def render(self):
+        """Move the grasp marker to the cup first: it is only drawn, so it is only updated here."""
         self._update_grasp_marker()
+        return super().render()
 
     def _update_grasp_marker(self):
         grasp = grasp_pose_world(self.cup.pose, self.cup_spec)

@@ -13,10 +13,10 @@
     <collision><origin xyz="0 0 0.075" rpy="0 0 0"/><geometry><cylinder radius="0.065" length="0.15"/></geometry></collision>
   </link>
   <link name="link2">
-    <inertial><origin xyz="0 0 0.135" rpy="0 0 0"/><mass value="3"/><inertia ixx="0.01945" ixy="0" ixz="0" iyy="0.019825" iyz="0" izz="0.002825"/></inertial>
-    <visual><origin xyz="0 0 0.135" rpy="0 0 0"/><geometry><box size="0.08 0.07 0.27"/></geometry><material name="orange"><color rgba="0.95 0.45 0.05 1"/></material></visual>
+    <inertial><origin xyz="0 0 0.11" rpy="0 0 0"/><mass value="3"/><inertia ixx="0.013325" ixy="0" ixz="0" iyy="0.0137" iyz="0" izz="0.002825"/></inertial>
+    <visual><origin xyz="0 0 0.11" rpy="0 0 0"/><geometry><box size="0.08 0.07 0.22"/></geometry><material name="orange"><color rgba="0.95 0.45 0.05 1"/></material></visual>
     <visual><origin xyz="0 0 0.27" rpy="1.5708 0 0"/><geometry><cylinder radius="0.05" length="0.1"/></geometry><material name="orange"><color rgba="0.95 0.45 0.05 1"/></material></visual>
-    <collision><origin xyz="0 0 0.135" rpy="0 0 0"/><geometry><box size="0.08 0.07 0.27"/></geometry></collision>
+    <collision><origin xyz="0 0 0.11" rpy="0 0 0"/><geometry><box size="0.08 0.07 0.22"/></geometry></collision>
   </link>
   <link name="link3">
     <inertial><origin xyz="0 0 0.04" rpy="0 0 0"/><mass value="1.8"/><inertia ixx="0.001695" ixy="0" ixz="0" iyy="0.001695" iyz="0" izz="0.00147"/></inertial>

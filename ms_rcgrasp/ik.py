@@ -1,0 +1,119 @@
+"""Continuous Jacobian inverse kinematics: the paper's  dtheta = J# dq  with dq clamped.
+
+One control step of `JacobianIK` maps the TCP's pose error to joint velocities: the error is
+clamped in translation and rotation (the paper's constraint that keeps an operator's large jumps
+from swinging the joints), turned into a desired twist, mapped through a damped least-squares
+pseudo-inverse of the simulator's analytic TCP Jacobian (SAPIEN's Pinocchio model, no finite
+differences), and finally scaled down uniformly so no joint exceeds its velocity limit. The math
+lives in pure functions so it is testable without a simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    max_linear_error: float = 0.05
+    """clamp on the translation part of dq, m"""
+    max_angular_error: float = 0.35
+    """clamp on the rotation part of dq, rad"""
+    gain: float = 8.0
+    """desired twist = gain * clamped error, 1/s: the error decays with time constant 1/gain"""
+    damping: float = 0.02
+    """damped least squares: lambda applied in full at singularities (sigma_min -> 0)"""
+    singular_threshold: float = 0.05
+    """below this smallest singular value of J the damping fades in"""
+
+
+def pose_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """6-vector [dp; dphi] taking the 4x4 pose `current` to `target`, both in one frame.
+
+    dphi is the rotation vector of target * current^-1, expressed in that same frame.
+    """
+    dp = target[:3, 3] - current[:3, 3]
+    dphi = Rotation.from_matrix(target[:3, :3] @ current[:3, :3].T).as_rotvec()
+    return np.concatenate([dp, dphi])
+
+
+def clamp_error(error: np.ndarray, config: IKConfig) -> np.ndarray:
+    """Scale the translation and rotation parts down to their clamps, keeping their directions."""
+    out = error.copy()
+    for part, limit in ((slice(0, 3), config.max_linear_error), (slice(3, 6), config.max_angular_error)):
+        norm = np.linalg.norm(out[part])
+        if norm > limit:
+            out[part] *= limit / norm
+    return out
+
+
+def damped_pseudo_inverse(jacobian: np.ndarray, config: IKConfig) -> np.ndarray:
+    """J^T (J J^T + lambda^2 I)^-1 with lambda growing as J approaches a singularity."""
+    sigma_min = np.linalg.svd(jacobian, compute_uv=False)[-1]
+    if sigma_min >= config.singular_threshold:
+        lam2 = 0.0
+    else:
+        lam2 = (1.0 - (sigma_min / config.singular_threshold) ** 2) * config.damping**2
+    jjt = jacobian @ jacobian.T
+    return jacobian.T @ np.linalg.inv(jjt + lam2 * np.eye(jjt.shape[0]))
+
+
+def limit_velocity(qdot: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Scale all joints by one factor so that every |qdot_i| <= limits_i (direction preserved)."""
+    ratio = np.max(np.abs(qdot) / limits)
+    return qdot / ratio if ratio > 1.0 else qdot
+
+
+def ik_velocity(jacobian: np.ndarray, error: np.ndarray, limits: np.ndarray, config: IKConfig) -> np.ndarray:
+    """Joint velocities (rad/s) that move the TCP along the clamped pose error."""
+    twist = config.gain * clamp_error(error, config)
+    qdot = damped_pseudo_inverse(jacobian, config) @ twist
+    if not np.all(np.isfinite(qdot)):
+        return np.zeros_like(qdot)
+    return limit_velocity(qdot, limits)
+
+
+class ArmKinematics:
+    """The arm's kinematics from SAPIEN's Pinocchio model of a ManiSkill articulation.
+
+    Poses are in the articulation's base frame; the Jacobian is the TCP's, with its linear and
+    angular parts expressed in that base frame (the frame `pose_error` works in).
+    """
+
+    def __init__(self, articulation, tcp_link_name: str = "tcp", n_arm_joints: int = 6):
+        physx_art = articulation._objs[0]
+        self.model = physx_art.create_pinocchio_model()
+        names = [link.name for link in physx_art.get_links()]
+        self.tcp_index = next(i for i, n in enumerate(names) if n.endswith(tcp_link_name))
+        self.n_arm = n_arm_joints
+        self.dof = physx_art.dof
+        limits = np.asarray(physx_art.get_qlimits(), dtype=np.float64)
+        self.lower, self.upper = limits[:, 0], limits[:, 1]
+
+    def tcp_pose(self, qpos: np.ndarray) -> np.ndarray:
+        self.model.compute_forward_kinematics(np.asarray(qpos, dtype=np.float64))
+        return self.model.get_link_pose(self.tcp_index).to_transformation_matrix()
+
+    def jacobian(self, qpos: np.ndarray) -> np.ndarray:
+        """6 x n_arm Jacobian of the TCP, [v; w] in the base frame."""
+        qpos = np.asarray(qpos, dtype=np.float64)
+        rot = self.tcp_pose(qpos)[:3, :3]  # forward kinematics first: the Jacobian reads its frames
+        local = self.model.compute_single_link_local_jacobian(qpos, self.tcp_index)[:, : self.n_arm]
+        return np.vstack([rot @ local[:3], rot @ local[3:]])
+
+    def solve(self, qpos: np.ndarray, target: np.ndarray, limits: np.ndarray, config: IKConfig = IKConfig(),
+              dt: float = 0.05, iterations: int = 200, tol: tuple[float, float] = (1e-4, 1e-3)) -> tuple[np.ndarray, bool]:
+        """Offline IK by integrating `ik_velocity` on the model: the same law the controller runs,
+        so the configurations it finds are ones the continuous IK reaches too."""
+        q = np.asarray(qpos, dtype=np.float64).copy()
+        for _ in range(iterations):
+            error = pose_error(self.tcp_pose(q), target)
+            if np.linalg.norm(error[:3]) < tol[0] and np.linalg.norm(error[3:]) < tol[1]:
+                return q, True
+            q[: self.n_arm] += ik_velocity(self.jacobian(q), error, limits, config) * dt
+            q = np.clip(q, self.lower, self.upper)
+        error = pose_error(self.tcp_pose(q), target)
+        return q, bool(np.linalg.norm(error[:3]) < tol[0] and np.linalg.norm(error[3:]) < tol[1])

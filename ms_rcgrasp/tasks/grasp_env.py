@@ -1,0 +1,354 @@
+"""The paper's three tasks and the chained grasp as ManiSkill environments.
+
+One class, `RCGraspTaskEnv`, runs a sequence of the paper's tasks in one episode; the four
+registered envs are that class with sequences (1,), (2,), (3,) and (1, 2, 3). Per step,
+`evaluate` computes the hand's geometry relative to the grasp and the contact flags once; success,
+failure, observations and every reward term read them from `info`. Per-episode bookkeeping (which
+task is active, when each completed, each task's running reward sum U(i) for the next-task reward)
+is committed in `step`, after the reward is known.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import torch
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+
+from ..ik import ArmKinematics
+from ..objects.cup import grasp_frame_world, rotate_vectors
+from .base_env import RCGraspBaseEnv
+from .contacts import ContactMonitor
+from .geometry import (
+    GraspGeometry,
+    GraspThresholds,
+    at_grasp_point,
+    at_pregrasp,
+    faces_grasp_direction,
+    grasp_geometry,
+    keeps_facing,
+)
+from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
+from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
+from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms, updated_weights, weighted
+
+FAILURE_FLAGS = ("collided_target", "collided_env", "too_far", "moved_away")
+HAND_AXES = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the TCP's closing (y) and pointing (z) axes
+TASK_FAILURES = {1: ("collided_target", "collided_env", "too_far"),
+                 2: ("collided_target", "collided_env", "too_far"),
+                 3: ("collided_env", "moved_away")}
+
+
+class RCGraspTaskEnv(RCGraspBaseEnv):
+    """A sequence of the paper's tasks on the shared scene (see `RCGraspBaseEnv` for the scene)."""
+
+    task_sequence: tuple[int, ...] = (1, 2, 3)
+    default_step_limit: int = 400
+
+    def __init__(self, *args, thresholds: GraspThresholds | None = None,
+                 reward_weights: dict[int, TaskRewards | dict] | None = None,
+                 initial_state_pool=None, start_noise: ScriptedStartNoise | None = None,
+                 terminate_on_failure: bool = True, step_limit: int | None = None, **kwargs):
+        self.thresholds = thresholds or GraspThresholds()
+        self.reward_weights: dict[int, TaskRewards] = {t: TASK_REWARDS[t]() for t in self.task_sequence}
+        for task, weights in (reward_weights or {}).items():
+            self.set_reward_weights(task, **(as_dict(weights) if not isinstance(weights, dict) else weights))
+        self.initial_state_pool = None if initial_state_pool is None else InitialStatePool.coerce(initial_state_pool)
+        self.start_noise = start_noise or ScriptedStartNoise()
+        self.terminate_on_failure = terminate_on_failure
+        self.step_limit = step_limit or self.default_step_limit
+        super().__init__(*args, **kwargs)
+
+    # ------------------------------------------------------------------ reward weights
+    def set_reward_weights(self, task: int, **weights: float) -> dict[str, float]:
+        """Change reward weights of `task` (1, 2 or 3) from the next step on; returns the new weights.
+
+        The orchestrator's adaptive schedules call this through wrappers with
+        `env.get_wrapper_attr("set_reward_weights")(2, collision_target=-2.0)` or, on a vector env,
+        `envs.call("set_reward_weights", 2, collision_target=-2.0)`.
+        """
+        if task not in self.reward_weights:
+            raise KeyError(f"task {task} is not part of this env's sequence {self.task_sequence}")
+        self.reward_weights[task] = updated_weights(self.reward_weights[task], **weights)
+        return as_dict(self.reward_weights[task])
+
+    def get_reward_weights(self) -> dict[int, dict[str, float]]:
+        return {task: as_dict(w) for task, w in self.reward_weights.items()}
+
+    @property
+    def reward_scale(self) -> float:
+        """Normaliser of `compute_normalized_dense_reward`: the largest success bonus in the sequence."""
+        return max(abs(w.success) for w in self.reward_weights.values()) or 1.0
+
+    # ------------------------------------------------------------------ loading
+    def _load_scene(self, options: dict):
+        super()._load_scene(options)
+        links = [self.agent.robot.links_map[name] for name in (*ARM_FRAME_LINKS, "gripper_base", "left_finger", "right_finger")]
+        env_actors = [self.table_scene.table, self.table_scene.ground]
+        self.contacts = ContactMonitor(self.scene, links, self.cup, env_actors, self.sim_timestep)
+        self._frame_links = [self.agent.robot.links_map[name] for name in (*ARM_FRAME_LINKS, HAND_FRAME_LINK)]
+        self._kinematics: ArmKinematics | None = None
+
+    # ------------------------------------------------------------------ episodes
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        super()._initialize_episode(env_idx, options)
+        with torch.device(self.device):
+            first = self.task_sequence[0]
+            if first > 1:
+                pool = options.get("initial_states", self.initial_state_pool)
+                if pool is not None:
+                    self._start_from_pool(env_idx, InitialStatePool.coerce(pool))
+                else:
+                    self._start_scripted(env_idx, first)
+                self._update_grasp_marker()
+            self._reset_bookkeeping(env_idx)
+
+    def _reset_bookkeeping(self, env_idx: torch.Tensor):
+        n, k = self.num_envs, len(self.task_sequence)
+        if not hasattr(self, "task_position") or self.task_position.shape[0] != n:
+            self.task_position = torch.zeros(n, dtype=torch.long, device=self.device)
+            self.completion_step = torch.full((n, k), -1, dtype=torch.long, device=self.device)
+            self.task_return = torch.zeros((n, k), device=self.device)
+        self.task_position[env_idx] = 0
+        self.completion_step[env_idx] = -1
+        self.task_return[env_idx] = 0.0
+
+    def _start_from_pool(self, env_idx: torch.Tensor, pool: InitialStatePool):
+        picks = self._batched_episode_rng[env_idx].randint(0, len(pool))
+        picks = np.asarray(picks).reshape(-1)
+        qpos = torch.as_tensor(pool.qpos[picks], device=self.device)
+        cup = torch.as_tensor(pool.cup_pose[picks], device=self.device)
+        self.agent.reset(qpos)
+        self.cup.set_pose(Pose.create_from_pq(cup[:, :3], cup[:, 3:]))
+
+    def _start_scripted(self, env_idx: torch.Tensor, task: int):
+        if self._kinematics is None:
+            self._kinematics = ArmKinematics(self.agent.robot)
+        base_inv = np.linalg.inv(self.agent.robot.pose.to_transformation_matrix()[0].cpu().numpy())
+        grasps = self.grasp_pose().to_transformation_matrix().cpu().numpy()
+        rest = np.asarray(self.agent.keyframes["rest"].qpos, dtype=np.float64)
+        qpos = self.agent.robot.get_qpos().clone()
+        for i, env in enumerate(env_idx.tolist()):
+            rng = np.random.default_rng(self._batched_episode_rng[env].randint(2**31))
+            start = rest.copy()
+            start[:6] = qpos[env, :6].cpu().numpy()  # the noisy rest the base env drew
+            qpos[env] = torch.as_tensor(
+                scripted_start(self._kinematics, task, start, base_inv @ grasps[env], rng, self.start_noise),
+                dtype=qpos.dtype,
+            )
+        self.agent.reset(qpos[env_idx] if self.num_envs > 1 else qpos)
+
+    # ------------------------------------------------------------------ per step
+    def evaluate(self) -> dict:
+        t = self.thresholds
+        point, approach, closing = grasp_frame_world(self.cup.pose, self.cup_spec)
+        tcp = self.agent.tcp_pose
+        hand_y, hand_z = rotate_vectors(tcp.q, HAND_AXES).unbind(1)
+        geometry = grasp_geometry(tcp.p, hand_y, hand_z, point, approach, closing, self.agent.gripper_opening, t)
+        forces = self.contacts.measure()
+        near = geometry.grasp_distance <= t.hold_distance
+        # is_grasping costs two pairwise contact queries: only ask when the hand is at the handle
+        is_grasped = self.agent.is_grasping(self.cup) & near if bool(near.any()) else torch.zeros_like(near)
+        facing, on_axis = faces_grasp_direction(geometry, t), at_pregrasp(geometry, t)
+        task_success = {
+            1: facing & on_axis,
+            2: at_grasp_point(geometry, t) & keeps_facing(geometry, t),
+            3: is_grasped & (geometry.grasp_distance <= 2 * t.grasp_distance)
+               & (geometry.opening <= self.cup_spec.grasp_width + t.closed_margin),
+        }
+        flags = dict(
+            collided_target=forces.with_cup.amax(1) > t.contact_force,
+            collided_env=forces.with_env.amax(1) > t.contact_force,
+            too_far=geometry.grasp_distance > t.too_far,
+            moved_away=geometry.grasp_distance > t.hold_distance,
+        )
+        task = self.current_task()
+        active_success = self._select(task, task_success)
+        fail = torch.zeros_like(active_success)
+        for k in self.task_sequence:
+            for name in TASK_FAILURES[k]:
+                fail |= (task == k) & flags[name]
+        last = task == self.task_sequence[-1]
+        advance = active_success & ~last
+        return dict(
+            success=active_success & last,
+            fail=fail if self.terminate_on_failure else torch.zeros_like(fail),
+            task=task,
+            task_success=active_success,
+            next_task=torch.where(advance, task + 1, task),
+            timeout=self.elapsed_steps_tensor() >= self.step_limit,
+            is_grasped=is_grasped,
+            facing=facing,
+            on_axis=on_axis,
+            keeps_facing=keeps_facing(geometry, t),
+            geometry=dict(vars(geometry)),
+            grasp_point=point,
+            approach_direction=approach,
+            **flags,
+        )
+
+    def current_task(self) -> torch.Tensor:
+        """The paper's task number (1, 2 or 3) active in each env."""
+        seq = torch.as_tensor(self.task_sequence, device=self.device)
+        return seq[self.task_position]
+
+    def elapsed_steps_tensor(self) -> torch.Tensor:
+        steps = self.elapsed_steps
+        if not isinstance(steps, torch.Tensor):
+            steps = torch.as_tensor(steps, device=self.device)
+        return steps.expand(self.num_envs) if steps.ndim == 0 else steps
+
+    def _select(self, task: torch.Tensor, per_task: dict[int, torch.Tensor]) -> torch.Tensor:
+        out = torch.zeros_like(per_task[self.task_sequence[0]])
+        for k in self.task_sequence:
+            out = torch.where(task == k, per_task[k], out)
+        return out
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        self._commit_step(info, reward)
+        return obs, reward, terminated, truncated, info
+
+    def _commit_step(self, info: dict, reward: torch.Tensor):
+        """Book the step: running task returns U(i), completion steps, the switch to the next task."""
+        rows = torch.arange(self.num_envs, device=self.device)
+        self.task_return[rows, self.task_position] += reward.to(self.task_return.dtype)
+        done = info["task_success"] & (self.completion_step[rows, self.task_position] < 0)
+        self.completion_step[rows[done], self.task_position[done]] = self.elapsed_steps_tensor()[done].long()
+        self.task_position = torch.where(info["next_task"] != info["task"], self.task_position + 1, self.task_position)
+        self._previous_geometry = GraspGeometry(**info["geometry"])
+        info["task_return"] = self.task_return.clone()
+        info["task_completion_step"] = self.completion_step.clone()
+
+    def reset(self, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        env_idx = (options or {}).get("env_idx")
+        now = GraspGeometry(**info["geometry"])
+        if env_idx is None or not hasattr(self, "_previous_geometry"):
+            self._previous_geometry = now
+        else:
+            for name, value in vars(self._previous_geometry).items():
+                value[env_idx] = getattr(now, name)[env_idx]
+        info["task_return"] = self.task_return.clone()
+        info["task_completion_step"] = self.completion_step.clone()
+        return obs, info
+
+    # ------------------------------------------------------------------ rewards
+    def compute_dense_reward(self, obs, action: torch.Tensor, info: dict) -> torch.Tensor:
+        geometry = GraspGeometry(**info["geometry"])
+        events = StepEvents(
+            success=info["task_success"], timeout=info["timeout"], collided_target=info["collided_target"],
+            collided_env=info["collided_env"], too_far=info["too_far"], moved_away=info["moved_away"],
+            facing=info["keeps_facing"], at_grasp_point=geometry.grasp_distance <= self.thresholds.hold_distance,
+        )
+        reward = torch.zeros(self.num_envs, device=self.device)
+        terms: dict[str, torch.Tensor] = {}
+        for k in self.task_sequence:
+            active = (info["task"] == k).float()
+            for name, value in weighted(self.reward_weights[k], task_terms(k, geometry, self._previous_geometry, events)).items():
+                terms[f"task{k}/{name}"] = value * active
+                reward = reward + value * active
+        info["reward_terms"] = terms
+        return reward
+
+    def compute_normalized_dense_reward(self, obs, action: torch.Tensor, info: dict) -> torch.Tensor:
+        return self.compute_dense_reward(obs, action, info) / self.reward_scale
+
+    # ------------------------------------------------------------------ observations
+    def pose_state(self) -> torch.Tensor:
+        """The paper's 63-dim state (layout in `pose_state.py`)."""
+        frames = [link.pose for link in self._frame_links] + [self.agent.tcp_pose, self.cup.pose]
+        return pose_state(self.agent.robot.pose, frames)
+
+    def _get_obs_state_dict(self, info: dict):
+        if self.obs_mode == "state":
+            return dict(pose_state=self.pose_state())
+        return super()._get_obs_state_dict(info)
+
+    def _get_obs_extra(self, info: dict):
+        return dict(
+            pose_state=self.pose_state(),
+            tcp_pose=self.agent.tcp_pose.raw_pose,
+            cup_pose=self.cup.pose.raw_pose,
+            grasp_point=info["grasp_point"],
+            approach_direction=info["approach_direction"],
+            task_index=(info["next_task"] - 1).to(torch.float32)[:, None],
+        )
+
+
+@register_env("RCGrasp-FaceGraspDirection-v1", max_episode_steps=150)
+class FaceGraspDirectionEnv(RCGraspTaskEnv):
+    """**Task Description:** Task 1 of the paper: turn the hand toward the predetermined grasp
+    direction and bring it onto the grasp axis in front of the cup's handle.
+
+    **Randomizations:** those of the shared scene (cup position and yaw, arm noise around `rest`).
+
+    **Success Conditions:** the hand's direction within `GraspThresholds.facing_angle` of the grasp
+    direction, its closing axis within `roll_angle`, and the TCP within `axis_distance` of the grasp
+    axis at `pregrasp_range` in front of the grasp point.
+
+    **Failure Conditions:** collision with the cup or the environment; TCP beyond `too_far`.
+    """
+
+    task_sequence = (1,)
+    default_step_limit = 150
+
+
+@register_env("RCGrasp-ApproachGraspPoint-v1", max_episode_steps=150)
+class ApproachGraspPointEnv(RCGraspTaskEnv):
+    """**Task Description:** Task 2 of the paper: move the hand to the grasp point on the handle
+    while it keeps facing the grasp direction (Task 1's constraint).
+
+    **Randomizations:** the shared scene's, then the start state comes from an initial-state pool
+    (end states of a learned Task 1 policy) or, without one, from IK to a noisy pre-grasp pose
+    (`ScriptedStartNoise`).
+
+    **Success Conditions:** the TCP within `GraspThresholds.grasp_distance` of the grasp point and
+    the hand's direction within `keep_facing_angle` of the grasp direction.
+
+    **Failure Conditions:** collision with the cup or the environment; TCP beyond `too_far`.
+    """
+
+    task_sequence = (2,)
+    default_step_limit = 150
+
+
+@register_env("RCGrasp-CloseHand-v1", max_episode_steps=60)
+class CloseHandEnv(RCGraspTaskEnv):
+    """**Task Description:** Task 3 of the paper: close the hand at the grasp point and hold the
+    cup by its handle.
+
+    **Randomizations:** the shared scene's, then the start state comes from an initial-state pool
+    (end states of learned Task 1 + 2 policies) or from IK to a noisy grasp pose, hand open.
+
+    **Success Conditions:** both fingers press on the handle as ManiSkill's `is_grasping` judges
+    it, with the TCP within twice `grasp_distance` of the grasp point and the finger opening at
+    most the handle's width plus `closed_margin`.
+
+    **Failure Conditions:** collision with the environment; the TCP farther than `hold_distance`
+    from the grasp point (the hand moved away from the cup).
+    """
+
+    task_sequence = (3,)
+    default_step_limit = 60
+
+
+@register_env("RCGrasp-Grasp-v1", max_episode_steps=400)
+class GraspEnv(RCGraspTaskEnv):
+    """**Task Description:** the whole grasp: Tasks 1, 2 and 3 in order in one episode. The active
+    task's conditions, rewards and failures apply; when it succeeds the next one becomes active.
+    `info["task"]` is the task rewarded at this step, `info["next_task"]` and the observation's
+    `task_index` the one the next action serves (the operator's task-state indicator); which
+    policy acts is the caller's choice.
+
+    **Randomizations:** the shared scene's; the arm starts near `rest` (Task 1's start).
+
+    **Success Conditions:** Task 3's, reached after Tasks 1 and 2 in order.
+    `info["task_completion_step"]` [B, 3] gives each task's completion step (-1 while pending) and
+    `info["task_return"]` [B, 3] each task's running reward sum U(i).
+    """
+
+    task_sequence = (1, 2, 3)
+    default_step_limit = 400

@@ -1,0 +1,135 @@
+"""The paper's reward timings for each task, as named terms with weights.
+
+Each task's reward is  sum_k weight_k * term_k  where every term is a plain per-step quantity
+(an indicator, or the progress made since the previous step). Progress terms reward *approaching*
+("when the direction of the robot hand approaches the grasping direction"), which is what the
+paper lists, and are potential-based, so they shape without changing which policy is optimal.
+Weights are dataclass fields so the orchestrator's adaptive schedules can change them while the
+env runs (`RCGraspTaskEnv.set_reward_weights`); `step` is the paper's small per-step penalty,
+0 until the step-reward stage turns it on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+import torch
+
+from .geometry import GraspGeometry
+
+
+@dataclass(frozen=True)
+class FaceGraspDirectionRewards:
+    """Task 1: face the hand toward the grasp direction, ending on the axis in front of the handle."""
+
+    direction_progress: float = 10.0
+    """per rad the hand's direction error shrank this step"""
+    position_progress: float = 50.0
+    """per m the TCP came closer to the pre-grasp segment of the grasp axis"""
+    success: float = 10.0
+    """reached the grasp direction (and the pre-grasp position)"""
+    timeout: float = -5.0
+    """the step limit was reached"""
+    collision_target: float = -10.0
+    collision_env: float = -10.0
+    too_far: float = -10.0
+    """the hand moved too far from the cup"""
+    step: float = 0.0
+
+
+@dataclass(frozen=True)
+class ApproachGraspPointRewards:
+    """Task 2: reach the grasp point while still facing the grasp direction."""
+
+    approach_progress: float = 50.0
+    """per m the TCP came closer to the grasp point"""
+    not_facing: float = -0.5
+    """each step the hand does not face the grasp direction"""
+    success: float = 10.0
+    timeout: float = -5.0
+    collision_target: float = -10.0
+    """the term the paper's adaptive schedule softens and hardens again"""
+    collision_env: float = -10.0
+    too_far: float = -10.0
+    step: float = 0.0
+
+
+@dataclass(frozen=True)
+class CloseHandRewards:
+    """Task 3: close the hand to the grasp at the grasp point and hold the cup."""
+
+    closing_progress: float = 20.0
+    """per m the finger opening shrank while the hand is at the grasp point"""
+    success: float = 100.0
+    """hand closed to the grasp at the grasp point, both fingers on the handle (the paper's 100)"""
+    timeout: float = -5.0
+    collision_env: float = -10.0
+    moved_away: float = -10.0
+    """the hand moved away from the grasp point"""
+    step: float = 0.0
+
+
+TASK_REWARDS = {1: FaceGraspDirectionRewards, 2: ApproachGraspPointRewards, 3: CloseHandRewards}
+TaskRewards = FaceGraspDirectionRewards | ApproachGraspPointRewards | CloseHandRewards
+
+
+@dataclass
+class StepEvents:
+    """Batched [B] booleans of one step that the terms read."""
+
+    success: torch.Tensor
+    timeout: torch.Tensor
+    collided_target: torch.Tensor
+    collided_env: torch.Tensor
+    too_far: torch.Tensor
+    moved_away: torch.Tensor
+    facing: torch.Tensor
+    at_grasp_point: torch.Tensor
+
+
+def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: StepEvents) -> dict[str, torch.Tensor]:
+    """Unweighted per-step terms of `task` (1, 2 or 3), keyed like its reward dataclass's fields."""
+    f = lambda b: b.float()  # noqa: E731
+    step = torch.ones_like(now.grasp_distance)
+    if task == 1:
+        return dict(
+            direction_progress=before.direction_error - now.direction_error,
+            position_progress=before.pregrasp_distance - now.pregrasp_distance,
+            success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
+            collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,
+        )
+    if task == 2:
+        return dict(
+            approach_progress=before.grasp_distance - now.grasp_distance,
+            not_facing=f(~events.facing),
+            success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
+            collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,
+        )
+    if task == 3:
+        return dict(
+            closing_progress=(before.opening - now.opening) * f(events.at_grasp_point),
+            success=f(events.success), timeout=f(events.timeout), collision_env=f(events.collided_env),
+            moved_away=f(events.moved_away), step=step,
+        )
+    raise ValueError(f"unknown task {task}: tasks are 1, 2 and 3")
+
+
+def weighted(weights: TaskRewards, terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {name: getattr(weights, name) * value for name, value in terms.items()}
+
+
+def updated_weights(weights: TaskRewards, **changes: float) -> TaskRewards:
+    """A copy of `weights` with `changes` applied; unknown names and non-finite values are errors."""
+    known = {f.name for f in fields(weights)}
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise KeyError(f"{type(weights).__name__} has no reward term(s) {unknown}; terms are {sorted(known)}")
+    for name, value in changes.items():
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"reward weight {name!r} must be a finite number, got {value!r}")
+    return replace(weights, **{k: float(v) for k, v in changes.items()})
+
+
+def as_dict(weights: TaskRewards) -> dict[str, float]:
+    return asdict(weights)
