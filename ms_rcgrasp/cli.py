@@ -23,7 +23,47 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_render)
 
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_render,)
+def _run(args: argparse.Namespace) -> int:
+    from .pipeline import run_scripted_grasps
+
+    summary = run_scripted_grasps(args.out, episodes=args.episodes, seed=args.seed)
+    return 0 if summary["success_rate"] > 0 else 1
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="the main job: render the scene and run the scripted IK expert through "
+                                   "the chained grasp (learning lands with the orchestrator)")
+    p.add_argument("--out", default="runs/main", help="output folder (default: runs/main)")
+    p.add_argument("--episodes", type=int, default=5, help="seeded episodes to run (default: 5)")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed")
+    p.set_defaults(func=_run)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    import runpy
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / f"{BENCHMARKS[args.name]}.py"
+    if not script.is_file():
+        print(f"rcgrasp bench: {script} not found; benchmarks ship with the source tree, run from a checkout",
+              file=sys.stderr)
+        return 2
+    sys.argv = [str(script), *args.args]
+    runpy.run_path(str(script), run_name="__main__")
+    return 0
+
+
+BENCHMARKS = {"env": "env_step"}
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="run a benchmark from benchmarks/ (results go to benchmarks/results/)")
+    p.add_argument("name", choices=sorted(BENCHMARKS), help="env: env step rate against PickCube-v1")
+    p.add_argument("args", nargs=argparse.REMAINDER, help="arguments passed to the benchmark script")
+    p.set_defaults(func=_bench)
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run, _add_render, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,10 +20,11 @@ from mani_skill.agents.controllers import (
     deepcopy_dict,
 )
 from mani_skill.agents.registration import register_agent
-from mani_skill.utils import common, sapien_utils
+from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs.actor import Actor
 
 from ..paths import ARM_URDF
+from ..rotations import rotate
 from .controllers import PDGripperVelMimicControllerConfig
 
 # Joint velocity limits from the URDF (rad/s); the velocity controller's action 1.0 maps to a
@@ -110,13 +111,23 @@ class RCGraspArm(BaseAgent):
 
     def is_grasping(self, object: Actor, min_force: float = 0.5, max_angle: float = 85) -> torch.Tensor:
         """Both fingers press on `object`, each roughly along its own closing direction."""
-        flags = []
-        for link, sign in ((self.finger1_link, 1.0), (self.finger2_link, -1.0)):
-            forces = self.scene.get_pairwise_contact_forces(link, object)
-            opening = sign * link.pose.to_transformation_matrix()[..., :3, 1]
-            angle = common.compute_angle_between(opening, forces)
-            flags.append((torch.linalg.norm(forces, axis=1) >= min_force) & (torch.rad2deg(angle) <= max_angle))
-        return flags[0] & flags[1]
+        forces = torch.stack([self.scene.get_pairwise_contact_forces(link, object)
+                              for link in (self.finger1_link, self.finger2_link)], dim=1)
+        return self.grasp_test(forces, min_force, max_angle)
+
+    def grasp_test(self, finger_forces: torch.Tensor, min_force: float = 0.5, max_angle: float = 85) -> torch.Tensor:
+        """ManiSkill's grasp criterion on contact forces [B, 2, 3] acting on (left, right) finger:
+        each at least `min_force` and within `max_angle` of that finger's opening direction."""
+        norms = torch.linalg.norm(finger_forces, dim=-1)
+        pressing = (norms >= min_force).all(dim=1)
+        if not bool(pressing.any()):
+            return pressing
+        # opening directions: +y of the left finger, -y of the right finger
+        y = torch.tensor([0.0, 1.0, 0.0], device=finger_forces.device).expand(finger_forces.shape[0], 3)
+        opening = torch.stack([rotate(self.finger1_link.pose.q, y),
+                               -rotate(self.finger2_link.pose.q, y)], dim=1)
+        cos = (opening * finger_forces).sum(-1) / norms.clamp_min(1e-9)
+        return pressing & (cos >= float(np.cos(np.deg2rad(max_angle)))).all(dim=1)
 
     def is_static(self, threshold: float = 0.2) -> torch.Tensor:
         qvel = self.robot.get_qvel()[..., :-2]

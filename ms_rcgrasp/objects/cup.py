@@ -15,11 +15,11 @@ import numpy as np
 import sapien
 import torch
 from mani_skill.envs.scene import ManiSkillScene
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
 from ..paths import CUP_DIR
+from ..rotations import rotate_vectors
 
 
 @dataclass(frozen=True)
@@ -108,13 +108,6 @@ def grasp_frame_world(cup_pose: Pose, spec: CupSpec | None = None) -> tuple[torc
     local = np.stack([spec.grasp_point, spec.approach_direction, spec.closing_axis])
     point, approach, closing = rotate_vectors(cup_pose.q, local).unbind(1)
     return cup_pose.p + point, approach, closing
-
-
-def rotate_vectors(quaternions: torch.Tensor, vectors: np.ndarray) -> torch.Tensor:
-    """Rotate K local vectors [K, 3] by each of B quaternions (wxyz) [B, 4]: [B, K, 3]."""
-    v = torch.as_tensor(vectors, dtype=quaternions.dtype, device=quaternions.device)
-    q = quaternions[:, None, :].expand(-1, v.shape[0], -1)
-    return quaternion_apply(q, v.expand(quaternions.shape[0], -1, -1))
 
 
 def grasp_pose_world(cup_pose: Pose, spec: CupSpec | None = None) -> Pose:

@@ -47,7 +47,7 @@ class Workspace:
 
 # The paper's RGB-D sensor (a RealSense SR305) is fixed beside the workspace, looking at the cup.
 DEPTH_CAMERA_EYE = (-0.05, 0.50, 0.45)
-RENDER_CAMERA_EYE = (0.35, 0.55, 0.45)
+RENDER_CAMERA_EYE = (0.22, 0.50, 0.48)
 GRASP_MARKER_COLOR = (0.1, 0.3, 1.0, 1.0)  # the paper's blue "target direction" line
 
 
@@ -81,7 +81,7 @@ class RCGraspBaseEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        target = (self.workspace.robot_base[0] + 0.3, 0.0, 0.15)
+        target = (self.workspace.robot_base[0] + 0.32, 0.0, 0.2)
         pose = sapien_utils.look_at(eye=RENDER_CAMERA_EYE, target=target)
         return CameraConfig("render_camera", pose, width=640, height=480, fov=1.0, near=0.01, far=10)
 

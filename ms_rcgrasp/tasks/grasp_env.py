@@ -18,7 +18,8 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from ..ik import ArmKinematics
-from ..objects.cup import grasp_frame_world, rotate_vectors
+from ..objects.cup import grasp_frame_world
+from ..rotations import rotate_vectors
 from .base_env import RCGraspBaseEnv
 from .contacts import ContactMonitor
 from .geometry import (
@@ -87,7 +88,8 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         super()._load_scene(options)
         links = [self.agent.robot.links_map[name] for name in (*ARM_FRAME_LINKS, "gripper_base", "left_finger", "right_finger")]
         env_actors = [self.table_scene.table, self.table_scene.ground]
-        self.contacts = ContactMonitor(self.scene, links, self.cup, env_actors, self.sim_timestep)
+        fingers = (self.agent.finger1_link, self.agent.finger2_link)
+        self.contacts = ContactMonitor(self.scene, links, fingers, self.cup, env_actors, self.sim_timestep)
         self._frame_links = [self.agent.robot.links_map[name] for name in (*ARM_FRAME_LINKS, HAND_FRAME_LINK)]
         self._kinematics: ArmKinematics | None = None
 
@@ -149,8 +151,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         geometry = grasp_geometry(tcp.p, hand_y, hand_z, point, approach, closing, self.agent.gripper_opening, t)
         forces = self.contacts.measure()
         near = geometry.grasp_distance <= t.hold_distance
-        # is_grasping costs two pairwise contact queries: only ask when the hand is at the handle
-        is_grasped = self.agent.is_grasping(self.cup) & near if bool(near.any()) else torch.zeros_like(near)
+        is_grasped = self.agent.grasp_test(forces.fingers_cup) & near
         facing, on_axis = faces_grasp_direction(geometry, t), at_pregrasp(geometry, t)
         task_success = {
             1: facing & on_axis,

@@ -17,8 +17,10 @@ with w >= 0, because q and -q are the same rotation and a network should not hav
 from __future__ import annotations
 
 import torch
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply, quaternion_multiply
+from mani_skill.utils.geometry.rotation_conversions import quaternion_multiply
 from mani_skill.utils.structs.pose import Pose
+
+from ..rotations import conjugate, rotate
 
 ARM_FRAME_LINKS = ("link1", "link2", "link3", "link4", "link5", "link6")
 HAND_FRAME_LINK = "left_finger"
@@ -43,8 +45,8 @@ def pose_state(base: Pose, frames: list[Pose]) -> torch.Tensor:
         raise ValueError(f"pose state needs {len(FRAME_NAMES)} frames, got {len(frames)}")
     raw = torch.stack([frame.raw_pose for frame in frames], dim=1)  # [B, 9, 7]
     base_p, base_q = base.p[:, None, :], base.q[:, None, :]
-    inv_q = (base_q * torch.tensor([1.0, -1.0, -1.0, -1.0], device=base_q.device)).expand(-1, raw.shape[1], -1)
-    rel_p = quaternion_apply(inv_q, raw[..., :3] - base_p)
+    inv_q = conjugate(base_q).expand(-1, raw.shape[1], -1)
+    rel_p = rotate(inv_q, raw[..., :3] - base_p)
     rel_q = canonical_quaternion(quaternion_multiply(inv_q, raw[..., 3:]))
     return torch.cat([rel_p, rel_q], dim=-1).reshape(raw.shape[0], -1)
 

@@ -1,0 +1,76 @@
+"""The main job until the learning pipeline lands: the scripted IK expert through the chained grasp.
+
+`rcgrasp run` renders the workspace, then drives `RCGrasp-Grasp-v1` with the privileged IK expert
+over seeded episodes and reports what the learned pipeline will later be measured by: success and
+the step at which each task completed. It writes `summary.json`, `scene.png` and `grasp.png` (the
+end of the first episode) to the output folder. No learning happens here yet (see the README).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from PIL import Image
+
+from .render import render_scene
+from .scripted import IKExpert
+from .tasks import CHAINED_ENV_ID
+
+
+def run_scripted_grasps(out: str | Path, episodes: int = 5, seed: int = 0) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"[rcgrasp run] rendering the workspace -> {out / 'scene.png'}", flush=True)
+    render_scene(out / "scene.png", seed=seed)
+    env = gym.make(CHAINED_ENV_ID, obs_mode="state", control_mode="pd_joint_vel", render_mode="rgb_array",
+                   render_backend="cpu")
+    rows = []
+    try:
+        for i in range(episodes):
+            t0 = time.perf_counter()
+            row = _episode(env, seed + i, snapshot=out / "grasp.png" if i == 0 else None)
+            row["wall_s"] = round(time.perf_counter() - t0, 3)
+            rows.append(row)
+            print(f"[rcgrasp run] episode {i + 1}/{episodes} seed {seed + i}: "
+                  f"{'success' if row['success'] else 'FAILED'} in {row['steps']} steps, "
+                  f"tasks completed at steps {row['task_completion_step']}", flush=True)
+    finally:
+        env.close()
+    summary = dict(
+        env=CHAINED_ENV_ID,
+        policy="scripted IK expert (privileged state; no learning)",
+        episodes=rows,
+        success_rate=float(np.mean([r["success"] for r in rows])),
+        mean_steps=float(np.mean([r["steps"] for r in rows])),
+    )
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"[rcgrasp run] success {summary['success_rate']:.0%}, mean {summary['mean_steps']:.1f} steps per episode; "
+          f"wrote {out / 'summary.json'}")
+    return summary
+
+
+def _episode(env, seed: int, snapshot: Path | None) -> dict:
+    expert = IKExpert(env)
+    _, info = env.reset(seed=seed)
+    task = int(info["next_task"][0])
+    for step in range(1, env.unwrapped.step_limit + 1):
+        _, _, terminated, truncated, info = env.step(expert.act(task))
+        task = int(info["next_task"][0])
+        if bool(terminated[0]) or bool(truncated[0]):
+            break
+    if snapshot is not None:
+        frame = env.render()
+        frame = frame[0].cpu().numpy() if isinstance(frame, torch.Tensor) else np.asarray(frame)
+        Image.fromarray(frame.astype(np.uint8)).save(snapshot)
+    return dict(
+        seed=seed,
+        success=bool(info["success"][0]),
+        steps=step,
+        task_completion_step=info["task_completion_step"][0].tolist(),
+        task_return=[round(x, 4) for x in info["task_return"][0].tolist()],
+    )

@@ -1,0 +1,183 @@
+"""Scripted IK motions trigger each reward term and failure flag, and reach each task's success."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from ms_rcgrasp.scripted import IKExpert, run_expert_episode
+from ms_rcgrasp.tasks.rewards import TASK_REWARDS
+
+from .conftest import drive, offset
+
+SEEDS = [0, 1, 2]
+
+
+def _terms(history, name):
+    return np.array([float(info["reward_terms"][name][0]) for _, info in history])
+
+
+@pytest.mark.parametrize("env_id,task", [("RCGrasp-FaceGraspDirection-v1", 1), ("RCGrasp-ApproachGraspPoint-v1", 2),
+                                         ("RCGrasp-CloseHand-v1", 3)])
+@pytest.mark.parametrize("seed", SEEDS)
+def test_expert_reaches_each_tasks_success(task_env, env_id, task, seed):
+    env = task_env(env_id)
+    result = run_expert_episode(env, seed)
+    assert result["success"] and not result["fail"]
+    info = result["info"]
+    success_weight = TASK_REWARDS[task]().success
+    assert float(info["reward_terms"][f"task{task}/success"][0]) == pytest.approx(success_weight)
+
+
+def test_task1_progress_terms_reward_approaching(task_env):
+    env = task_env("RCGrasp-FaceGraspDirection-v1")
+    _, start = env.reset(seed=0)
+    history = drive(env, lambda e: e.goal(1), steps=150)
+    end = history[-1][1]
+    assert end["success"].item()
+    direction, position = _terms(history, "task1/direction_progress"), _terms(history, "task1/position_progress")
+    weights = TASK_REWARDS[1]()
+    # potential-based: each sum telescopes to weight * (distance at reset - distance at the end)
+    for terms, weight, name in ((direction, weights.direction_progress, "direction_error"),
+                                (position, weights.position_progress, "pregrasp_distance")):
+        expected = weight * float(start["geometry"][name][0] - end["geometry"][name][0])
+        assert expected > 0 and terms.sum() == pytest.approx(expected, rel=1e-4)
+    assert _terms(history, "task1/success")[:-1].max() == 0.0
+
+
+def test_step_limit_fires_the_timeout_term(task_env):
+    env = task_env("RCGrasp-FaceGraspDirection-v1", step_limit=5)
+    env.reset(seed=0)
+    infos = [env.step(torch.zeros(7))[4] for _ in range(5)]
+    assert [bool(i["timeout"][0]) for i in infos] == [False] * 4 + [True]
+    assert float(infos[-1]["reward_terms"]["task1/timeout"][0]) == TASK_REWARDS[1]().timeout
+    assert not infos[-1]["fail"][0], "the step limit truncates, it is not a failure"
+
+
+@pytest.mark.parametrize("env_id,task", [("RCGrasp-FaceGraspDirection-v1", 1), ("RCGrasp-ApproachGraspPoint-v1", 2),
+                                         ("RCGrasp-CloseHand-v1", 3)])
+def test_pushing_into_the_table_is_an_environment_collision(task_env, env_id, task):
+    env = task_env(env_id)
+    env.reset(seed=1)
+    history = drive(env, lambda e: offset(e.kinematics.tcp_pose(e.qpos()), [0, 0, -0.05]), steps=80)
+    info = history[-1][1]
+    assert info["collided_env"][0] and info["fail"][0]
+    assert float(info["reward_terms"][f"task{task}/collision_env"][0]) == TASK_REWARDS[task]().collision_env
+
+
+@pytest.mark.parametrize("env_id,task", [("RCGrasp-FaceGraspDirection-v1", 1), ("RCGrasp-ApproachGraspPoint-v1", 2)])
+def test_hitting_the_cup_is_a_target_collision(task_env, env_id, task):
+    env = task_env(env_id)
+    env.reset(seed=2)
+
+    def into_cup(expert):
+        """Aim at the cup's body beside the handle, so the path misses the grasp point."""
+        goal = expert.goal(2)
+        beside = env.unwrapped.cup.pose.p[0].numpy() + [0, 0, 0.05] + 0.025 * goal[:3, 1]
+        goal[:3, 3] = expert._base_inv()[:3, :3] @ beside + expert._base_inv()[:3, 3]
+        return goal
+
+    history = drive(env, into_cup, steps=120)
+    info = history[-1][1]
+    assert info["collided_target"][0] and info["fail"][0]
+    assert float(info["reward_terms"][f"task{task}/collision_target"][0]) == TASK_REWARDS[task]().collision_target
+
+
+def test_moving_far_from_the_cup_fails_with_too_far(task_env):
+    env = task_env("RCGrasp-FaceGraspDirection-v1")
+    env.reset(seed=0)
+    up = np.eye(4)
+    up[:3, 3] = [0.05, 0.0, 0.55]
+    up[:3, :3] = np.diag([1.0, -1.0, -1.0])  # hand pointing down
+    history = drive(env, lambda e: up, steps=120)
+    info = history[-1][1]
+    assert info["too_far"][0] and info["fail"][0]
+    assert float(info["reward_terms"]["task1/too_far"][0]) == TASK_REWARDS[1]().too_far
+
+
+def test_task2_penalises_not_facing_the_grasp_direction(task_env):
+    env = task_env("RCGrasp-ApproachGraspPoint-v1")
+    env.reset(seed=0)
+    tilt = np.eye(4)
+    c, s = np.cos(0.6), np.sin(0.6)
+    tilt[:3, :3] = [[1, 0, 0], [0, c, -s], [0, s, c]]
+    start = IKExpert(env).kinematics.tcp_pose(IKExpert(env).qpos())
+    history = drive(env, lambda e: start @ tilt, steps=40, until=lambda i: not i["keeps_facing"][0])
+    assert not history[-1][1]["keeps_facing"][0]
+    assert _terms(history, "task2/not_facing")[-1] == TASK_REWARDS[2]().not_facing
+    assert _terms(history, "task2/not_facing")[0] == 0.0, "the scripted start faces the grasp direction"
+
+
+def test_task2_approach_progress_is_positive_toward_the_grasp_point(task_env):
+    env = task_env("RCGrasp-ApproachGraspPoint-v1")
+    env.reset(seed=1)
+    history = drive(env, lambda e: e.goal(2), steps=60)
+    assert history[-1][1]["success"][0]
+    assert _terms(history, "task2/approach_progress").sum() > 0
+
+
+def test_task3_closing_progress_and_grasp(task_env):
+    env = task_env("RCGrasp-CloseHand-v1")
+    env.reset(seed=0)
+    history = drive(env, lambda e: e.goal(3), gripper=-1.0, steps=40)
+    info = history[-1][1]
+    assert info["success"][0] and info["is_grasped"][0]
+    assert _terms(history, "task3/closing_progress").sum() > 0
+
+
+def test_task3_hand_moving_away_fails(task_env):
+    env = task_env("RCGrasp-CloseHand-v1")
+    env.reset(seed=0)
+    history = drive(env, lambda e: offset(e.goal(3), [-0.1, 0, 0.08]), gripper=1.0, steps=40)
+    info = history[-1][1]
+    assert info["moved_away"][0] and info["fail"][0]
+    assert float(info["reward_terms"]["task3/moved_away"][0]) == TASK_REWARDS[3]().moved_away
+
+
+def test_chained_env_advances_its_task_index_and_books_each_task(task_env):
+    env = task_env("RCGrasp-Grasp-v1")
+    expert = IKExpert(env)
+    obs, info = env.reset(seed=3)
+    task, tasks, per_task = int(info["next_task"][0]), [], {1: 0.0, 2: 0.0, 3: 0.0}
+    for _ in range(200):
+        obs, reward, terminated, truncated, info = env.step(expert.act(task))
+        per_task[int(info["task"][0])] += float(reward[0])
+        tasks.append(int(info["task"][0]))
+        task = int(info["next_task"][0])
+        if terminated[0] or truncated[0]:
+            break
+    assert info["success"][0]
+    assert sorted(set(tasks)) == [1, 2, 3] and tasks == sorted(tasks), "tasks run in order 1 -> 2 -> 3"
+    steps = info["task_completion_step"][0].tolist()
+    assert 0 < steps[0] < steps[1] < steps[2] == len(tasks)
+    assert steps[0] == tasks.index(2) and steps[1] == tasks.index(3)
+    np.testing.assert_allclose(info["task_return"][0].numpy(), [per_task[1], per_task[2], per_task[3]], rtol=1e-5,
+                               atol=1e-5)
+
+
+def test_reward_weight_change_applies_from_the_next_step(task_env):
+    env = task_env("RCGrasp-FaceGraspDirection-v1")
+    action = torch.full((7,), 0.2)
+    env.reset(seed=4)
+    base = float(env.step(action)[1][0])
+    env.reset(seed=4)
+    env.get_wrapper_attr("set_reward_weights")(1, step=-0.5, direction_progress=0.0)
+    changed_info = env.step(action)
+    terms = changed_info[4]["reward_terms"]
+    assert float(terms["task1/step"][0]) == -0.5 and float(terms["task1/direction_progress"][0]) == 0.0
+    env.reset(seed=4)
+    direction_only = env.unwrapped.get_reward_weights()[1]
+    assert direction_only["step"] == -0.5
+    assert float(changed_info[1][0]) != pytest.approx(base)
+
+
+def test_reward_weight_errors_name_the_problem(task_env):
+    env = task_env("RCGrasp-ApproachGraspPoint-v1").unwrapped
+    with pytest.raises(KeyError, match="no reward term"):
+        env.set_reward_weights(2, colision_target=-1.0)
+    with pytest.raises(ValueError, match="finite"):
+        env.set_reward_weights(2, collision_target=float("nan"))
+    with pytest.raises(KeyError, match="not part of this env"):
+        env.set_reward_weights(1, step=-0.1)
+    assert env.get_reward_weights()[2]["collision_target"] == TASK_REWARDS[2]().collision_target
