@@ -58,7 +58,7 @@ class RCGraspArm(BaseAgent):
     gripper_joint_names = ["left_finger_joint", "right_finger_joint"]
     ee_link_name = "tcp"
 
-    velocity_action_fraction = 0.5
+    velocity_action_fraction = 0.25
     """pd_joint_vel: action 1.0 = this fraction of each joint's velocity limit"""
     arm_stiffness = np.array([4000.0, 4000.0, 2000.0, 500.0, 500.0, 300.0])
     arm_damping = np.array([400.0, 400.0, 200.0, 50.0, 50.0, 30.0])

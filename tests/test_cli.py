@@ -1,0 +1,43 @@
+"""The `rcgrasp` command: help lists the subcommands, and the main job runs end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from ms_rcgrasp.cli import build_parser
+
+
+def test_help_lists_every_subcommand_with_help_text():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert set(sub.choices) == {"run", "render", "bench"}
+    for action in sub._choices_actions:
+        assert action.help, f"subcommand {action.dest} has no help text"
+    out = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0
+    for name in ("run", "render", "bench"):
+        assert name in out.stdout
+
+
+def test_unknown_benchmark_is_rejected():
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["bench", "nonexistent"])
+
+
+@pytest.mark.slow
+def test_main_job_runs_the_chained_grasp(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "run", "--out", str(tmp_path), "--episodes", "2"],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["env"] == "RCGrasp-Grasp-v1" and len(summary["episodes"]) == 2
+    for episode in summary["episodes"]:
+        steps = episode["task_completion_step"]
+        if episode["success"]:
+            assert 0 < steps[0] < steps[1] < steps[2] == episode["steps"]
+    assert summary["success_rate"] > 0
+    assert (tmp_path / "scene.png").stat().st_size > 10_000 and (tmp_path / "grasp.png").stat().st_size > 10_000
