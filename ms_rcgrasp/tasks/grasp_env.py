@@ -10,7 +10,7 @@ is committed in `step`, after the reward is known.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields
 
 import numpy as np
 import torch
@@ -244,9 +244,14 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             collided_env=info["collided_env"], too_far=info["too_far"], moved_away=info["moved_away"],
             facing=info["keeps_facing"], at_grasp_point=geometry.grasp_distance <= self.thresholds.hold_distance,
         )
-        reward = torch.zeros(self.num_envs, device=self.device)
+        zeros = torch.zeros(self.num_envs, device=self.device)
+        reward = zeros
         terms: dict[str, torch.Tensor] = {}
+        running = set(info["task"].unique().tolist())
         for k in self.task_sequence:
+            if k not in running:  # no env is in task k: its terms are zero, skip computing them
+                terms.update({f"task{k}/{f.name}": zeros for f in fields(self.reward_weights[k])})
+                continue
             active = (info["task"] == k).float()
             for name, value in weighted(self.reward_weights[k], task_terms(k, geometry, self._previous_geometry, events)).items():
                 terms[f"task{k}/{name}"] = value * active

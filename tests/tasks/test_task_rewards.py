@@ -46,12 +46,16 @@ def test_task1_progress_terms_reward_approaching(task_env):
     assert _terms(history, "task1/success")[:-1].max() == 0.0
 
 
-def test_step_limit_fires_the_timeout_term(task_env):
-    env = task_env("RCGrasp-FaceGraspDirection-v1", step_limit=5)
+TASK_ENVS = [("RCGrasp-FaceGraspDirection-v1", 1), ("RCGrasp-ApproachGraspPoint-v1", 2), ("RCGrasp-CloseHand-v1", 3)]
+
+
+@pytest.mark.parametrize("env_id,task", TASK_ENVS)
+def test_step_limit_fires_the_timeout_term(task_env, env_id, task):
+    env = task_env(env_id, step_limit=5)
     env.reset(seed=0)
     infos = [env.step(torch.zeros(7))[4] for _ in range(5)]
     assert [bool(i["timeout"][0]) for i in infos] == [False] * 4 + [True]
-    assert float(infos[-1]["reward_terms"]["task1/timeout"][0]) == TASK_REWARDS[1]().timeout
+    assert float(infos[-1]["reward_terms"][f"task{task}/timeout"][0]) == TASK_REWARDS[task]().timeout
     assert not infos[-1]["fail"][0], "the step limit truncates, it is not a failure"
 
 
@@ -84,8 +88,9 @@ def test_hitting_the_cup_is_a_target_collision(task_env, env_id, task):
     assert float(info["reward_terms"][f"task{task}/collision_target"][0]) == TASK_REWARDS[task]().collision_target
 
 
-def test_moving_far_from_the_cup_fails_with_too_far(task_env):
-    env = task_env("RCGrasp-FaceGraspDirection-v1")
+@pytest.mark.parametrize("env_id,task", TASK_ENVS[:2])
+def test_moving_far_from_the_cup_fails_with_too_far(task_env, env_id, task):
+    env = task_env(env_id)
     env.reset(seed=0)
     up = np.eye(4)
     up[:3, 3] = [0.05, 0.0, 0.55]
@@ -93,7 +98,7 @@ def test_moving_far_from_the_cup_fails_with_too_far(task_env):
     history = drive(env, lambda e: up, steps=120)
     info = history[-1][1]
     assert info["too_far"][0] and info["fail"][0]
-    assert float(info["reward_terms"]["task1/too_far"][0]) == TASK_REWARDS[1]().too_far
+    assert float(info["reward_terms"][f"task{task}/too_far"][0]) == TASK_REWARDS[task]().too_far
 
 
 def test_task2_penalises_not_facing_the_grasp_direction(task_env):
@@ -181,3 +186,22 @@ def test_reward_weight_errors_name_the_problem(task_env):
     with pytest.raises(KeyError, match="not part of this env"):
         env.set_reward_weights(1, step=-0.1)
     assert env.get_reward_weights()[2]["collision_target"] == TASK_REWARDS[2]().collision_target
+
+
+def test_gripper_holds_the_lifted_cup_by_the_handle_without_jitter(task_env):
+    env = task_env("RCGrasp-CloseHand-v1", terminate_on_failure=False)
+    env.reset(seed=0)
+    drive(env, lambda e: e.goal(3), gripper=-1.0, steps=40, until=lambda i: bool(i["success"][0]))
+    raw = env.unwrapped
+    lift_from = float(raw.cup.pose.p[0, 2])
+    expert = IKExpert(env)
+    lifted = offset(expert.goal(3), [0, 0, 0.06])
+    for _ in range(30):  # success terminates the episode; keep stepping through it on purpose
+        env.step(expert.action_to(lifted, -1.0))
+    offsets = []
+    for _ in range(20):  # hold still for one second
+        env.step(expert.action_to(lifted, -1.0))
+        offsets.append((raw.cup.pose.p[0] - raw.agent.tcp_pose.p[0]).numpy())
+    assert float(raw.cup.pose.p[0, 2]) > lift_from + 0.04, "the cup must come up with the hand"
+    assert raw.agent.is_grasping(raw.cup)[0]
+    assert np.std(np.array(offsets), axis=0).max() < 1e-3, "the cup must not jitter in the hand"
