@@ -32,7 +32,7 @@ class IKExpert:
     def __init__(self, env, config: ExpertConfig = ExpertConfig()):
         self.env = env.unwrapped
         if self.env.num_envs != 1:
-            raise ValueError("IKExpert drives a single env (CPU sim); got num_envs={self.env.num_envs}")
+            raise ValueError(f"IKExpert drives a single env (CPU sim); got num_envs={self.env.num_envs}")
         if self.env.agent.control_mode != "pd_joint_vel":
             raise ValueError(f"IKExpert emits pd_joint_vel actions; the env uses {self.env.agent.control_mode}")
         self.config = config

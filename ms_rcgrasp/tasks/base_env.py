@@ -16,7 +16,6 @@ import torch
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
-from mani_skill.utils.building import actors
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.pose import Pose
 from transforms3d.euler import euler2quat
@@ -150,9 +149,6 @@ class RCGraspBaseEnv(BaseEnv):
     def grasp_pose(self) -> Pose:
         """The TCP pose that grasps the handle, per env, in the world frame."""
         return grasp_pose_world(self.cup.pose, self.cup_spec)
-
-    def evaluate(self) -> dict:
-        return dict()
 
 
 def _uniform(n: int, bounds: tuple[float, float]) -> torch.Tensor:

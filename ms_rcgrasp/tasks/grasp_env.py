@@ -35,7 +35,6 @@ from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
 from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
 from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms, updated_weights, weighted
 
-FAILURE_FLAGS = ("collided_target", "collided_env", "too_far", "moved_away")
 HAND_AXES = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the TCP's closing (y) and pointing (z) axes
 TASK_FAILURES = {1: ("collided_target", "collided_env", "too_far"),
                  2: ("collided_target", "collided_env", "too_far"),
@@ -132,7 +131,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         grasps = self.grasp_pose().to_transformation_matrix().cpu().numpy()
         rest = np.asarray(self.agent.keyframes["rest"].qpos, dtype=np.float64)
         qpos = self.agent.robot.get_qpos().clone()
-        for i, env in enumerate(env_idx.tolist()):
+        for env in env_idx.tolist():
             rng = np.random.default_rng(self._batched_episode_rng[env].randint(2**31))
             start = rest.copy()
             start[:6] = qpos[env, :6].cpu().numpy()  # the noisy rest the base env drew
@@ -140,7 +139,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
                 scripted_start(self._kinematics, task, start, base_inv @ grasps[env], rng, self.start_noise),
                 dtype=qpos.dtype,
             )
-        self.agent.reset(qpos[env_idx] if self.num_envs > 1 else qpos)
+        self.agent.reset(qpos[env_idx])
 
     # ------------------------------------------------------------------ per step
     def evaluate(self) -> dict:
