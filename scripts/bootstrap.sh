@@ -10,7 +10,7 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${RCGRASP_VENV:-$ROOT/.venv}"
-PYTHON="${PYTHON:-python3.11}"
+PYTHON="${PYTHON:-$(command -v python3.11 || command -v python3)}"
 TORCH_VERSION="${RCGRASP_TORCH_VERSION:-2.13.0}"
 STAMP="$VENV/.rcgrasp-installed"
 
