@@ -38,7 +38,7 @@ DYNAMIC_FRICTION = 0.6
 RESTITUTION = 0.0
 COLOR = (0.95, 0.80, 0.10, 1.0)  # the paper's yellow cup
 
-COACD_PARAMS = dict(threshold=0.02, max_convex_hull=32, preprocess_mode="on", preprocess_resolution=60,
+COACD_PARAMS = dict(threshold=0.04, max_convex_hull=16, preprocess_mode="on", preprocess_resolution=60,
                     resolution=3000, mcts_iterations=150, seed=7)
 
 
