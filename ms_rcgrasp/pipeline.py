@@ -14,11 +14,9 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
-from PIL import Image
 
-from .render import render_scene
-from .scripted import IKExpert
+from .render import render_scene, save_frame
+from .scripted import run_expert_episode
 from .tasks import CHAINED_ENV_ID
 
 
@@ -55,22 +53,14 @@ def run_scripted_grasps(out: str | Path, episodes: int = 5, seed: int = 0) -> di
 
 
 def _episode(env, seed: int, snapshot: Path | None) -> dict:
-    expert = IKExpert(env)
-    _, info = env.reset(seed=seed)
-    task = int(info["next_task"][0])
-    for step in range(1, env.unwrapped.step_limit + 1):
-        _, _, terminated, truncated, info = env.step(expert.act(task))
-        task = int(info["next_task"][0])
-        if bool(terminated[0]) or bool(truncated[0]):
-            break
+    result = run_expert_episode(env, seed)
     if snapshot is not None:
-        frame = env.render()
-        frame = frame[0].cpu().numpy() if isinstance(frame, torch.Tensor) else np.asarray(frame)
-        Image.fromarray(frame.astype(np.uint8)).save(snapshot)
+        save_frame(env.render(), snapshot)
+    info = result["info"]
     return dict(
         seed=seed,
-        success=bool(info["success"][0]),
-        steps=step,
+        success=result["success"],
+        steps=result["steps"],
         task_completion_step=info["task_completion_step"][0].tolist(),
         task_return=[round(x, 4) for x in info["task_return"][0].tolist()],
     )

@@ -22,10 +22,14 @@ def render_scene(out: str | Path, seed: int = 0, env_id: str | None = None) -> P
         env.reset(seed=seed)
         for _ in range(SETTLE_STEPS):
             env.step(torch.zeros(env.action_space.shape))
-        image = env.render()
-        frame = image[0].cpu().numpy() if isinstance(image, torch.Tensor) else np.asarray(image)
+        return save_frame(env.render(), out)
     finally:
         env.close()
+
+
+def save_frame(image, out: str | Path) -> Path:
+    """Write the first env's frame of a ManiSkill `render()` result ([B, H, W, 3]) as a PNG."""
+    frame = image[0].cpu().numpy() if isinstance(image, torch.Tensor) else np.asarray(image)[0]
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(frame.astype(np.uint8)).save(out)

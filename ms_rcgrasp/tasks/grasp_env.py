@@ -91,6 +91,11 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         self.contacts = ContactMonitor(self.scene, links, fingers, self.cup, env_actors, self.sim_timestep)
         self._frame_links = [self.agent.robot.links_map[name] for name in (*ARM_FRAME_LINKS, HAND_FRAME_LINK)]
         self._kinematics: ArmKinematics | None = None
+        n, k = self.num_envs, len(self.task_sequence)
+        self.task_position = torch.zeros(n, dtype=torch.long, device=self.device)
+        """index into `task_sequence` of each env's active task"""
+        self.completion_step = torch.full((n, k), -1, dtype=torch.long, device=self.device)
+        self.task_return = torch.zeros((n, k), device=self.device)
 
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
@@ -107,11 +112,6 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             self._reset_bookkeeping(env_idx)
 
     def _reset_bookkeeping(self, env_idx: torch.Tensor):
-        n, k = self.num_envs, len(self.task_sequence)
-        if not hasattr(self, "task_position") or self.task_position.shape[0] != n:
-            self.task_position = torch.zeros(n, dtype=torch.long, device=self.device)
-            self.completion_step = torch.full((n, k), -1, dtype=torch.long, device=self.device)
-            self.task_return = torch.zeros((n, k), device=self.device)
         self.task_position[env_idx] = 0
         self.completion_step[env_idx] = -1
         self.task_return[env_idx] = 0.0
@@ -152,9 +152,10 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         near = geometry.grasp_distance <= t.hold_distance
         is_grasped = self.agent.grasp_test(forces.fingers_cup) & near
         facing, on_axis = faces_grasp_direction(geometry, t), at_pregrasp(geometry, t)
+        still_facing = keeps_facing(geometry, t)
         task_success = {
             1: facing & on_axis,
-            2: at_grasp_point(geometry, t) & keeps_facing(geometry, t),
+            2: at_grasp_point(geometry, t) & still_facing,
             3: is_grasped & (geometry.grasp_distance <= 2 * t.grasp_distance)
                & (geometry.opening <= self.cup_spec.grasp_width + t.closed_margin),
         }
@@ -182,7 +183,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             is_grasped=is_grasped,
             facing=facing,
             on_axis=on_axis,
-            keeps_facing=keeps_facing(geometry, t),
+            keeps_facing=still_facing,
             geometry=dict(vars(geometry)),
             grasp_point=point,
             approach_direction=approach,
