@@ -2,9 +2,14 @@
 
 The paper grasps "a yellow cup with a handle" by its handle from one predetermined direction. We
 build a mug of common proportions (8 cm across, 9.5 cm tall, a D-shaped handle whose outer bar is
-the grasp target) from trimesh primitives, decompose it with CoACD at a fixed seed so the files
-are reproducible, and store the grasp frame and physical properties as data. Run from the
-repository root (needs the dev extras for coacd):
+the grasp target) from trimesh primitives and store the grasp frame and physical properties as
+data. Because the mug is built from convex pieces (a bottom disc, a wall ring, cylinders and
+spheres), its collision decomposition is exact rather than approximated: one hull for the bottom,
+one per annular sector of the wall, one per handle segment. A general decomposer (CoACD, tried
+first) needed 16-32 hulls that sat on the table with the wall's whole rim and still deviated
+several mm; this needs 20 exact ones, and only the bottom disc touches the table (the wall starts
+`FOOT` above it, like a mug's foot ring), which keeps contact-rich steps cheap. Run from the
+repository root:
 
     python scripts/generate_cup.py
 
@@ -16,7 +21,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import coacd
 import numpy as np
 import trimesh
 
@@ -31,6 +35,8 @@ HANDLE_RADIUS = 0.006  # tube radius of the handle
 HANDLE_BAR_X = 0.068  # axis of the outer vertical bar, from the cup axis
 HANDLE_Z = (0.024, 0.076)  # heights of the handle's lower and upper arms
 SECTIONS = 48
+FOOT = 0.002  # the wall stops this far above the table: only the bottom disc stands on it
+WALL_SECTORS = 16  # convex hulls in the wall ring
 
 MASS = 0.30  # kg, a ceramic mug
 STATIC_FRICTION = 0.8
@@ -38,8 +44,6 @@ DYNAMIC_FRICTION = 0.6
 RESTITUTION = 0.0
 COLOR = (0.95, 0.80, 0.10, 1.0)  # the paper's yellow cup
 
-COACD_PARAMS = dict(threshold=0.04, max_convex_hull=16, preprocess_mode="on", preprocess_resolution=60,
-                    resolution=3000, mcts_iterations=150, seed=7)
 
 
 def cylinder_between(a, b, radius: float) -> trimesh.Trimesh:
@@ -62,18 +66,34 @@ def handle_parts() -> list[trimesh.Trimesh]:
     return parts
 
 
-def cup_parts() -> list[trimesh.Trimesh]:
-    wall = trimesh.creation.annulus(r_min=OUTER_RADIUS - WALL, r_max=OUTER_RADIUS, height=HEIGHT, sections=SECTIONS)
-    wall.apply_translation((0, 0, HEIGHT / 2))
+def bottom_part() -> trimesh.Trimesh:
     bottom = trimesh.creation.cylinder(radius=OUTER_RADIUS - WALL / 2, height=BOTTOM, sections=SECTIONS)
     bottom.apply_translation((0, 0, BOTTOM / 2))
-    return [wall, bottom, *handle_parts()]
+    return bottom
 
 
-def decompose(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), **COACD_PARAMS)
-    return [trimesh.Trimesh(vertices, faces).convex_hull for vertices, faces in parts]
+def cup_parts() -> list[trimesh.Trimesh]:
+    wall_height = HEIGHT - FOOT
+    wall = trimesh.creation.annulus(r_min=OUTER_RADIUS - WALL, r_max=OUTER_RADIUS, height=wall_height,
+                                    sections=SECTIONS)
+    wall.apply_translation((0, 0, FOOT + wall_height / 2))
+    return [wall, bottom_part(), *handle_parts()]
+
+
+def wall_sector(a0: float, a1: float) -> trimesh.Trimesh:
+    """Convex hull of one annular sector: the outer arc sampled, the inner arc as its chord."""
+    outer = [(OUTER_RADIUS * np.cos(a), OUTER_RADIUS * np.sin(a)) for a in np.linspace(a0, a1, 4)]
+    inner = [((OUTER_RADIUS - WALL) * np.cos(a), (OUTER_RADIUS - WALL) * np.sin(a)) for a in (a0, a1)]
+    points = [(x, y, z) for x, y in outer + inner for z in (FOOT, HEIGHT)]
+    return trimesh.Trimesh(points).convex_hull
+
+
+def decompose() -> list[trimesh.Trimesh]:
+    """Exact convex pieces: bottom disc, wall sectors, handle bar, handle arms with their corners."""
+    angles = np.linspace(0, 2 * np.pi, WALL_SECTORS + 1)
+    bar, arm0, arm1, corner0, corner1 = handle_parts()
+    arms = [trimesh.util.concatenate([arm, corner]).convex_hull for arm, corner in ((arm0, corner0), (arm1, corner1))]
+    return [bottom_part(), *[wall_sector(a, b) for a, b in zip(angles[:-1], angles[1:])], bar.convex_hull, *arms]
 
 
 def write_obj(parts: list[trimesh.Trimesh], path: Path) -> None:
@@ -113,7 +133,7 @@ def metadata(hulls: list[trimesh.Trimesh]) -> dict:
             "axis); closing_axis is the fingers' travel axis; the pre-grasp pose of Task 1 lies "
             "pregrasp_distance back along the approach direction from the grasp point",
         },
-        "coacd": COACD_PARAMS,
+        "collision": {"parts": len(hulls), "wall_sectors": WALL_SECTORS, "foot": FOOT},
     }
 
 
@@ -123,7 +143,7 @@ def main() -> None:
     visual.export(OUT_DIR / "cup_visual.obj")
     handle = trimesh.util.concatenate(handle_parts())
     handle.export(OUT_DIR / "handle.obj")
-    hulls = decompose(visual)
+    hulls = decompose()
     write_obj(hulls, OUT_DIR / "cup_collision.obj")
     (OUT_DIR / "cup.json").write_text(json.dumps(metadata(hulls), indent=2) + "\n")
     print(f"wrote {OUT_DIR}: visual {len(visual.faces)} faces, {len(hulls)} convex hulls")

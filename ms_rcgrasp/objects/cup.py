@@ -73,7 +73,7 @@ def load_cup_spec() -> CupSpec:
 
 
 def build_cup(scene: ManiSkillScene, name: str = "cup", initial_pose: sapien.Pose | None = None) -> Actor:
-    """A dynamic cup actor: visual mesh plus the CoACD convex decomposition for collisions."""
+    """A dynamic cup actor: visual mesh plus its exact convex decomposition for collisions."""
     spec = load_cup_spec()
     builder = scene.create_actor_builder()
     material = sapien.pysapien.physx.PhysxMaterial(spec.static_friction, spec.dynamic_friction, spec.restitution)

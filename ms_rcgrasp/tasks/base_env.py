@@ -18,6 +18,7 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.pose import Pose
+from mani_skill.utils.structs.types import SceneConfig, SimConfig
 from transforms3d.euler import euler2quat
 
 from ..agents import RCGraspArm
@@ -70,6 +71,13 @@ class RCGraspBaseEnv(BaseEnv):
         self.workspace = workspace or Workspace()
         self.cup_spec = load_cup_spec()
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
+
+    @property
+    def _default_sim_config(self):
+        # A 5 mm contact offset (ManiSkill's default is 20 mm) stops PhysX from generating contact
+        # pairs for every cup hull within 4 cm of the table or the fingers while the hand holds the
+        # handle; at 100 Hz substeps nothing in the scene moves 10 mm (the sum of two offsets) in one.
+        return SimConfig(scene_config=SceneConfig(contact_offset=0.005))
 
     # ------------------------------------------------------------------ cameras
     @property
