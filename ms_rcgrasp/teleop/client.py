@@ -1,0 +1,256 @@
+"""The headless teleop client: `RCGrasp-Grasp-v1` driven by operator targets over Zenoh.
+
+Each control step the newest valid target pose becomes joint velocities through the continuous
+Jacobian IK (`ms_rcgrasp.ik`), the gripper command becomes a finger velocity, the env steps, the
+step goes to the episode's MCAP file and the state goes back to the operator. Real-time mode paces
+the loop at the env's control frequency for people; lockstep mode waits, each step, for a target
+that acknowledges the last published state, so a scripted operator records as fast as the
+simulator runs. Bad targets are rejected with one rate-limited log line each and the robot keeps its
+previous target; the client keeps serving.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from ..agents.rcgrasp_arm import FINGER_RANGE
+from ..objects.cup import nearest_equivalent_grasp
+from ..scripted import IKExpert
+from ..tasks import CHAINED_ENV_ID
+from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
+from .protocol import ProtocolError, StateMessage, TargetMessage, decode_target, encode, state_key, target_key
+from .recording import EpisodeRecorder
+from .safety import RateLimitedLog, TargetFilter, TargetLimits
+
+log = logging.getLogger("rcgrasp.teleop")
+REPUBLISH_S = 0.25
+
+
+@dataclass
+class TeleopConfig:
+    session: str = "default"
+    out: Path = Path("demos")
+    seed: int = 0
+    """episode k is reset with seed + k"""
+    lockstep: bool = False
+    operator_timeout: float = 10.0
+    """lockstep: seconds to wait for the operator's answer before giving up on the episode"""
+    max_episodes: int | None = None
+    """stop after this many finished episodes (None: serve until interrupted)"""
+    zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(listen=[DEFAULT_ENDPOINT]))
+    limits: TargetLimits = TargetLimits()
+    operator_id: str = "unknown"
+
+
+class TeleopClient:
+    def __init__(self, config: TeleopConfig):
+        self.config = config
+        self.env = gym.make(CHAINED_ENV_ID, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu")
+        self.raw = self.env.unwrapped
+        self.expert = IKExpert(self.env)
+        self.rejections = RateLimitedLog(log)
+        self.filter = TargetFilter(config.limits, self.rejections)
+        self._lock = threading.Condition()
+        self._target: TargetMessage | None = None
+        self._target_position: np.ndarray | None = None
+        self._pending_command: str | None = None
+        self.session = open_session(config.zenoh)
+        self._state_pub = self.session.declare_publisher(state_key(config.session))
+        self._sub = self.session.declare_subscriber(target_key(config.session), self._on_target)
+        self.episode = 0
+        self.finished: list[dict] = []
+        self.step = 0
+        self.status = "idle"
+        self.recorder: EpisodeRecorder | None = None
+        self.last_info: dict | None = None
+
+    # ---------------------------------------------------------------- inputs
+    def _on_target(self, sample) -> None:
+        try:
+            target = decode_target(sample.payload.to_bytes())
+            position = self.filter.apply(target)
+        except ProtocolError as exc:
+            self.rejections.warning(type(exc).__name__ + str(exc)[:20], "rejected target: %s", exc)
+            return
+        with self._lock:
+            self._target, self._target_position = target, position
+            if target.command != "none":
+                self._pending_command = target.command
+            self._lock.notify_all()
+
+    def _wait_for_ack(self) -> bool:
+        """Lockstep: wait for a target acknowledging the current step (or a command), re-publishing
+        the state every `REPUBLISH_S` in case it went out before the operator was connected."""
+        deadline = time.monotonic() + self.config.operator_timeout
+        while True:
+            with self._lock:
+                answered = (self._target is not None and self._target.ack_step >= self.step) or self._pending_command
+                if answered:
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._lock.wait(min(remaining, REPUBLISH_S))
+            self.publish_state()
+
+    def _take_command(self) -> str | None:
+        with self._lock:
+            command, self._pending_command = self._pending_command, None
+        return command
+
+    # ---------------------------------------------------------------- episodes
+    def _start_episode(self) -> None:
+        seed = self.config.seed + self.episode
+        _, self.last_info = self.env.reset(seed=seed)
+        self.filter.reset()
+        with self._lock:
+            self._target = None
+        self.step = 0
+        self.status = "running"
+        path = self.config.out / f"episode_{self.episode:04d}.mcap"
+        self.recorder = EpisodeRecorder(path, self.raw.control_timestep, dict(
+            seed=seed, env=CHAINED_ENV_ID, reward_weights=self.raw.get_reward_weights(),
+            operator=self.config.operator_id, session=self.config.session, control_mode="pd_joint_vel",
+            control_freq=self.raw.control_freq))
+        log.info("episode %d started (seed %d) -> %s", self.episode, seed, path)
+
+    def _end_episode(self, status: str) -> None:
+        info = self.last_info
+        success = bool(info["success"][0])
+        path = self.recorder.close(success=success, status=status, length=self.step,
+                                   task_completion_step=info["task_completion_step"][0].tolist())
+        self.finished.append(dict(path=str(path), success=success, steps=self.step, status=status))
+        log.info("episode %d %s after %d steps", self.episode, status, self.step)
+        self.recorder, self.status = None, status
+        self.episode += 1
+
+    def _discard_episode(self) -> None:
+        if self.recorder is not None:
+            self.recorder.discard()
+            log.info("episode %d discarded", self.episode)
+        self.recorder, self.status = None, "idle"
+
+    # ---------------------------------------------------------------- control
+    def action(self) -> torch.Tensor:
+        """IK toward the latest accepted target; hold the current pose until one arrives."""
+        q = self.expert.qpos()
+        current = self.expert.kinematics.tcp_pose(q)
+        with self._lock:
+            target, position = self._target, self._target_position
+        if target is None:
+            return self.expert.action_to(current, gripper=0.0)
+        goal = np.eye(4)
+        w, x, y, z = target.orientation
+        goal[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
+        goal[:3, 3] = position
+        wanted_opening = (1.0 - target.gripper) * 2 * FINGER_RANGE[1]
+        opening = float(self.raw.agent.gripper_opening[0])
+        max_step = 2 * 0.1 * self.raw.control_timestep  # both fingers at full finger speed for one step
+        gripper = float(np.clip((wanted_opening - opening) / max_step, -1.0, 1.0))
+        return self.expert.action_to(goal, gripper)
+
+    def _record(self, action: torch.Tensor, reward: float) -> None:
+        info = self.last_info
+        with self._lock:
+            target = self._target
+        frame = dict(
+            step=self.step, task_index=int(info["task"][0]) - 1,  # the task this action served
+            pose_state=self.raw.pose_state()[0].tolist(), action=action.tolist(), reward=reward,
+            reward_terms={k: float(v[0]) for k, v in info.get("reward_terms", {}).items()},
+            target_position=list(target.position) if target else [0.0, 0.0, 0.0],
+            target_orientation=list(target.orientation) if target else [1.0, 0.0, 0.0, 0.0],
+            gripper_command=float(target.gripper) if target else 0.0,
+            success=bool(info["success"][0]), fail=bool(info["fail"][0]),
+        )
+        robot = self.raw.agent.robot
+        base_inv = robot.pose.inv()
+        tcp, cup = base_inv * self.raw.agent.tcp_pose, base_inv * self.raw.cup.pose
+        self.recorder.write_step(frame, qpos=robot.get_qpos()[0].tolist(), qvel=robot.get_qvel()[0].tolist(),
+                                 joint_names=[j.name for j in robot.get_active_joints()],
+                                 tcp_pose=(tcp.p[0].tolist(), tcp.q[0].tolist()),
+                                 cup_pose=(cup.p[0].tolist(), cup.q[0].tolist()))
+
+    def publish_state(self) -> None:
+        info = self.last_info
+        robot = self.raw.agent.robot
+        base_inv = robot.pose.inv()
+        tcp, cup = base_inv * self.raw.agent.tcp_pose, base_inv * self.raw.cup.pose
+        grasp = base_inv * self.raw.grasp_pose()
+        grasp_matrix = grasp.to_transformation_matrix()[0].numpy()
+        grasp_matrix = nearest_equivalent_grasp(grasp_matrix, self.expert.kinematics.tcp_pose(self.expert.qpos()))
+        message = StateMessage(
+            step=self.step, episode=self.episode, stamp=time.time(),
+            joint_positions=robot.get_qpos()[0].tolist(),
+            tcp_position=tcp.p[0].tolist(), tcp_orientation=tcp.q[0].tolist(),
+            cup_position=cup.p[0].tolist(), cup_orientation=cup.q[0].tolist(),
+            grasp_point=grasp_matrix[:3, 3].tolist(), grasp_direction=grasp_matrix[:3, 2].tolist(),
+            grasp_closing_axis=grasp_matrix[:3, 1].tolist(),
+            gripper_opening=float(self.raw.agent.gripper_opening[0]),
+            task_index=int(info["next_task"][0]) - 1,
+            facing=bool(info["facing"][0]), on_axis=bool(info["on_axis"][0]),
+            collided_target=bool(info["collided_target"][0]), collided_env=bool(info["collided_env"][0]),
+            status=self.status,
+        )
+        self._state_pub.put(encode(message))
+
+    def run(self) -> list[dict]:
+        """Serve until `max_episodes` episodes have finished (or forever)."""
+        period = self.raw.control_timestep
+        self.last_info = self.env.reset(seed=self.config.seed)[1]
+        try:
+            while self.config.max_episodes is None or len(self.finished) < self.config.max_episodes:
+                tick = time.monotonic()
+                if not self._serve_one():
+                    break
+                if not self.config.lockstep:
+                    time.sleep(max(0.0, period - (time.monotonic() - tick)))
+        finally:
+            self.close()
+        return self.finished
+
+    def _serve_one(self) -> bool:
+        command = self._take_command()
+        if command == "discard" or command == "reset":
+            self._discard_episode()
+        if command in ("start", "reset") and self.status != "running":
+            self._start_episode()
+        if self.status != "running":
+            self.publish_state()
+            if self.config.lockstep and not self._wait_for_ack():
+                log.warning("no operator answer within %.1f s; stopping", self.config.operator_timeout)
+                return False
+            elif not self.config.lockstep:
+                time.sleep(0.01)
+            return True
+        if self.config.lockstep and self.step > 0 and not self._wait_for_ack():
+            log.warning("no operator answer within %.1f s; discarding episode %d", self.config.operator_timeout,
+                        self.episode)
+            self._discard_episode()
+            return False
+        action = self.action()
+        _, reward, terminated, truncated, self.last_info = self.env.step(action)
+        self._record(action, float(reward[0]))
+        self.step += 1
+        if bool(terminated[0]) or bool(truncated[0]):
+            status = "success" if bool(self.last_info["success"][0]) else ("failed" if bool(terminated[0]) else "timeout")
+            self._end_episode(status)
+        self.publish_state()
+        return True
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self._discard_episode()
+        for closer in (self._sub.undeclare, self._state_pub.undeclare, self.session.close, self.env.close):
+            try:
+                closer()
+            except Exception:  # noqa: BLE001 - best effort on shutdown
+                pass

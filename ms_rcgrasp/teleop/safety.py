@@ -1,0 +1,71 @@
+"""What the client does with targets that are valid JSON but unsafe to follow.
+
+Outside the workspace box: clamped onto it. A jump farther than `max_jump` from the last accepted
+target: rejected, the robot keeps the previous target. Speed is bounded anyway by the IK's clamp on
+dq and the joint velocity limits, so nothing an operator sends moves the arm faster than that.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .protocol import ProtocolError, TargetMessage
+
+
+@dataclass(frozen=True)
+class TargetLimits:
+    workspace_low: tuple[float, float, float] = (0.05, -0.45, -0.02)
+    """lower corner of the box the TCP target may lie in, robot base frame, m"""
+    workspace_high: tuple[float, float, float] = (0.75, 0.45, 0.75)
+    max_jump: float = 0.25
+    """largest accepted distance between consecutive targets, m"""
+
+
+class TargetFilter:
+    def __init__(self, limits: TargetLimits = TargetLimits(), log: "RateLimitedLog | None" = None):
+        self.limits = limits
+        self.log = log or RateLimitedLog(logging.getLogger("rcgrasp.teleop"))
+        self.last_position: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.last_position = None
+
+    def apply(self, target: TargetMessage) -> np.ndarray:
+        """The position to follow; raises ProtocolError for a rejected jump."""
+        position = np.asarray(target.position, dtype=np.float64)
+        clamped = np.clip(position, self.limits.workspace_low, self.limits.workspace_high)
+        if not np.allclose(clamped, position):
+            self.log.warning("outside_workspace", "target %s outside the workspace box, clamped to %s",
+                             np.round(position, 3).tolist(), np.round(clamped, 3).tolist())
+        if self.last_position is not None:
+            jump = float(np.linalg.norm(clamped - self.last_position))
+            if jump > self.limits.max_jump:
+                raise ProtocolError(f"target jumped {jump:.3f} m (limit {self.limits.max_jump} m); holding the previous target")
+        self.last_position = clamped
+        return clamped
+
+
+class RateLimitedLog:
+    """One log line per reason at most every `interval` seconds, with a count of what was held back."""
+
+    def __init__(self, logger: logging.Logger, interval: float = 2.0):
+        self.logger = logger
+        self.interval = interval
+        self._last: dict[str, float] = {}
+        self._held: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+
+    def warning(self, reason: str, message: str, *args) -> None:
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        now = time.monotonic()
+        if now - self._last.get(reason, -np.inf) < self.interval:
+            self._held[reason] = self._held.get(reason, 0) + 1
+            return
+        held = self._held.pop(reason, 0)
+        suffix = f" (+{held} more since last report)" if held else ""
+        self.logger.warning(message + suffix, *args)
+        self._last[reason] = now
