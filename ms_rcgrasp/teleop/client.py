@@ -67,6 +67,8 @@ class TeleopClient:
         self._state_pub = self.session.declare_publisher(state_key(config.session))
         self._sub = self.session.declare_subscriber(target_key(config.session), self._on_target)
         self.episode = 0
+        existing = [int(p.stem.split("_")[1]) for p in Path(config.out).glob("episode_*.mcap") if p.stem[8:].isdigit()]
+        self.first_file = max(existing, default=-1) + 1  # never overwrite a recording already there
         self.finished: list[dict] = []
         self.step = 0
         self.status = "idle"
@@ -116,7 +118,7 @@ class TeleopClient:
             self._target = None
         self.step = 0
         self.status = "running"
-        path = self.config.out / f"episode_{self.episode:04d}.mcap"
+        path = Path(self.config.out) / f"episode_{self.first_file + self.episode:04d}.mcap"
         self.recorder = EpisodeRecorder(path, self.raw.control_timestep, dict(
             seed=seed, env=CHAINED_ENV_ID, reward_weights=self.raw.get_reward_weights(),
             operator=self.config.operator_id, session=self.config.session, control_mode="pd_joint_vel",

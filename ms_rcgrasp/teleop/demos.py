@@ -1,0 +1,161 @@
+"""Demonstration sets: record them, summarise them, cut them into per-task training arrays, export.
+
+A set is a folder of `episode_*.mcap` files from the teleop client. Every frame carries the task
+whose reward its action served (the operator saw that task's state), so a set splits into the
+paper's "reward-consistent" segments: frames labelled task k train task k's policy.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..transport import ZenohConfig
+from .recording import Episode, RecordingError, read_episode
+
+log = logging.getLogger("rcgrasp.demos")
+TASK_NAMES = {0: "face grasp direction", 1: "approach grasp point", 2: "close hand"}
+
+
+@dataclass
+class TaskSegments:
+    """All frames of one task across a set: `obs` [N, 63], `actions` [N, 7], and `episode_starts`
+    [N] (True where a segment begins: the LSTM's hidden state resets there)."""
+
+    task_index: int
+    obs: np.ndarray
+    actions: np.ndarray
+    episode_starts: np.ndarray
+    lengths: list[int]
+
+
+class DemoSet:
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        files = sorted(self.folder.glob("episode_*.mcap"))
+        if not files:
+            raise FileNotFoundError(f"{self.folder}: no episode_*.mcap recordings")
+        self.episodes: list[Episode] = []
+        self.skipped: dict[str, str] = {}
+        for path in files:
+            try:
+                self.episodes.append(read_episode(path))
+            except RecordingError as exc:  # truncated (TruncatedRecordingError) or foreign
+                self.skipped[path.name] = str(exc)
+                log.warning("skipping %s", exc)
+
+    def successful(self) -> list[Episode]:
+        return [e for e in self.episodes if e.success]
+
+    def segments(self, task_index: int, successful_only: bool = True) -> TaskSegments:
+        obs, actions, starts, lengths = [], [], [], []
+        for episode in (self.successful() if successful_only else self.episodes):
+            labels = episode.array("task_index")
+            rows = np.flatnonzero(labels == task_index)
+            if len(rows) == 0:
+                continue
+            obs.append(episode.array("pose_state")[rows])
+            actions.append(episode.array("action")[rows])
+            start = np.zeros(len(rows), dtype=bool)
+            start[0] = True
+            start[1:] = np.diff(rows) > 1  # a label that returns after another task starts a new segment
+            starts.append(start)
+            lengths.append(len(rows))
+        if not obs:
+            raise ValueError(f"{self.folder}: no frames labelled task {task_index + 1}")
+        return TaskSegments(task_index, np.concatenate(obs).astype(np.float32), np.concatenate(actions).astype(np.float32),
+                            np.concatenate(starts), lengths)
+
+    def summary(self) -> dict:
+        per_task = {}
+        for k, name in TASK_NAMES.items():
+            lengths = [int((e.array("task_index") == k).sum()) for e in self.successful()]
+            per_task[f"task{k + 1}"] = dict(name=name, mean_steps=float(np.mean(lengths)) if lengths else 0.0)
+        return dict(
+            folder=str(self.folder),
+            episodes=len(self.episodes),
+            successful=len(self.successful()),
+            failed=len(self.episodes) - len(self.successful()),
+            skipped=self.skipped,
+            mean_episode_steps=float(np.mean([len(e.steps) for e in self.successful()])) if self.successful() else 0.0,
+            per_task=per_task,
+            operators=sorted({str(e.start.get("operator")) for e in self.episodes}),
+        )
+
+
+def format_summary(summary: dict) -> str:
+    lines = [f"{summary['folder']}: {summary['episodes']} episodes, {summary['successful']} successful, "
+             f"{summary['failed']} failed, {len(summary['skipped'])} unreadable",
+             f"mean steps per successful episode: {summary['mean_episode_steps']:.1f}"]
+    for key, task in summary["per_task"].items():
+        lines.append(f"  {key} ({task['name']}): {task['mean_steps']:.1f} steps on average")
+    for name, reason in summary["skipped"].items():
+        lines.append(f"  skipped {name}: {reason}")
+    return "\n".join(lines)
+
+
+def _operator_process(session: str, episodes: int, seed: int, endpoint: str) -> None:
+    from .operator import OperatorConfig, run_operator
+
+    run_operator(OperatorConfig(session=session, episodes=episodes, seed=seed, zenoh=ZenohConfig(connect=[endpoint])))
+
+
+def record_demos(out: str | Path, episodes: int = 50, seed: int = 0, endpoint: str = "tcp/127.0.0.1:7447",
+                 session: str = "demos") -> dict:
+    """Run the teleop client (lockstep) and the scripted operator (its own process) over Zenoh."""
+    from .client import TeleopClient, TeleopConfig
+
+    out = Path(out)
+    client = TeleopClient(TeleopConfig(session=session, out=out, seed=seed, lockstep=True, max_episodes=episodes,
+                                       zenoh=ZenohConfig(listen=[endpoint]), operator_id="scripted"))
+    operator = mp.get_context("spawn").Process(target=_operator_process, args=(session, episodes, seed, endpoint),
+                                               daemon=True)
+    operator.start()
+    t0 = time.monotonic()
+    try:
+        finished = client.run()
+    finally:
+        operator.join(timeout=10)
+        if operator.is_alive():
+            operator.terminate()
+    successes = sum(f["success"] for f in finished)
+    log.info("recorded %d episodes (%d successful) in %.0f s -> %s", len(finished), successes,
+             time.monotonic() - t0, out)
+    return DemoSet(out).summary()
+
+
+def export_maniskill(folder: str | Path, out: str | Path) -> Path:
+    """Write the set in ManiSkill's trajectory format (`.h5` + `.json`) with ManiSkill's own
+    `RecordEpisode`, by replaying each episode's actions from its seed (the envs are deterministic),
+    so ManiSkill's replay tool and baselines read the result. Replays that diverge are reported."""
+    import gymnasium as gym
+    import torch
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    demos = DemoSet(folder)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env_id = demos.episodes[0].start["env"]
+    env = RecordEpisode(gym.make(env_id, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu"),
+                        output_dir=str(out), trajectory_name="rcgrasp_demos", save_video=False,
+                        source_type="teleoperation", source_desc="ms_rcgrasp teleop client")
+    diverged = []
+    try:
+        for episode in demos.episodes:
+            env.reset(seed=int(episode.start["seed"]))
+            info = {}
+            for action in episode.array("action"):
+                _, _, _, _, info = env.step(torch.as_tensor(action, dtype=torch.float32))
+            if bool(info.get("success", [False])[0]) != episode.success:
+                diverged.append(episode.path.name)
+    finally:
+        env.close()
+    if diverged:
+        log.warning("replay did not reproduce the recorded outcome of %s", diverged)
+    return out / "rcgrasp_demos.h5"
+
