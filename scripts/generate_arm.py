@@ -59,6 +59,10 @@ class Joint:
     friction: float = 0.0
 
 
+# The forearm runs beside the upper arm (offset along the pitch axes), as on many 6-axis arms, so the
+# elbow can fold past 120 degrees without the forearm hitting the upper arm.
+ELBOW_OFFSET = -0.085
+
 # Zero configuration: the arm stands straight up; all revolute axes are z (yaw / roll) or y (pitch).
 # Shoulder at 0.25 m, upper arm 0.27 m, forearm 0.26 m to the wrist centre, wrist centre to TCP
 # 0.17 m: 0.70 m reach from the shoulder to the TCP, 0.53 m to the wrist centre.
@@ -68,7 +72,7 @@ LINKS = (
          (Shape("cylinder", (0.06, 0.13), (0, 0, 0.15), (math.pi / 2, 0, 0)),)),
     Link("link2", 3.0, Shape("box", (0.08, 0.07, 0.22), (0, 0, 0.11)), ORANGE,
          (Shape("cylinder", (0.05, 0.10), (0, 0, 0.27), (math.pi / 2, 0, 0)),)),
-    Link("link3", 1.8, Shape("box", (0.07, 0.07, 0.08), (0, 0, 0.04)), WHITE),
+    Link("link3", 1.8, Shape("box", (0.07, 0.155, 0.08), (0, -0.0425, 0.04)), WHITE),
     Link("link4", 1.4, Shape("cylinder", (0.038, 0.18), (0, 0, 0.09)), ORANGE,
          (Shape("cylinder", (0.034, 0.07), (0, 0, 0.18), (math.pi / 2, 0, 0)),)),
     Link("link5", 0.6, Shape("box", (0.055, 0.055, 0.07), (0, 0, 0.035)), WHITE),
@@ -85,7 +89,7 @@ JOINTS = (
     Joint("joint1", "revolute", "base_link", "link1", (0, 0, 0.10), (0, 0, 1), -2.967, 2.967, 3.66, 150, 1.0),
     Joint("joint2", "revolute", "link1", "link2", (0, 0, 0.15), (0, 1, 0), -2.094, 2.094, 3.14, 150, 1.0),
     Joint("joint3", "revolute", "link2", "link3", (0, 0, 0.27), (0, 1, 0), -2.530, 2.530, 3.66, 80, 0.5),
-    Joint("joint4", "revolute", "link3", "link4", (0, 0, 0.08), (0, 0, 1), -3.316, 3.316, 5.24, 30, 0.2),
+    Joint("joint4", "revolute", "link3", "link4", (0, ELBOW_OFFSET, 0.08), (0, 0, 1), -3.316, 3.316, 5.24, 30, 0.2),
     Joint("joint5", "revolute", "link4", "link5", (0, 0, 0.18), (0, 1, 0), -2.094, 2.094, 5.24, 30, 0.2),
     Joint("joint6", "revolute", "link5", "link6", (0, 0, 0.07), (0, 0, 1), -6.283, 6.283, 6.98, 20, 0.1),
     Joint("gripper_mount", "fixed", "link6", "gripper_base", (0, 0, 0.02)),

@@ -20,14 +20,14 @@ def test_rpy_matches_axis_angle_composition():
 def test_zero_configuration_is_the_straight_up_arm():
     chain = UrdfChain(ARM_URDF, "tcp")
     pose = chain.forward(np.zeros(6))
-    np.testing.assert_allclose(pose[:3, 3], [0, 0, 0.95], atol=1e-9)
+    np.testing.assert_allclose(pose[:3, 3], [0, -0.085, 0.95], atol=1e-9)  # the forearm sits beside the upper arm
     np.testing.assert_allclose(pose[:3, :3], np.eye(3), atol=1e-9)
 
 
 def test_reach_is_that_of_the_papers_arm_class():
     chain = UrdfChain(ARM_URDF, "tcp")
     shoulder_height = 0.25
-    reach = chain.forward(np.zeros(6))[2, 3] - shoulder_height
+    reach = chain.forward(np.zeros(6))[2, 3] - shoulder_height  # straight up: the full reach
     assert 0.6 <= reach <= 0.75
 
 

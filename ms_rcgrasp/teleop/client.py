@@ -63,6 +63,8 @@ class TeleopClient:
         self._target: TargetMessage | None = None
         self._target_position: np.ndarray | None = None
         self._pending_command: str | None = None
+        self._acked = -1
+        self._tcp_position = np.zeros(3)
         self.session = open_session(config.zenoh)
         self._state_pub = self.session.declare_publisher(state_key(config.session))
         self._sub = self.session.declare_subscriber(target_key(config.session), self._on_target)
@@ -79,14 +81,18 @@ class TeleopClient:
     def _on_target(self, sample) -> None:
         try:
             target = decode_target(sample.payload.to_bytes())
-            position = self.filter.apply(target)
         except ProtocolError as exc:
-            self.rejections.warning(type(exc).__name__ + str(exc)[:20], "rejected target: %s", exc)
+            self.rejections.warning(str(exc)[:24], "rejected target: %s", exc)
             return
         with self._lock:
-            self._target, self._target_position = target, position
+            self._acked = max(self._acked, target.ack_step)  # even an unsafe target answers lockstep
             if target.command != "none":
                 self._pending_command = target.command
+            try:
+                self._target_position = self.filter.apply(target, self._tcp_position)
+                self._target = target
+            except ProtocolError as exc:
+                self.rejections.warning("jump", "rejected target: %s", exc)
             self._lock.notify_all()
 
     def _wait_for_ack(self) -> bool:
@@ -95,7 +101,7 @@ class TeleopClient:
         deadline = time.monotonic() + self.config.operator_timeout
         while True:
             with self._lock:
-                answered = (self._target is not None and self._target.ack_step >= self.step) or self._pending_command
+                answered = self._acked >= self.step or self._pending_command
                 if answered:
                     return True
                 remaining = deadline - time.monotonic()
@@ -113,9 +119,9 @@ class TeleopClient:
     def _start_episode(self) -> None:
         seed = self.config.seed + self.episode
         _, self.last_info = self.env.reset(seed=seed)
-        self.filter.reset()
         with self._lock:
-            self._target = None
+            self._target, self._acked = None, -1
+            self._tcp_position = self._tcp_in_base()
         self.step = 0
         self.status = "running"
         path = Path(self.config.out) / f"episode_{self.first_file + self.episode:04d}.mcap"
@@ -181,6 +187,9 @@ class TeleopClient:
                                  tcp_pose=(tcp.p[0].tolist(), tcp.q[0].tolist()),
                                  cup_pose=(cup.p[0].tolist(), cup.q[0].tolist()))
 
+    def _tcp_in_base(self) -> np.ndarray:
+        return self.expert.kinematics.tcp_pose(self.expert.qpos())[:3, 3].copy()
+
     def publish_state(self) -> None:
         info = self.last_info
         robot = self.raw.agent.robot
@@ -208,6 +217,7 @@ class TeleopClient:
         """Serve until `max_episodes` episodes have finished (or forever)."""
         period = self.raw.control_timestep
         self.last_info = self.env.reset(seed=self.config.seed)[1]
+        self._tcp_position = self._tcp_in_base()
         try:
             while self.config.max_episodes is None or len(self.finished) < self.config.max_episodes:
                 tick = time.monotonic()
@@ -240,6 +250,8 @@ class TeleopClient:
             return False
         action = self.action()
         _, reward, terminated, truncated, self.last_info = self.env.step(action)
+        with self._lock:
+            self._tcp_position = self._tcp_in_base()
         self._record(action, float(reward[0]))
         self.step += 1
         if bool(terminated[0]) or bool(truncated[0]):

@@ -1,7 +1,8 @@
 """What the client does with targets that are valid JSON but unsafe to follow.
 
-Outside the workspace box: clamped onto it. A jump farther than `max_jump` from the last accepted
-target: rejected, the robot keeps the previous target. Speed is bounded anyway by the IK's clamp on
+Outside the workspace box: clamped onto it. Farther than `max_jump` from where the hand is now:
+rejected, the robot keeps the previous target (measured from the hand, not from the last target,
+so that one wild target can never lock out the operator's next sane one). Speed is bounded anyway by the IK's clamp on
 dq and the joint velocity limits, so nothing an operator sends moves the arm faster than that.
 """
 
@@ -22,30 +23,25 @@ class TargetLimits:
     """lower corner of the box the TCP target may lie in, robot base frame, m"""
     workspace_high: tuple[float, float, float] = (0.75, 0.45, 0.75)
     max_jump: float = 0.25
-    """largest accepted distance between consecutive targets, m"""
+    """largest accepted distance between a target and the current TCP position, m"""
 
 
 class TargetFilter:
     def __init__(self, limits: TargetLimits = TargetLimits(), log: "RateLimitedLog | None" = None):
         self.limits = limits
         self.log = log or RateLimitedLog(logging.getLogger("rcgrasp.teleop"))
-        self.last_position: np.ndarray | None = None
 
-    def reset(self) -> None:
-        self.last_position = None
-
-    def apply(self, target: TargetMessage) -> np.ndarray:
+    def apply(self, target: TargetMessage, tcp_position: np.ndarray) -> np.ndarray:
         """The position to follow; raises ProtocolError for a rejected jump."""
         position = np.asarray(target.position, dtype=np.float64)
         clamped = np.clip(position, self.limits.workspace_low, self.limits.workspace_high)
         if not np.allclose(clamped, position):
             self.log.warning("outside_workspace", "target %s outside the workspace box, clamped to %s",
                              np.round(position, 3).tolist(), np.round(clamped, 3).tolist())
-        if self.last_position is not None:
-            jump = float(np.linalg.norm(clamped - self.last_position))
-            if jump > self.limits.max_jump:
-                raise ProtocolError(f"target jumped {jump:.3f} m (limit {self.limits.max_jump} m); holding the previous target")
-        self.last_position = clamped
+        jump = float(np.linalg.norm(clamped - tcp_position))
+        if jump > self.limits.max_jump:
+            raise ProtocolError(f"target {jump:.3f} m from the hand (limit {self.limits.max_jump} m); "
+                                "holding the previous target")
         return clamped
 
 

@@ -19,9 +19,9 @@
     <collision><origin xyz="0 0 0.11" rpy="0 0 0"/><geometry><box size="0.08 0.07 0.22"/></geometry></collision>
   </link>
   <link name="link3">
-    <inertial><origin xyz="0 0 0.04" rpy="0 0 0"/><mass value="1.8"/><inertia ixx="0.001695" ixy="0" ixz="0" iyy="0.001695" iyz="0" izz="0.00147"/></inertial>
-    <visual><origin xyz="0 0 0.04" rpy="0 0 0"/><geometry><box size="0.07 0.07 0.08"/></geometry><material name="white"><color rgba="0.92 0.92 0.9 1"/></material></visual>
-    <collision><origin xyz="0 0 0.04" rpy="0 0 0"/><geometry><box size="0.07 0.07 0.08"/></geometry></collision>
+    <inertial><origin xyz="0 -0.0425 0.04" rpy="0 0 0"/><mass value="1.8"/><inertia ixx="0.00456375" ixy="0" ixz="0" iyy="0.001695" iyz="0" izz="0.00433875"/></inertial>
+    <visual><origin xyz="0 -0.0425 0.04" rpy="0 0 0"/><geometry><box size="0.07 0.155 0.08"/></geometry><material name="white"><color rgba="0.92 0.92 0.9 1"/></material></visual>
+    <collision><origin xyz="0 -0.0425 0.04" rpy="0 0 0"/><geometry><box size="0.07 0.155 0.08"/></geometry></collision>
   </link>
   <link name="link4">
     <inertial><origin xyz="0 0 0.09" rpy="0 0 0"/><mass value="1.4"/><inertia ixx="0.0042854" ixy="0" ixz="0" iyy="0.0042854" iyz="0" izz="0.0010108"/></inertial>
@@ -78,7 +78,7 @@
   </joint>
   <joint name="joint4" type="revolute">
     <parent link="link3"/><child link="link4"/>
-    <origin xyz="0 0 0.08" rpy="0 0 0"/>
+    <origin xyz="0 -0.085 0.08" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-3.316" upper="3.316" velocity="5.24" effort="30"/>
     <dynamics damping="0.2" friction="0"/>

@@ -1,0 +1,97 @@
+"""A real teleop client on loopback Zenoh, and a minimal test operator that drives it."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
+from ms_rcgrasp.teleop.protocol import TargetMessage, decode_state, encode, state_key, target_key
+from ms_rcgrasp.transport import ZenohConfig, open_session
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class TestOperator:
+    """Answers each state: start when idle; else pre-grasp pose, then grasp point, then close.
+    `inject(payload)` sends raw bytes before the next answer (for bad-input tests)."""
+
+    __test__ = False
+
+    def __init__(self, session: str, endpoint: str, episodes: int = 1):
+        self.session = open_session(ZenohConfig(connect=[endpoint]))
+        self.pub = self.session.declare_publisher(target_key(session))
+        self.sub = self.session.declare_subscriber(state_key(session))
+        self.episodes, self.ended, self.seq = episodes, 0, 0
+        self.injections: list[bytes] = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.answered = None
+
+    def _target(self, state) -> TargetMessage:
+        self.seq += 1
+        if state.status != "running":
+            return TargetMessage(self.seq, time.time(), tuple(state.tcp_position), tuple(state.tcp_orientation), 0.0,
+                                 "start", state.step)
+        z, y = np.asarray(state.grasp_direction), np.asarray(state.grasp_closing_axis)
+        from scipy.spatial.transform import Rotation
+
+        x_, y_, z_, w_ = Rotation.from_matrix(np.stack([np.cross(y, z), y, z], axis=1)).as_quat()
+        point = np.asarray(state.grasp_point) - (0.1 * z if state.task_index == 0 else 0.0)
+        gripper = 1.0 if state.task_index == 2 else 0.0
+        return TargetMessage(self.seq, time.time(), tuple(point.tolist()), (w_, x_, y_, z_), gripper, "none", state.step)
+
+    def _run(self):
+        last_episode = None
+        while not self.stop.is_set():
+            sample = self.sub.try_recv()
+            if sample is None:
+                time.sleep(0.0005)
+                continue
+            state = decode_state(sample.payload.to_bytes())
+            if state.status in ("success", "failed", "timeout") and state.episode != last_episode:
+                last_episode, self.ended = state.episode, self.ended + 1
+                if self.ended >= self.episodes:
+                    return
+            key = (state.episode, state.step, state.status)
+            if key == self.answered:
+                continue
+            while self.injections:
+                self.pub.put(self.injections.pop(0))
+            self.pub.put(encode(self._target(state)))
+            self.answered = key
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.sub.undeclare()
+        self.pub.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def teleop(tmp_path):
+    """(client, endpoint) for a lockstep client recording into tmp_path/demos."""
+    endpoint = free_endpoint()
+    made = []
+
+    def factory(episodes: int = 1, **kwargs):
+        config = TeleopConfig(session="test", out=tmp_path / "demos", lockstep=True, max_episodes=episodes,
+                              operator_timeout=20.0, zenoh=ZenohConfig(listen=[endpoint]), **kwargs)
+        client = TeleopClient(config)
+        made.append(client)
+        return client, endpoint
+
+    yield factory

@@ -1,0 +1,70 @@
+"""The teleop client over real Zenoh on loopback: one episode to MCAP, bad input, the split."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from mcap.reader import make_reader
+
+from ms_rcgrasp.agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, RCGraspArm
+from ms_rcgrasp.teleop.demos import DemoSet
+from ms_rcgrasp.teleop.recording import TOPICS, read_episode
+
+from .conftest import TestOperator
+
+
+def test_a_test_publisher_drives_one_episode_into_an_mcap_file(teleop):
+    client, endpoint = teleop(episodes=1)
+    with TestOperator("test", endpoint):
+        finished = client.run()
+    assert len(finished) == 1 and finished[0]["success"], finished
+    episode = read_episode(finished[0]["path"])
+    assert len(episode.steps) == finished[0]["steps"] == episode.end["length"]
+    labels = episode.array("task_index")
+    assert labels[0] == 0 and labels[-1] == 2 and np.all(np.diff(labels) >= 0), "labels run 0 -> 1 -> 2"
+    completion = episode.end["task_completion_step"]
+    assert int((labels == 0).sum()) == completion[0] and int((labels <= 1).sum()) == completion[1]
+    with open(finished[0]["path"], "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert {c.topic for c in summary.channels.values()} == set(TOPICS)
+    assert all(n == len(episode.steps) for n in summary.statistics.channel_message_counts.values())
+    # the per-task split of the set matches the labels
+    demos = DemoSet(client.config.out)
+    for k in range(3):
+        segment = demos.segments(k)
+        assert len(segment.obs) == int((labels == k).sum()) and segment.episode_starts.sum() == 1
+        assert segment.obs.shape[1] == 63 and segment.actions.shape[1] == 7
+
+
+def test_bad_inputs_are_rejected_and_the_client_keeps_serving(teleop):
+    client, endpoint = teleop(episodes=1)
+    good = dict(v=1, seq=1, stamp=0.0, position=[0.4, 0.0, 0.2], orientation=[1, 0, 0, 0], gripper=0.0)
+    bad = [
+        b"{broken",
+        json.dumps({k: v for k, v in good.items() if k != "position"}).encode(),
+        json.dumps({**good, "gripper": "open"}).encode(),
+        b'{"v": 1, "seq": 1, "stamp": 0, "position": [NaN, 0, 0], "orientation": [1, 0, 0, 0], "gripper": 0}',
+        json.dumps({**good, "orientation": [3, 0, 0, 0]}).encode(),
+        json.dumps({**good, "position": [9.0, 0.0, 0.2]}).encode(),  # clamped
+        json.dumps({**good, "position": [0.05, 0.44, 0.74]}).encode(),  # a jump from the clamped one: rejected
+    ]
+    velocities = []
+    with TestOperator("test", endpoint) as operator:
+        operator.injections.extend(bad)
+        original = client.env.step
+
+        def step(action):
+            out = original(action)
+            velocities.append(client.raw.agent.robot.get_qvel()[0, :6].numpy().copy())
+            return out
+
+        client.env.step = step
+        finished = client.run()
+    assert len(finished) == 1 and finished[0]["success"], "the client kept serving and the episode succeeded"
+    counts = client.rejections.counts
+    assert counts.get("outside_workspace", 0) == 1
+    assert sum(counts.values()) >= len(bad), counts
+    limit = ARM_VELOCITY_LIMITS * RCGraspArm.velocity_action_fraction
+    ratio = np.abs(np.array(velocities)) / limit
+    assert np.all(ratio <= 1.05), "never faster than the velocity limits"
