@@ -88,7 +88,8 @@ def teleop(tmp_path):
     made = []
 
     def factory(episodes: int = 1, **kwargs):
-        config = TeleopConfig(session="test", out=tmp_path / "demos", lockstep=True, max_episodes=episodes,
+        kwargs.setdefault("session", "test")
+        config = TeleopConfig(out=tmp_path / "demos", lockstep=True, max_episodes=episodes,
                               operator_timeout=20.0, zenoh=ZenohConfig(listen=[endpoint]), **kwargs)
         client = TeleopClient(config)
         made.append(client)
