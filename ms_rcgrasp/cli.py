@@ -24,17 +24,18 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .pipeline import run_scripted_grasps
+    from .pipeline import run_pipeline
 
-    summary = run_scripted_grasps(args.out, episodes=args.episodes, seed=args.seed)
+    summary = run_pipeline(args.out, episodes=args.episodes, demos=args.demos, seed=args.seed)
     return 0 if summary["success_rate"] > 0 else 1
 
 
 def _add_run(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="the main job: render the scene and run the scripted IK expert through "
-                                   "the chained grasp (learning lands with the orchestrator)")
+    p = sub.add_parser("run", help="the main job: render, scripted IK grasps, a recorded demo set "
+                                   "(learning lands with the orchestrator)")
     p.add_argument("--out", default="runs/main", help="output folder (default: runs/main)")
-    p.add_argument("--episodes", type=int, default=5, help="seeded episodes to run (default: 5)")
+    p.add_argument("--episodes", type=int, default=5, help="seeded expert episodes to run (default: 5)")
+    p.add_argument("--demos", type=int, default=10, help="demonstrations to record (default: 10; 0 skips)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
     p.set_defaults(func=_run)
 
@@ -53,7 +54,7 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = {"env": "env_step"}
+BENCHMARKS = {"env": "env_step", "teleop": "teleop"}
 
 
 def _zenoh_args(p: argparse.ArgumentParser, default_role: str) -> None:
@@ -150,7 +151,8 @@ def _add_demos(sub: argparse._SubParsersAction) -> None:
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="run a benchmark from benchmarks/ (results go to benchmarks/results/)")
-    p.add_argument("name", choices=sorted(BENCHMARKS), help="env: env step rate against PickCube-v1")
+    p.add_argument("name", choices=sorted(BENCHMARKS),
+                   help="env: env step rate against PickCube-v1; teleop: loop rate and latency against the bare env")
     p.add_argument("args", nargs=argparse.REMAINDER, help="arguments passed to the benchmark script")
     p.set_defaults(func=_bench)
 

@@ -30,7 +30,8 @@ def test_unknown_benchmark_is_rejected():
 
 @pytest.mark.slow
 def test_main_job_runs_the_chained_grasp(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "run", "--out", str(tmp_path), "--episodes", "2"],
+    result = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "run", "--out", str(tmp_path), "--episodes", "2",
+                             "--demos", "1"],
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -41,3 +42,4 @@ def test_main_job_runs_the_chained_grasp(tmp_path):
             assert 0 < steps[0] < steps[1] < steps[2] == episode["steps"]
     assert summary["success_rate"] > 0
     assert (tmp_path / "scene.png").stat().st_size > 10_000 and (tmp_path / "grasp.png").stat().st_size > 10_000
+    assert summary["demos"]["episodes"] == 1 and (tmp_path / "demos" / "episode_0000.mcap").is_file()

@@ -76,6 +76,11 @@ class TeleopClient:
         self.status = "idle"
         self.recorder: EpisodeRecorder | None = None
         self.last_info: dict | None = None
+        self.last_info = self.env.reset(seed=config.seed)[1]  # the idle scene the operator sees first
+        self._tcp_position = self._tcp_in_base()
+        self.latencies: list[float] = []
+        """per target used: seconds from the operator's `stamp` to the action computed from it"""
+        self._last_used_seq: int | None = None
 
     # ---------------------------------------------------------------- inputs
     def _on_target(self, sample) -> None:
@@ -156,6 +161,9 @@ class TeleopClient:
             target, position = self._target, self._target_position
         if target is None:
             return self.expert.action_to(current, gripper=0.0)
+        if target.seq != self._last_used_seq:
+            self.latencies.append(time.time() - target.stamp)
+            self._last_used_seq = target.seq
         goal = np.eye(4)
         w, x, y, z = target.orientation
         goal[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
@@ -216,20 +224,21 @@ class TeleopClient:
     def run(self) -> list[dict]:
         """Serve until `max_episodes` episodes have finished (or forever)."""
         period = self.raw.control_timestep
-        self.last_info = self.env.reset(seed=self.config.seed)[1]
-        self._tcp_position = self._tcp_in_base()
+        next_tick = time.monotonic()
         try:
             while self.config.max_episodes is None or len(self.finished) < self.config.max_episodes:
-                tick = time.monotonic()
-                if not self._serve_one():
+                if not self.serve_one():
                     break
-                if not self.config.lockstep:
-                    time.sleep(max(0.0, period - (time.monotonic() - tick)))
+                if not self.config.lockstep:  # a fixed schedule: late steps do not push the next ones back
+                    next_tick = max(next_tick + period, time.monotonic() - period)
+                    time.sleep(max(0.0, next_tick - time.monotonic()))
         finally:
             self.close()
         return self.finished
 
-    def _serve_one(self) -> bool:
+    def serve_one(self) -> bool:
+        """One turn of the loop: apply a pending command, then (when running) one control step.
+        Returns False when the client should stop (lockstep operator gone)."""
         command = self._take_command()
         if command == "discard" or command == "reset":
             self._discard_episode()
