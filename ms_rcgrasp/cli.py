@@ -144,7 +144,8 @@ def _add_demos(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="record: the client's Zenoh listen endpoint")
     p.add_argument("--format", choices=["maniskill"], default="maniskill", help="export: the target format")
-    p.add_argument("--out", default=None, help="export: output folder (default: DIR/maniskill)")
+    p.add_argument("--out", default=None,
+                   help="record: the set's folder (same as DIR); export: output folder (default: DIR/maniskill)")
     p.add_argument("--json", action="store_true", help="info: print JSON")
     p.set_defaults(func=_demos)
 
@@ -177,7 +178,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     logging.basicConfig(level=logging.INFO, format="[%(name)s] %(message)s")
     args = build_parser().parse_args(argv)
-    if getattr(args, "action", None) == "export" and args.out is None:
+    if getattr(args, "action", None) == "record" and args.out is not None:
+        args.dir = args.out
+    elif getattr(args, "action", None) == "export" and args.out is None:
         from pathlib import Path
 
         args.out = str(Path(args.dir) / "maniskill")

@@ -21,15 +21,19 @@ as_root() {
     log "need root for: $*"; return 1; fi
 }
 
-have_backports_mesa() {
+# libusb-1.0-0: open3d's native module links against it even when no device is used.
+SYSTEM_PACKAGES="libvulkan1 vulkan-tools libegl1 libgl1 libgomp1 libusb-1.0-0"
+
+have_system_packages() {
   local v
   v=$(dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null || true)
-  [ -n "$v" ] && dpkg --compare-versions "$v" ge 24 && dpkg -s libvulkan1 libegl1 libgl1 >/dev/null 2>&1
+  # shellcheck disable=SC2086
+  [ -n "$v" ] && dpkg --compare-versions "$v" ge 24 && dpkg -s $SYSTEM_PACKAGES >/dev/null 2>&1
 }
 
 install_system_packages() {
-  if have_backports_mesa; then
-    log "system Vulkan packages present (mesa-vulkan-drivers $(dpkg-query -W -f='${Version}' mesa-vulkan-drivers))"
+  if have_system_packages; then
+    log "system packages present (mesa-vulkan-drivers $(dpkg-query -W -f='${Version}' mesa-vulkan-drivers))"
     return
   fi
   if ! command -v apt-get >/dev/null; then
@@ -47,9 +51,10 @@ Components: main
 Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
 SRC
   fi
-  log "installing libvulkan1, vulkan-tools, libegl1, libgl1 and Mesa from bookworm-backports"
+  log "installing $SYSTEM_PACKAGES and Mesa from bookworm-backports"
   as_root apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq libvulkan1 vulkan-tools libegl1 libgl1 libgomp1 >/dev/null
+  # shellcheck disable=SC2086
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq $SYSTEM_PACKAGES >/dev/null
   DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers >/dev/null
 }
 
@@ -98,6 +103,15 @@ MSG
   log "render device OK"
 }
 
+check_open3d() {
+  if ! "$VENV/bin/python" -c "import open3d" 2>/dev/null; then
+    log "ERROR: open3d does not import; its native module needs libusb-1.0-0 and libgomp1 (apt-get install -y libusb-1.0-0 libgomp1)"
+    "$VENV/bin/python" -c "import open3d" || true
+    exit 1
+  fi
+}
+
 install_system_packages
 install_python_env
 check_render_device
+check_open3d

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from ..agents.rcgrasp_arm import FINGER_RANGE
 from ..objects.cup import nearest_equivalent_grasp
+from ..pointclouds import capture_point_cloud
 from ..scripted import IKExpert
 from ..tasks import CHAINED_ENV_ID
 from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
@@ -49,6 +50,10 @@ class TeleopConfig:
     zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(listen=[DEFAULT_ENDPOINT]))
     limits: TargetLimits = TargetLimits()
     operator_id: str = "unknown"
+    pointcloud_every: int = 20
+    """record the depth camera's point cloud every this many steps (0: never)"""
+    pointcloud_voxel: float = 0.01
+    """voxel size of the recorded clouds' downsampling, m"""
 
 
 class TeleopClient:
@@ -194,6 +199,9 @@ class TeleopClient:
                                  joint_names=[j.name for j in robot.get_active_joints()],
                                  tcp_pose=(tcp.p[0].tolist(), tcp.q[0].tolist()),
                                  cup_pose=(cup.p[0].tolist(), cup.q[0].tolist()))
+        every = self.config.pointcloud_every
+        if every > 0 and self.step % every == 0:
+            self.recorder.write_pointcloud(self.step, capture_point_cloud(self.env, self.config.pointcloud_voxel))
 
     def _tcp_in_base(self) -> np.ndarray:
         return self.expert.kinematics.tcp_pose(self.expert.qpos())[:3, 3].copy()

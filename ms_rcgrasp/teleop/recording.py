@@ -7,6 +7,7 @@ Topics (docs/teleop-protocol.md lists the fields):
 | `/rcgrasp/step` | `rcgrasp.Step` (63-dim state, action, reward and every term, task index, operator target) | every step |
 | `/rcgrasp/joint_states` | `rcgrasp.JointState` | every step |
 | `/rcgrasp/tcp`, `/rcgrasp/cup`, `/rcgrasp/operator_target` | `foxglove.PoseInFrame` | every step |
+| `/rcgrasp/pointcloud` | `foxglove.PointCloud` (world frame, the fixed depth camera) | every `pointcloud_every` steps |
 
 Metadata `episode_start` (seed, env, reward weights, operator) is written first so that even a
 truncated file says what it was; `episode_end` (success, length, status) closes a complete one. The
@@ -18,7 +19,9 @@ complete chunk and says so.
 
 from __future__ import annotations
 
+import base64
 import json
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +51,9 @@ _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"
 SCHEMAS = {
     "foxglove.PoseInFrame": {"type": "object", "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
                                                                "pose": _POSE}},
+    "foxglove.PointCloud": {"type": "object", "properties": {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE, "point_stride": {"type": "integer"},
+        "fields": {"type": "array"}, "data": {"type": "string", "contentEncoding": "base64"}}},
     "rcgrasp.JointState": {"type": "object", "properties": {
         "timestamp": _TIME, "name": {"type": "array"}, "position": {"type": "array"}, "velocity": {"type": "array"}}},
     "rcgrasp.Step": {"type": "object", "properties": {
@@ -61,7 +67,9 @@ TOPICS = {
     "/rcgrasp/tcp": "foxglove.PoseInFrame",
     "/rcgrasp/cup": "foxglove.PoseInFrame",
     "/rcgrasp/operator_target": "foxglove.PoseInFrame",
+    "/rcgrasp/pointcloud": "foxglove.PointCloud",
 }
+POINTCLOUD_TOPIC = "/rcgrasp/pointcloud"
 
 
 class RecordingError(ValueError):
@@ -136,6 +144,15 @@ class EpisodeRecorder:
             self._put(topic, step, {"timestamp": stamp, "frame_id": FRAME, "pose": _pose(*pose)})
         self.steps += 1
 
+    def write_pointcloud(self, step: int, points: np.ndarray, frame_id: str = "world") -> None:
+        """[N, 3] points as a foxglove.PointCloud of float32 x, y, z."""
+        data = np.ascontiguousarray(points[:, :3], dtype="<f4")
+        fields = [{"name": n, "offset": 4 * i, "type": 7} for i, n in enumerate("xyz")]  # 7 = FLOAT32
+        self._put(POINTCLOUD_TOPIC, step, {
+            "timestamp": _stamp(step * self.control_period), "frame_id": frame_id,
+            "pose": _pose((0, 0, 0), (1, 0, 0, 0)), "point_stride": 12, "fields": fields,
+            "data": base64.b64encode(data.tobytes()).decode()})
+
     def close(self, **episode_end) -> Path:
         if not self._closed:
             self._writer.add_metadata("episode_end", {k: json.dumps(v) for k, v in {**episode_end, "steps": self.steps}.items()})
@@ -158,6 +175,8 @@ class Episode:
     end: dict | None
     steps: list[dict] = field(default_factory=list)
     truncated: bool = False
+    pointclouds: dict[int, np.ndarray] = field(default_factory=dict)
+    """step -> [N, 3] world points"""
 
     @property
     def success(self) -> bool:
@@ -175,7 +194,7 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise RecordingError(f"{path}: not an MCAP file (bad magic bytes)")
         f.seek(0)
-        start, end, steps, channels = None, None, [], {}
+        start, end, steps, channels, pointclouds = None, None, [], {}, {}
         truncated = False
         try:
             for record in StreamReader(f, validate_crcs=True).records:
@@ -183,6 +202,9 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                     channels[record.id] = record.topic
                 elif isinstance(record, Message) and channels.get(record.channel_id) == STEP_TOPIC:
                     steps.append(json.loads(record.data))
+                elif isinstance(record, Message) and channels.get(record.channel_id) == POINTCLOUD_TOPIC:
+                    cloud = json.loads(record.data)
+                    pointclouds[record.sequence] = np.frombuffer(base64.b64decode(cloud["data"]), "<f4").reshape(-1, 3)
                 elif isinstance(record, Metadata):
                     values = {k: json.loads(v) for k, v in record.metadata.items()}
                     if record.name == "episode_start":
@@ -191,7 +213,7 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                         end = values
                 elif isinstance(record, Schema):
                     continue
-        except (McapError, EOFError, ValueError, OSError) as exc:
+        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # what a cut-off file raises
             truncated = True
             reason = str(exc) or type(exc).__name__
     if start is None:
@@ -202,4 +224,4 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                 f"{path}: truncated recording ({len(steps)} complete steps readable"
                 f"{'; ' + reason if truncated else ', no episode_end record'}); the client stopped mid-episode")
         truncated = True
-    return Episode(path=path, start=start, end=end, steps=steps, truncated=truncated)
+    return Episode(path=path, start=start, end=end, steps=steps, truncated=truncated, pointclouds=pointclouds)

@@ -28,7 +28,15 @@ def test_a_test_publisher_drives_one_episode_into_an_mcap_file(teleop):
     with open(finished[0]["path"], "rb") as f:
         summary = make_reader(f).get_summary()
     assert {c.topic for c in summary.channels.values()} == set(TOPICS)
-    assert all(n == len(episode.steps) for n in summary.statistics.channel_message_counts.values())
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    every = client.config.pointcloud_every
+    assert counts.pop("/rcgrasp/pointcloud") == len(range(0, len(episode.steps), every))
+    assert all(n == len(episode.steps) for n in counts.values())
+    cloud = episode.pointclouds[0]
+    cup = np.asarray(episode.steps[0]["pose_state"][56:59])  # the cup, in the robot base frame
+    base = np.array([-0.615, 0.0, 0.0])
+    near_cup = np.linalg.norm(cloud[:, :2] - (cup + base)[:2], axis=1) < 0.06
+    assert cloud.shape[1] == 3 and near_cup.sum() > 20, "the cup shows in the recorded cloud"
     # the per-task split of the set matches the labels
     demos = DemoSet(client.config.out)
     for k in range(3):

@@ -26,6 +26,8 @@ def _record(path, steps: int, close: bool = True, chunk_size: int = 64 * 1024) -
     for i in range(steps):
         rec.write_step(_frame(i, task=min(i // 10, 2)), qpos=[0.0] * 8, qvel=[0.0] * 8, joint_names=[f"j{k}" for k in range(8)],
                        tcp_pose=([0.3, 0, 0.2], [1, 0, 0, 0]), cup_pose=([0.5, 0, 0], [1, 0, 0, 0]))
+        if i % 10 == 0:
+            rec.write_pointcloud(i, np.full((5, 3), 0.1 * i))
     if close:
         rec.close(success=True, status="success")
     return rec
@@ -37,13 +39,15 @@ def test_round_trip_with_foxglove_schemas(tmp_path):
     assert len(episode.steps) == 25 and episode.success and episode.start["seed"] == 3
     np.testing.assert_allclose(episode.array("pose_state")[3], [0.03] * 63)
     assert list(episode.array("task_index")) == [0] * 10 + [1] * 10 + [2] * 5
+    assert sorted(episode.pointclouds) == [0, 10, 20]
+    np.testing.assert_allclose(episode.pointclouds[20], np.full((5, 3), 2.0), rtol=1e-6)
     with open(tmp_path / "e.mcap", "rb") as f:
         summary = make_reader(f).get_summary()
     schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
     assert schemas == TOPICS
     assert schemas["/rcgrasp/tcp"] == "foxglove.PoseInFrame"
-    counts = summary.statistics.channel_message_counts
-    assert all(counts[c] == 25 for c in summary.channels)
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert all(n == 25 for topic, n in counts.items() if topic != "/rcgrasp/pointcloud")
 
 
 def test_frames_are_validated_against_the_schema(tmp_path):
