@@ -68,9 +68,10 @@ def vr_like_operator(endpoint: str, session: str, rate_hz: float, stop) -> None:
     zenoh.close()
 
 
-def real_time(seconds: float, endpoint: str) -> dict:
+def real_time(seconds: float, endpoint: str, pointcloud_every: int) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        client = TeleopClient(TeleopConfig(session="bench", out=Path(out), zenoh=ZenohConfig(listen=[endpoint])))
+        client = TeleopClient(TeleopConfig(session="bench", out=Path(out), zenoh=ZenohConfig(listen=[endpoint]),
+                                           pointcloud_every=pointcloud_every))
         stop = mp.get_context("spawn").Event()
         operator = mp.get_context("spawn").Process(target=vr_like_operator, args=(endpoint, "bench", 90.0, stop),
                                                    daemon=True)
@@ -102,13 +103,15 @@ def main(argv=None) -> dict:
     parser.add_argument("--seconds", type=float, default=15.0, help="real-time run length")
     parser.add_argument("--lockstep-episodes", type=int, default=3)
     parser.add_argument("--endpoint", default="tcp/127.0.0.1:17447")
+    parser.add_argument("--pointcloud-every", type=int, default=TeleopConfig.pointcloud_every,
+                        help="record a point cloud every N steps in the real-time run (0: none)")
     parser.add_argument("--out", type=Path, default=RESULT)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
 
     bare = bare_env_rate(600)
     print(f"bare env (IK expert, no Zenoh, no recording): {bare:.1f} steps/s")
-    rt = real_time(args.seconds, args.endpoint)
+    rt = real_time(args.seconds, args.endpoint, args.pointcloud_every)
     print(f"real time: {rt['loop_hz']:.2f} Hz held of {rt['control_hz']:.0f} Hz; pose-to-action latency "
           f"p50 {rt['latency_p50_ms']:.1f} ms, p99 {rt['latency_p99_ms']:.1f} ms ({rt['samples']} actions)")
     with tempfile.TemporaryDirectory() as out:
@@ -120,6 +123,7 @@ def main(argv=None) -> dict:
           f"= {lockstep_hz / bare:.2f}x the bare env")
     result = dict(**rt, bare_env_steps_per_s=bare, lockstep_steps_per_s=lockstep_hz,
                   lockstep_ratio_vs_bare=lockstep_hz / bare, period_ms=1000 / rt["control_hz"],
+                  pointcloud_every=args.pointcloud_every,
                   machine=dict(platform=platform.platform()))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
+from threadpoolctl import threadpool_limits
 
 from ..agents.rcgrasp_arm import FINGER_RANGE
 from ..objects.cup import nearest_equivalent_grasp
@@ -54,11 +55,17 @@ class TeleopConfig:
     """record the depth camera's point cloud every this many steps (0: never)"""
     pointcloud_voxel: float = 0.01
     """voxel size of the recorded clouds' downsampling, m"""
+    native_threads: int = 1
+    """torch, BLAS and OpenMP threads in the client process: its arrays are tiny, and extra threads
+    only spin against the Zenoh threads for the cores (measured on 2 cores: p99 latency 74 ms with
+    the defaults, 28 ms with one torch thread, 18 ms with one thread everywhere)"""
 
 
 class TeleopClient:
     def __init__(self, config: TeleopConfig):
         self.config = config
+        torch.set_num_threads(config.native_threads)
+        self._thread_limits = threadpool_limits(limits=config.native_threads)
         self.env = gym.make(CHAINED_ENV_ID, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu")
         self.raw = self.env.unwrapped
         self.expert = IKExpert(self.env)
@@ -83,6 +90,8 @@ class TeleopClient:
         self.last_info: dict | None = None
         self.last_info = self.env.reset(seed=config.seed)[1]  # the idle scene the operator sees first
         self._tcp_position = self._tcp_in_base()
+        if config.pointcloud_every > 0:  # the first capture builds the renderer (seconds): not mid-episode
+            capture_point_cloud(self.env, config.pointcloud_voxel)
         self.latencies: list[float] = []
         """per target used: seconds from the operator's `stamp` to the action computed from it"""
         self._last_used_seq: int | None = None
