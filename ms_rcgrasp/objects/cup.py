@@ -22,7 +22,7 @@ from ..paths import CUP_DIR
 from ..rotations import rotate_vectors
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # identity hash: numpy fields, and caches key on it
 class CupSpec:
     """Everything the tasks need to know about the cup, in the cup frame (origin at the bottom
     centre, z up, handle toward +x)."""
@@ -105,9 +105,16 @@ def grasp_frame_world(cup_pose: Pose, spec: CupSpec | None = None) -> tuple[torc
     Returns (point [B, 3], approach [B, 3], closing [B, 3]) for a batched ManiSkill `Pose`.
     """
     spec = spec or load_cup_spec()
-    local = np.stack([spec.grasp_point, spec.approach_direction, spec.closing_axis])
-    point, approach, closing = rotate_vectors(cup_pose.q, local).unbind(1)
+    q = cup_pose.q
+    point, approach, closing = rotate_vectors(q, _grasp_vectors(spec, q.device, q.dtype)).unbind(1)
     return cup_pose.p + point, approach, closing
+
+
+@lru_cache(maxsize=8)
+def _grasp_vectors(spec: CupSpec, device, dtype) -> torch.Tensor:
+    """The grasp point, approach and closing axis as one [3, 3] tensor (built once, used every step)."""
+    return torch.as_tensor(np.stack([spec.grasp_point, spec.approach_direction, spec.closing_axis]),
+                           dtype=dtype, device=device)
 
 
 def grasp_pose_world(cup_pose: Pose, spec: CupSpec | None = None) -> Pose:

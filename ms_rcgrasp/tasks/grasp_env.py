@@ -91,6 +91,8 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         self.contacts = ContactMonitor(self.scene, links, fingers, self.cup, env_actors, self.sim_timestep)
         self._frame_links = [self.agent.robot.links_map[name] for name in (*ARM_FRAME_LINKS, HAND_FRAME_LINK)]
         self._kinematics: ArmKinematics | None = None
+        self._hand_axes = torch.as_tensor(HAND_AXES, dtype=torch.float32, device=self.device)
+        self._sequence = torch.as_tensor(self.task_sequence, device=self.device)
         n, k = self.num_envs, len(self.task_sequence)
         self.task_position = torch.zeros(n, dtype=torch.long, device=self.device)
         """index into `task_sequence` of each env's active task"""
@@ -146,7 +148,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         t = self.thresholds
         point, approach, closing = grasp_frame_world(self.cup.pose, self.cup_spec)
         tcp = self.agent.tcp_pose
-        hand_y, hand_z = rotate_vectors(tcp.q, HAND_AXES).unbind(1)
+        hand_y, hand_z = rotate_vectors(tcp.q, self._hand_axes).unbind(1)
         geometry = grasp_geometry(tcp.p, hand_y, hand_z, point, approach, closing, self.agent.gripper_opening, t)
         forces = self.contacts.measure()
         near = geometry.grasp_distance <= t.hold_distance
@@ -192,8 +194,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
 
     def current_task(self) -> torch.Tensor:
         """The paper's task number (1, 2 or 3) active in each env."""
-        seq = torch.as_tensor(self.task_sequence, device=self.device)
-        return seq[self.task_position]
+        return self._sequence[self.task_position]
 
     def elapsed_steps_tensor(self) -> torch.Tensor:
         steps = self.elapsed_steps
