@@ -1,0 +1,124 @@
+"""Versioned binary messages between rollout workers and the learner (docs/protocol.md).
+
+Every message is a safetensors buffer (8-byte little-endian header length, a JSON header, raw
+little-endian arrays): language-neutral, no pickle, and parsed by a library that bounds-checks the
+header against the data. Our fields live in the header's `__metadata__` string map: the format
+version, the message kind, a SHA-256 of the array data and the kind's scalar fields as JSON.
+`decode` checks size, parse, version, kind, checksum and the arrays each kind requires, and
+raises `MessageError` naming the problem; nothing received is trusted before that.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+import safetensors.numpy
+from safetensors import SafetensorError
+
+FORMAT_VERSION = 1
+MAX_MESSAGE_BYTES = 256 * 1024 * 1024
+
+
+class MessageError(ValueError):
+    """A message that fails validation; the text says which check and why."""
+
+
+@dataclass
+class WeightsMessage:
+    """learner -> workers: one policy's parameters (and its observation normaliser)."""
+
+    policy_version: int
+    task: int
+    arrays: dict[str, np.ndarray]
+    kind = "weights"
+
+
+@dataclass
+class TrajectoryChunk:
+    """worker -> learner: a fixed-length chunk of experience from one env.
+
+    Arrays: `obs` [T, D], `actions` [T, A], `logprobs`, `values`, `rewards` [T], `episode_starts` [T]
+    (True where the observation begins an episode), `h0`/`c0` [L, H] (the LSTM state at the chunk
+    start), and `last_value` [1] for bootstrapping at the chunk end."""
+
+    worker_id: str
+    policy_version: int
+    task: int
+    arrays: dict[str, np.ndarray]
+    episode_stats: list[dict] = field(default_factory=list)
+    kind = "trajectory"
+
+
+REQUIRED = {
+    "weights": {},
+    "trajectory": {"obs": 2, "actions": 2, "logprobs": 1, "values": 1, "rewards": 1, "episode_starts": 1,
+                   "h0": 2, "c0": 2, "last_value": 1},
+}
+SCALARS = {"weights": ("policy_version", "task"), "trajectory": ("worker_id", "policy_version", "task", "episode_stats")}
+KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk}
+
+
+def checksum(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 over the arrays in name order: name, dtype, shape and little-endian bytes."""
+    digest = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        digest.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        digest.update(a.astype(a.dtype.newbyteorder("<"), copy=False).tobytes())
+    return digest.hexdigest()
+
+
+def encode(message: WeightsMessage | TrajectoryChunk) -> bytes:
+    arrays = {k: np.ascontiguousarray(v) for k, v in message.arrays.items()}
+    scalars = {name: getattr(message, name) for name in SCALARS[message.kind]}
+    metadata = {"rcgrasp_format": str(FORMAT_VERSION), "kind": message.kind, "sha256": checksum(arrays),
+                "fields": json.dumps(scalars, allow_nan=False)}
+    return safetensors.numpy.save(arrays, metadata=metadata)
+
+
+def _header(payload: bytes) -> dict:
+    if len(payload) < 8:
+        raise MessageError(f"truncated message: {len(payload)} bytes, no header")
+    (length,) = struct.unpack("<Q", payload[:8])
+    if 8 + length > len(payload):
+        raise MessageError(f"truncated message: header says {length} bytes, {len(payload) - 8} present")
+    try:
+        header = json.loads(payload[8:8 + length])
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise MessageError(f"malformed header: {exc}") from None
+    if not isinstance(header, dict) or not isinstance(header.get("__metadata__"), dict):
+        raise MessageError("malformed header: no __metadata__ map")
+    return header["__metadata__"]
+
+
+def decode(payload: bytes, expect: str | None = None) -> WeightsMessage | TrajectoryChunk:
+    """Validate and decode; `expect` restricts the kind ('weights' or 'trajectory')."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise MessageError(f"oversized message: {len(payload)} bytes > {MAX_MESSAGE_BYTES}")
+    meta = _header(payload)
+    version = meta.get("rcgrasp_format")
+    if version != str(FORMAT_VERSION):
+        raise MessageError(f"unsupported message format version {version!r} (expected {FORMAT_VERSION})")
+    kind = meta.get("kind")
+    if kind not in KINDS or (expect is not None and kind != expect):
+        raise MessageError(f"unexpected message kind {kind!r}" + (f" (expected {expect!r})" if expect else ""))
+    try:
+        arrays = safetensors.numpy.load(bytes(payload))
+    except (SafetensorError, ValueError) as exc:
+        raise MessageError(f"truncated or malformed array data: {exc}") from None
+    if checksum(arrays) != meta.get("sha256"):
+        raise MessageError("checksum mismatch: the array data is not what the sender hashed")
+    for name, ndim in REQUIRED[kind].items():
+        if name not in arrays:
+            raise MessageError(f"{kind} message lacks array {name!r}")
+        if arrays[name].ndim != ndim or not np.all(np.isfinite(arrays[name].astype(np.float64))):
+            raise MessageError(f"{kind} array {name!r} must be {ndim}-d and finite, got shape {arrays[name].shape}")
+    try:
+        scalars = json.loads(meta["fields"])
+        return KINDS[kind](arrays=arrays, **{name: scalars[name] for name in SCALARS[kind]})
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise MessageError(f"{kind} message has malformed fields: {exc}") from None
