@@ -1,0 +1,1 @@
+"""Learning: the paper's recurrent policy, advantage estimation (PPO + GAIL land with issue 5)."""

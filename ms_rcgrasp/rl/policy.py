@@ -1,0 +1,92 @@
+"""The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
+
+Observations are normalised by running statistics that travel with the weights. Hidden states are
+reset where an observation starts an episode (`episode_starts`), inside a sequence too, so BPTT
+over stored chunks matches what the acting policy saw; CleanRL's `ppo_atari_lstm` does the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    obs_dim: int = 63
+    action_dim: int = 7
+    hidden: int = 256
+    layers: int = 3
+    init_log_std: float = -0.5
+    obs_clip: float = 10.0
+
+
+class RunningNorm(nn.Module):
+    """Running mean / variance (Chan's parallel update), stored as buffers so they checkpoint."""
+
+    def __init__(self, dim: int, clip: float):
+        super().__init__()
+        self.clip = clip
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.tensor(1e-4))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, x.shape[-1])
+        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta, total = batch_mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var = (self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total
+        self.count = total
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.clamp((x - self.mean) / torch.sqrt(self.var + 1e-8), -self.clip, self.clip)
+
+
+class RecurrentPolicy(nn.Module):
+    def __init__(self, config: PolicyConfig = PolicyConfig()):
+        super().__init__()
+        self.config = config
+        self.obs_norm = RunningNorm(config.obs_dim, config.obs_clip)
+        self.lstm = nn.LSTM(config.obs_dim, config.hidden, num_layers=config.layers)
+        self.mean_head = nn.Linear(config.hidden, config.action_dim)
+        self.value_head = nn.Linear(config.hidden, 1)
+        self.log_std = nn.Parameter(torch.full((config.action_dim,), config.init_log_std))
+        nn.init.orthogonal_(self.mean_head.weight, 0.01)
+        nn.init.zeros_(self.mean_head.bias)
+        nn.init.orthogonal_(self.value_head.weight, 1.0)
+        nn.init.zeros_(self.value_head.bias)
+
+    def initial_state(self, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+        shape = (self.config.layers, batch, self.config.hidden)
+        device = self.log_std.device
+        return torch.zeros(shape, device=device), torch.zeros(shape, device=device)
+
+    def forward(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
+        """obs [T, B, D], episode_starts [T, B] -> (action mean [T, B, A], value [T, B], final state).
+
+        The state is zeroed before every step whose observation starts an episode."""
+        x = self.obs_norm(obs)
+        h, c = state
+        outputs = []
+        for t in range(x.shape[0]):
+            keep = (1.0 - episode_starts[t].float()).view(1, -1, 1)
+            out, (h, c) = self.lstm(x[t : t + 1], (h * keep, c * keep))
+            outputs.append(out)
+        features = torch.cat(outputs, dim=0)
+        return self.mean_head(features), self.value_head(features).squeeze(-1), (h, c)
+
+    def distribution(self, mean: torch.Tensor) -> Normal:
+        return Normal(mean, self.log_std.exp().expand_as(mean))
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, episode_start: torch.Tensor, state, deterministic: bool = False):
+        """One step for B envs: obs [B, D] -> (action [B, A], logprob [B], value [B], new state)."""
+        mean, value, state = self.forward(obs[None], episode_start[None], state)
+        dist = self.distribution(mean[0])
+        action = mean[0] if deterministic else dist.sample()
+        return action, dist.log_prob(action).sum(-1), value[0], state

@@ -1,0 +1,40 @@
+"""The paper's recurrent policy: shapes, state resets at episode starts, normaliser."""
+
+from __future__ import annotations
+
+import torch
+
+from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy, RunningNorm
+
+
+def test_shapes_and_the_papers_architecture():
+    policy = RecurrentPolicy()
+    assert policy.lstm.num_layers == 3 and policy.lstm.hidden_size == 256 and policy.lstm.input_size == 63
+    obs, starts = torch.randn(5, 4, 63), torch.zeros(5, 4, dtype=torch.bool)
+    mean, value, (h, c) = policy(obs, starts, policy.initial_state(4))
+    assert mean.shape == (5, 4, 7) and value.shape == (5, 4) and h.shape == (3, 4, 256)
+    action, logprob, v, _ = policy.act(obs[0], starts[0], policy.initial_state(4))
+    assert action.shape == (4, 7) and logprob.shape == (4,) and v.shape == (4,)
+
+
+def test_episode_start_resets_the_hidden_state_mid_sequence():
+    torch.manual_seed(0)
+    policy = RecurrentPolicy(PolicyConfig(hidden=16))
+    obs = torch.randn(6, 1, 63)
+    starts = torch.zeros(6, 1, dtype=torch.bool)
+    starts[3] = True
+    mean, _, _ = policy(obs, starts, policy.initial_state(1))
+    fresh, _, _ = policy(obs[3:], torch.ones(3, 1, dtype=torch.bool) & (torch.arange(3)[:, None] == 0),
+                         policy.initial_state(1))
+    torch.testing.assert_close(mean[3:], fresh)
+    no_reset, _, _ = policy(obs, torch.zeros(6, 1, dtype=torch.bool), policy.initial_state(1))
+    assert not torch.allclose(no_reset[3:], fresh)
+
+
+def test_running_norm_matches_batch_statistics():
+    norm = RunningNorm(3, clip=100.0)
+    data = torch.randn(1000, 3) * torch.tensor([1.0, 5.0, 0.1]) + torch.tensor([2.0, -1.0, 0.0])
+    for part in data.split(100):
+        norm.update(part)
+    torch.testing.assert_close(norm.mean, data.mean(0), atol=1e-3, rtol=1e-3)
+    torch.testing.assert_close(norm.var, data.var(0, unbiased=False), atol=1e-3, rtol=1e-3)
