@@ -19,7 +19,7 @@ import numpy as np
 import safetensors.numpy
 from safetensors import SafetensorError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
 
 
@@ -42,8 +42,12 @@ class TrajectoryChunk:
     """worker -> learner: a fixed-length chunk of experience from one env.
 
     Arrays: `obs` [T, D], `actions` [T, A], `logprobs`, `values`, `rewards` [T], `episode_starts` [T]
-    (True where the observation begins an episode), `h0`/`c0` [L, H] (the LSTM state at the chunk
-    start), and `last_value` [1] for bootstrapping at the chunk end."""
+    (True where the observation begins an episode), `next_task_rewards` [T] (U(i+1) booked at task
+    i's last step on the chained env, else 0), `terminated` / `truncated` [T] (the step ended the
+    policy's episode by success or failure / by the time limit), `success` [T] (a termination by
+    success: GAIL's absorbing state differs for the two), `truncation_values` [T] (the value of the
+    final observation where truncated, else 0), `h0`/`c0` [L, H] (the LSTM state at the chunk start),
+    and `last_value` [1] for bootstrapping at the chunk end."""
 
     worker_id: str
     policy_version: int
@@ -53,13 +57,51 @@ class TrajectoryChunk:
     kind = "trajectory"
 
 
-REQUIRED = {
-    "weights": {},
-    "trajectory": {"obs": 2, "actions": 2, "logprobs": 1, "values": 1, "rewards": 1, "episode_starts": 1,
-                   "h0": 2, "c0": 2, "last_value": 1},
-}
-SCALARS = {"weights": ("policy_version", "task"), "trajectory": ("worker_id", "policy_version", "task", "episode_stats")}
-KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk}
+@dataclass
+class Heartbeat:
+    """worker -> learner, every few seconds: liveness, progress and where the worker's time goes."""
+
+    worker_id: str
+    env_steps: int
+    versions: dict[str, int]
+    timing: dict[str, float]
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    kind = "heartbeat"
+
+
+@dataclass
+class Control:
+    """learner (or orchestrator) -> workers: `command` is 'stop' or 'set_reward_weights' (args: task,
+    weights), see docs/protocol.md."""
+
+    command: str
+    args: dict = field(default_factory=dict)
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    kind = "control"
+
+
+@dataclass
+class Stats:
+    """learner -> anyone listening: one update's metrics (losses, rewards, lag, throughput)."""
+
+    source: str
+    values: dict
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    kind = "stats"
+
+
+TRAJECTORY_ARRAYS = {"obs": 2, "actions": 2, "logprobs": 1, "values": 1, "rewards": 1, "next_task_rewards": 1,
+                     "episode_starts": 1,
+                     "terminated": 1, "truncated": 1, "success": 1, "truncation_values": 1, "h0": 2, "c0": 2,
+                     "last_value": 1}
+REQUIRED = {"weights": {}, "trajectory": TRAJECTORY_ARRAYS, "heartbeat": {}, "control": {}, "stats": {}}
+SCALARS = {"weights": ("policy_version", "task"), "trajectory": ("worker_id", "policy_version", "task", "episode_stats"),
+           "heartbeat": ("worker_id", "env_steps", "versions", "timing"), "control": ("command", "args"),
+           "stats": ("source", "values")}
+KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk, "heartbeat": Heartbeat, "control": Control,
+         "stats": Stats}
+CONTROL_COMMANDS = ("stop", "set_reward_weights")
+Message = WeightsMessage | TrajectoryChunk | Heartbeat | Control | Stats
 
 
 def checksum(arrays: dict[str, np.ndarray]) -> str:
@@ -72,7 +114,7 @@ def checksum(arrays: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
-def encode(message: WeightsMessage | TrajectoryChunk) -> bytes:
+def encode(message: Message) -> bytes:
     arrays = {k: np.ascontiguousarray(v) for k, v in message.arrays.items()}
     scalars = {name: getattr(message, name) for name in SCALARS[message.kind]}
     metadata = {"rcgrasp_format": str(FORMAT_VERSION), "kind": message.kind, "sha256": checksum(arrays),
@@ -95,8 +137,8 @@ def _header(payload: bytes) -> dict:
     return header["__metadata__"]
 
 
-def decode(payload: bytes, expect: str | None = None) -> WeightsMessage | TrajectoryChunk:
-    """Validate and decode; `expect` restricts the kind ('weights' or 'trajectory')."""
+def decode(payload: bytes, expect: str | None = None) -> Message:
+    """Validate and decode; `expect` restricts the kind (one of `KINDS`)."""
     if len(payload) > MAX_MESSAGE_BYTES:
         raise MessageError(f"oversized message: {len(payload)} bytes > {MAX_MESSAGE_BYTES}")
     meta = _header(payload)
@@ -119,6 +161,25 @@ def decode(payload: bytes, expect: str | None = None) -> WeightsMessage | Trajec
             raise MessageError(f"{kind} array {name!r} must be {ndim}-d and finite, got shape {arrays[name].shape}")
     try:
         scalars = json.loads(meta["fields"])
-        return KINDS[kind](arrays=arrays, **{name: scalars[name] for name in SCALARS[kind]})
+        message = KINDS[kind](arrays=arrays, **{name: scalars[name] for name in SCALARS[kind]})
     except (KeyError, TypeError, json.JSONDecodeError) as exc:
         raise MessageError(f"{kind} message has malformed fields: {exc}") from None
+    _check_fields(message)
+    return message
+
+
+def _check_fields(message: Message) -> None:
+    """Types of the scalar fields the receivers index with, and the trajectory's consistent length."""
+    if isinstance(message, (WeightsMessage, TrajectoryChunk)):
+        if not isinstance(message.policy_version, int) or not isinstance(message.task, int):
+            raise MessageError(f"{message.kind} message: policy_version and task must be integers")
+    if isinstance(message, TrajectoryChunk):
+        lengths = {name: message.arrays[name].shape[0] for name in TRAJECTORY_ARRAYS if name not in ("h0", "c0", "last_value")}
+        if len(set(lengths.values())) != 1:
+            raise MessageError(f"trajectory arrays disagree on the chunk length: {lengths}")
+        if not isinstance(message.worker_id, str) or not isinstance(message.episode_stats, list):
+            raise MessageError("trajectory message: worker_id must be a string and episode_stats a list")
+    if isinstance(message, Heartbeat) and not (isinstance(message.versions, dict) and isinstance(message.timing, dict)):
+        raise MessageError("heartbeat message: versions and timing must be maps")
+    if isinstance(message, Control) and (message.command not in CONTROL_COMMANDS or not isinstance(message.args, dict)):
+        raise MessageError(f"control message: unknown command {message.command!r} (known: {CONTROL_COMMANDS})")

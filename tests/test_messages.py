@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from ms_rcgrasp.messages import MessageError, TrajectoryChunk, WeightsMessage, decode, encode
+from ms_rcgrasp.messages import Control, Heartbeat, MessageError, Stats, TrajectoryChunk, WeightsMessage, decode, encode
 from ms_rcgrasp.transport import ZenohConfig, open_session
 
 
@@ -20,7 +20,9 @@ def _chunk(T: int = 16) -> TrajectoryChunk:
                   logprobs=rng.normal(size=T).astype(np.float32), values=rng.normal(size=T).astype(np.float32),
                   rewards=rng.normal(size=T).astype(np.float32), episode_starts=rng.random(T) < 0.1,
                   h0=np.zeros((3, 256), np.float32), c0=np.zeros((3, 256), np.float32),
-                  last_value=np.zeros(1, np.float32))
+                  last_value=np.zeros(1, np.float32), terminated=rng.random(T) < 0.05, truncated=np.zeros(T, bool),
+                  success=np.zeros(T, bool), truncation_values=np.zeros(T, np.float32),
+                  next_task_rewards=np.zeros(T, np.float32))
     return TrajectoryChunk(worker_id="w1", policy_version=7, task=2, arrays=arrays,
                            episode_stats=[{"return": 1.5, "length": 80, "success": True}])
 
@@ -43,7 +45,7 @@ def test_round_trips_are_exact():
 
 
 def _tamper_version(payload: bytes) -> bytes:
-    return payload.replace(b'"rcgrasp_format":"1"', b'"rcgrasp_format":"9"')
+    return payload.replace(b'"rcgrasp_format":"2"', b'"rcgrasp_format":"9"')
 
 
 def test_bad_messages_are_rejected_with_the_reason():
@@ -72,6 +74,26 @@ def test_bad_messages_are_rejected_with_the_reason():
     bad.arrays["rewards"][0] = np.nan
     with pytest.raises(MessageError, match="finite"):
         decode(encode(bad))
+
+
+def test_inconsistent_chunks_and_unknown_commands_are_rejected():
+    short = _chunk()
+    short.arrays["terminated"] = short.arrays["terminated"][:-1]
+    with pytest.raises(MessageError, match="chunk length"):
+        decode(encode(short))
+    with pytest.raises(MessageError, match="unknown command 'reboot'"):
+        decode(encode(Control("reboot")))
+    wrong = _weights()
+    wrong.policy_version = "3"
+    with pytest.raises(MessageError, match="integers"):
+        decode(encode(wrong))
+
+
+def test_small_messages_round_trip():
+    for message in (Heartbeat("w2", 640, {"1": 3}, {"encode_publish_s": 0.01}), Control("stop", {"reason": "done"}),
+                    Stats("learner", {"update": 4, "policy_loss": -0.01})):
+        back = decode(encode(message), expect=message.kind)
+        assert back == message
 
 
 def test_oversized_messages_are_rejected(monkeypatch):

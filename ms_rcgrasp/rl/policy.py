@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 from torch.distributions import Normal
@@ -32,7 +33,7 @@ class RunningNorm(nn.Module):
         self.clip = clip
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
-        self.register_buffer("count", torch.tensor(1e-4))
+        self.register_buffer("count", torch.tensor([1e-4]))  # 1-d: safetensors has no 0-d arrays
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -69,19 +70,39 @@ class RecurrentPolicy(nn.Module):
     def forward(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
         """obs [T, B, D], episode_starts [T, B] -> (action mean [T, B, A], value [T, B], final state).
 
-        The state is zeroed before every step whose observation starts an episode."""
+        The state is zeroed before every step whose observation starts an episode. The LSTM runs
+        over the spans between such steps in one call each (not step by step): episodes are much
+        longer than chunks, so a BPTT minibatch is a handful of native LSTM calls."""
         x = self.obs_norm(obs)
         h, c = state
+        any_start = episode_starts.any(dim=1)
+        any_start[0] = True
+        bounds = [*torch.nonzero(any_start).flatten().tolist(), x.shape[0]]
         outputs = []
-        for t in range(x.shape[0]):
-            keep = (1.0 - episode_starts[t].float()).view(1, -1, 1)
-            out, (h, c) = self.lstm(x[t : t + 1], (h * keep, c * keep))
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            keep = (1.0 - episode_starts[a].float()).view(1, -1, 1)
+            out, (h, c) = self.lstm(x[a:b], (h * keep, c * keep))
             outputs.append(out)
         features = torch.cat(outputs, dim=0)
         return self.mean_head(features), self.value_head(features).squeeze(-1), (h, c)
 
     def distribution(self, mean: torch.Tensor) -> Normal:
         return Normal(mean, self.log_std.exp().expand_as(mean))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Parameters and normaliser buffers as float32 numpy arrays: the weights message's payload."""
+        return {name: t.detach().cpu().numpy().astype(np.float32) for name, t in self.state_dict().items()}
+
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Load `arrays()` output; names and shapes must match exactly (a foreign network is an error)."""
+        own = self.state_dict()
+        if set(arrays) != set(own):
+            raise ValueError(f"weights do not fit this policy: missing {sorted(set(own) - set(arrays))}, "
+                             f"unexpected {sorted(set(arrays) - set(own))}")
+        for name, value in arrays.items():
+            if tuple(value.shape) != tuple(own[name].shape):
+                raise ValueError(f"weights {name!r} have shape {tuple(value.shape)}, the policy expects {tuple(own[name].shape)}")
+        self.load_state_dict({name: torch.as_tensor(np.asarray(v)).to(own[name]) for name, v in arrays.items()})
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, episode_start: torch.Tensor, state, deterministic: bool = False):

@@ -39,3 +39,11 @@ def test_advantages_do_not_leak_across_episode_boundaries():
     adv, _ = _run([1.0, 5.0], [0.0, 0.0], [True, False], [False, False], [0.0, 0.0], 2.0, 0.9, 1.0)
     assert adv[0].item() == pytest.approx(1.0)
     assert adv[1].item() == pytest.approx(5 + 0.9 * 2.0)
+
+
+def test_a_termination_bootstraps_from_its_absorbing_state_value():
+    col = lambda xs, dtype=torch.float32: torch.tensor(xs, dtype=dtype)[:, None]  # noqa: E731
+    rewards, values = [1.0, 2.0], [0.0, 0.0]
+    adv, ret = compute_gae(col(rewards), col(values), col([False, True], torch.bool), col([False, False], torch.bool),
+                           col([0.0, 0.0]), torch.tensor([7.0]), 0.9, 1.0, terminal_values=col([0.0, 10.0]))
+    torch.testing.assert_close(ret[:, 0], torch.tensor([1 + 0.9 * (2 + 0.9 * 10), 2 + 0.9 * 10]))

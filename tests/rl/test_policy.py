@@ -38,3 +38,34 @@ def test_running_norm_matches_batch_statistics():
         norm.update(part)
     torch.testing.assert_close(norm.mean, data.mean(0), atol=1e-3, rtol=1e-3)
     torch.testing.assert_close(norm.var, data.var(0, unbiased=False), atol=1e-3, rtol=1e-3)
+
+
+def test_span_wise_lstm_equals_the_step_by_step_recurrence():
+    """Resets at different steps in different envs: the span-wise forward must match stepping."""
+    torch.manual_seed(1)
+    policy = RecurrentPolicy(PolicyConfig(hidden=16))
+    obs = torch.randn(8, 3, 63)
+    starts = torch.zeros(8, 3, dtype=torch.bool)
+    starts[2, 0] = starts[5, 1] = starts[5, 2] = starts[0, 1] = True
+    state = tuple(torch.randn(3, 3, 16) for _ in range(2))
+    mean, value, final = policy(obs, starts, state)
+    step_means, step_state = [], state
+    for t in range(8):
+        m, _, step_state = policy(obs[t:t + 1], starts[t:t + 1], step_state)
+        step_means.append(m)
+    torch.testing.assert_close(mean, torch.cat(step_means))
+    torch.testing.assert_close(final[0], step_state[0])
+
+
+def test_weight_arrays_round_trip_and_reject_a_foreign_network():
+    a, b = RecurrentPolicy(PolicyConfig(hidden=16)), RecurrentPolicy(PolicyConfig(hidden=16))
+    a.obs_norm.update(torch.randn(50, 63))
+    b.load_arrays(a.arrays())
+    for name, value in a.state_dict().items():
+        torch.testing.assert_close(b.state_dict()[name], value)
+    import pytest
+
+    with pytest.raises(ValueError, match="shape"):
+        RecurrentPolicy(PolicyConfig(hidden=32)).load_arrays(a.arrays())
+    with pytest.raises(ValueError, match="missing"):
+        b.load_arrays({k: v for k, v in a.arrays().items() if k != "log_std"})

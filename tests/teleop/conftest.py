@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 
@@ -13,11 +12,7 @@ from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
 from ms_rcgrasp.teleop.protocol import TargetMessage, decode_state, encode, state_key, target_key
 from ms_rcgrasp.transport import ZenohConfig, open_session
 
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+from ..net import free_endpoint
 
 
 class TestOperator:

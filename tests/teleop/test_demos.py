@@ -10,7 +10,7 @@ import pytest
 
 from ms_rcgrasp.teleop.demos import DemoSet, export_maniskill, record_demos
 
-from .conftest import free_endpoint
+from ..net import free_endpoint
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,146 @@
+"""Everything a training run is configured by, as dataclasses with the defaults we use.
+
+One `TrainConfig` drives the synchronous trainer, the learner and every rollout worker; it travels
+as JSON (the learner answers workers' config queries with it), and `from_dict` rejects unknown or
+mistyped keys so a typo in a preset is an error rather than a silently ignored setting.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import dacite
+
+from .policy import PolicyConfig
+
+
+@dataclass
+class EnvConfig:
+    env_id: str = "RCGrasp-FaceGraspDirection-v1"
+    obs_mode: str = "state"
+    control_mode: str = "pd_joint_vel"
+    reward_mode: str = "dense"
+    kwargs: dict = field(default_factory=dict)
+    """extra `gym.make` keyword arguments (ManiSkill env kwargs such as `step_limit`)"""
+
+
+@dataclass
+class PPOConfig:
+    lr: float = 3e-4
+    lr_schedule: str = "linear"
+    """'linear' (to 0 over `total_env_steps`) or 'constant'"""
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    epochs: int = 4
+    minibatches: int = 4
+    """per epoch; chunks (one env's consecutive steps each) are split between minibatches whole"""
+    clip: float = 0.2
+    value_coef: float = 0.5
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 0.5
+    scale_rewards: bool = True
+    """divide the mixed rewards by the running std of their discounted returns (as SB3's
+    VecNormalize does): the value head shares the LSTM with the policy, and value targets of
+    hundreds (GAIL's per-step reward, Task 3's success bonus) would own the clipped gradient"""
+
+
+@dataclass
+class GAILConfig:
+    lr: float = 1e-3
+    hidden: int = 256
+    updates_per_batch: int = 20
+    minibatch: int = 256
+    """policy and demo samples per discriminator step (drawn with replacement)"""
+    gradient_penalty: float = 1.0
+    """zero-centred penalty on the gradient at interpolated (state, action) pairs: keeps the
+    discriminator smooth so its reward still has a slope where it separates demos and policy well.
+    (The WGAN-GP form (|g| - 1)^2 at weight 10 kept it from separating at all in our tests.)"""
+    reward_clip: float = 10.0
+    normalize_reward: bool = False
+    """divide the GAIL reward by its running standard deviation (floored at 0.1; no mean shift,
+    which would change the survival bias). Off by default: -log(1 - D) has a natural scale
+    (0.69 at D = 0.5) and dividing by the small spread of an undecided discriminator blows it up."""
+    absorbing_steps: float = 20.0
+    """terminal steps bootstrap from their absorbing state's reward for this many steps (DAC, capped)"""
+
+
+@dataclass
+class BCConfig:
+    steps: int = 0
+    """gradient steps of the behaviour-cloning warm start from the task's demo segments (0: off)"""
+    lr: float = 1e-3
+    sequence_steps: int = 32
+    batch_sequences: int = 16
+
+
+@dataclass
+class RewardMix:
+    """How a task's learning reward is made: the paper's stage weights."""
+
+    env: float = 1.0
+    gail: float = 0.0
+    next_task: float = 0.0
+    """weight of U(i+1), credited to task i's last step once task i+1 completes (whole-motion stage)"""
+    env_scale: float = 0.1
+    """env rewards are multiplied by this before mixing (Task 3's success bonus is 100)"""
+
+
+@dataclass
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    gail: GAILConfig = field(default_factory=GAILConfig)
+    bc: BCConfig = field(default_factory=BCConfig)
+    mix: RewardMix = field(default_factory=RewardMix)
+    demos: str | None = None
+    """folder of a demo set (`rcgrasp demos record`); needed when `mix.gail` > 0 or `bc.steps` > 0"""
+    chunk_steps: int = 64
+    batch_chunks: int = 16
+    """chunks per PPO update of one task's policy"""
+    total_env_steps: int = 100_000
+    max_policy_lag: int = 2
+    """chunks acted by a policy more than this many versions old are dropped by the learner"""
+    seed: int = 0
+    torch_threads: int = 1
+    device: str = "cpu"
+
+    def __post_init__(self):
+        if self.chunk_steps < 2 or self.batch_chunks < 1 or self.ppo.minibatches > self.batch_chunks:
+            raise ValueError(f"need chunk_steps >= 2 and 1 <= ppo.minibatches <= batch_chunks, got chunk_steps="
+                             f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
+        if self.ppo.lr_schedule not in ("linear", "constant"):
+            raise ValueError(f"ppo.lr_schedule must be 'linear' or 'constant', got {self.ppo.lr_schedule!r}")
+
+    @property
+    def batch_steps(self) -> int:
+        return self.chunk_steps * self.batch_chunks
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        try:
+            return dacite.from_dict(cls, data, config=dacite.Config(strict=True, cast=[tuple]))
+        except (dacite.DaciteError, TypeError) as exc:
+            raise ValueError(f"invalid training config: {exc}") from None
+
+    @classmethod
+    def from_json(cls, text: str) -> "TrainConfig":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"training config is not JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ValueError("training config must be a JSON object")
+        return cls.from_dict(data)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TrainConfig":
+        return cls.from_json(Path(path).read_text())

@@ -1,0 +1,121 @@
+"""The central learner's logic, independent of transport: accept chunks, bound policy lag, update.
+
+`Learner.submit` checks each chunk against the run (task, shapes, chunk length) and against the
+policy lag cap (versions between the policy that acted and the one that would learn from it),
+and queues it per task; `Learner.step` runs one `TaskLearner.update` for every task with a full
+batch. The Zenoh learner node (`workers/learner.py`) and the synchronous trainer both drive it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter, deque
+from pathlib import Path
+
+import numpy as np
+
+from ..messages import TrajectoryChunk
+from ..teleop.demos import DemoSet, TaskSegments
+from .config import TrainConfig
+from .task_learner import TaskLearner
+
+log = logging.getLogger("rcgrasp.learner")
+
+
+def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> dict[int, TaskSegments]:
+    if not config.demos:
+        return {}
+    demos = DemoSet(Path(config.demos))
+    return {task: demos.segments(task - 1) for task in tasks}
+
+
+class Learner:
+    def __init__(self, config: TrainConfig, tasks: tuple[int, ...], demos: dict[int, TaskSegments] | None = None):
+        self.config, self.tasks = config, tasks
+        demos = load_demo_segments(config, tasks) if demos is None else demos
+        self.task_learners = {task: TaskLearner(task, config, demos.get(task)) for task in tasks}
+        self.queues: dict[int, list[TrajectoryChunk]] = {task: [] for task in tasks}
+        self.episodes: deque[dict] = deque(maxlen=100)
+        self.episodes_seen = 0
+        self.dropped: Counter[str] = Counter()
+        self.lags: list[int] = []
+        self.received_steps = 0
+        self.started = time.monotonic()
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps learned from (accepted into an update), over all tasks."""
+        return sum(t.env_steps for t in self.task_learners.values())
+
+    @property
+    def done(self) -> bool:
+        return self.env_steps >= self.config.total_env_steps
+
+    def _problem(self, chunk: TrajectoryChunk) -> str | None:
+        """Why the chunk cannot be learned from, or None."""
+        if chunk.task not in self.task_learners:
+            return f"task {chunk.task} is not trained in this run (tasks {self.tasks})"
+        policy = self.config.policy
+        a = chunk.arrays
+        expected = {"obs": (self.config.chunk_steps, policy.obs_dim), "actions": (self.config.chunk_steps, policy.action_dim),
+                    "h0": (policy.layers, policy.hidden), "c0": (policy.layers, policy.hidden)}
+        for name, shape in expected.items():
+            if a[name].shape != shape:
+                return f"array {name!r} has shape {a[name].shape}, this run expects {shape}"
+        lag = self.task_learners[chunk.task].version - chunk.policy_version
+        if lag < 0:
+            return f"acted by policy version {chunk.policy_version}, newer than the learner's ({lag})"
+        if lag > self.config.max_policy_lag:
+            return f"stale: policy lag {lag} > max_policy_lag {self.config.max_policy_lag}"
+        return None
+
+    def submit(self, chunk: TrajectoryChunk) -> str | None:
+        """Queue a chunk for its task; returns the reason when it is dropped (logged and counted)."""
+        self._record_episodes(chunk.episode_stats)
+        problem = self._problem(chunk)
+        if problem is not None:
+            self.dropped[problem.split(":")[0]] += 1
+            log.debug("dropped a chunk from %s: %s", chunk.worker_id, problem)
+            return problem
+        self.lags.append(self.task_learners[chunk.task].version - chunk.policy_version)
+        self.queues[chunk.task].append(chunk)
+        self.received_steps += self.config.chunk_steps
+        return None
+
+    def _record_episodes(self, stats: list) -> None:
+        for episode in stats:
+            if isinstance(episode, dict) and isinstance(episode.get("return"), (int, float)):
+                self.episodes.append(episode)
+                self.episodes_seen += 1
+
+    def step(self) -> dict[int, dict[str, float]]:
+        """Update every task that has a full batch; returns each updated task's stats."""
+        results = {}
+        for task, queue in self.queues.items():
+            if len(queue) < self.config.batch_chunks:
+                continue
+            batch, self.queues[task] = queue[: self.config.batch_chunks], queue[self.config.batch_chunks:]
+            t0 = time.perf_counter()
+            stats = self.task_learners[task].update(batch)
+            stats["time/update_s"] = time.perf_counter() - t0
+            stats.update(self.summary())
+            results[task] = stats
+            # chunks queued meanwhile may now be too old for the new version
+            self.queues[task] = [c for c in self.queues[task] if self._problem(c) is None]
+        return results
+
+    def summary(self) -> dict[str, float]:
+        """Rolling episode metrics (last 100 episodes), lag and throughput."""
+        episodes = list(self.episodes)
+        lags = self.lags[-1000:]
+        elapsed = time.monotonic() - self.started
+        out = {"env_steps": float(self.env_steps), "episodes": float(self.episodes_seen),
+               "lag/mean": float(np.mean(lags)) if lags else 0.0, "lag/max": float(max(lags)) if lags else 0.0,
+               "dropped_chunks": float(sum(self.dropped.values())), "time/elapsed_s": elapsed,
+               "time/env_steps_per_s": self.env_steps / elapsed if elapsed > 0 else 0.0}
+        if episodes:
+            out.update({"episode/return": float(np.mean([e["return"] for e in episodes])),
+                        "episode/length": float(np.mean([e.get("length", 0) for e in episodes])),
+                        "episode/success_rate": float(np.mean([bool(e.get("success")) for e in episodes]))})
+        return out

@@ -1,0 +1,226 @@
+"""Acting: one env, one recurrent policy per task, fixed-length trajectory chunks per policy.
+
+The same collector runs inside every rollout worker and inside the synchronous trainer, so both
+produce identical `TrajectoryChunk`s. On the chained env (`RCGrasp-Grasp-v1`) the env's task
+index picks the acting policy; each policy sees its own stream of steps, in which the end of its
+task is an episode end (a termination by success), and its hidden state is its own. The next-task
+reward U(i+1) is booked in the chunk's `next_task_rewards` at task i's last step once task i+1
+completes; a full chunk waiting for that credit is held back until it is known.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from ..messages import TrajectoryChunk
+from .config import EnvConfig
+from .policy import RecurrentPolicy
+
+STEP_ARRAYS = ("obs", "actions", "logprobs", "values", "rewards", "next_task_rewards", "episode_starts", "terminated",
+               "truncated", "success", "truncation_values")
+
+
+def make_env(config: EnvConfig) -> gym.Env:
+    """A single env with the standard (numpy, unbatched) gymnasium API.
+
+    ManiSkill envs run on the CPU sim behind ManiSkill's `CPUGymWrapper`; any other registered
+    gymnasium id (the tests' memory task) is made as is."""
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    import ms_rcgrasp  # noqa: F401  (registers the RCGrasp envs in spawned processes too)
+
+    if config.env_id not in REGISTERED_ENVS:
+        return gym.make(config.env_id, **config.kwargs)
+    from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+
+    kwargs = dict(obs_mode=config.obs_mode, control_mode=config.control_mode, reward_mode=config.reward_mode,
+                  render_backend="cpu", sim_backend="cpu", num_envs=1)
+    return CPUGymWrapper(gym.make(config.env_id, **{**kwargs, **config.kwargs}))
+
+
+def env_tasks(env: gym.Env) -> tuple[int, ...]:
+    """The paper's task numbers an env runs in order; a foreign env is one task, numbered 1."""
+    return tuple(getattr(env.unwrapped, "task_sequence", (1,)))
+
+
+@dataclass
+class _Stream:
+    """One task policy's steps since its last published chunk."""
+
+    task: int
+    state: tuple[torch.Tensor, torch.Tensor]
+    steps: dict[str, list] = field(default_factory=lambda: {name: [] for name in STEP_ARRAYS})
+    h0: np.ndarray | None = None
+    c0: np.ndarray | None = None
+    version: int = 0
+    starting: bool = True
+    """the next step this policy takes begins one of its episodes (hidden state resets)"""
+    held: bool = False
+
+    def __len__(self) -> int:
+        return len(self.steps["obs"])
+
+
+@dataclass
+class CollectorTiming:
+    env_s: float = 0.0
+    policy_s: float = 0.0
+
+
+class RolloutCollector:
+    """Steps one env with per-task policies and cuts each policy's experience into chunks."""
+
+    def __init__(self, env: gym.Env, policies: dict[int, RecurrentPolicy], chunk_steps: int, worker_id: str,
+                 seed: int = 0):
+        self.env, self.policies, self.chunk_steps, self.worker_id = env, policies, chunk_steps, worker_id
+        self.tasks = env_tasks(env)
+        if set(self.tasks) != set(policies):
+            raise ValueError(f"env runs tasks {self.tasks} but policies were given for {sorted(policies)}")
+        obs_dim, action_dim = env.observation_space.shape[-1], env.action_space.shape[-1]
+        for task, policy in policies.items():
+            if (policy.config.obs_dim, policy.config.action_dim) != (obs_dim, action_dim):
+                raise ValueError(f"task {task} policy is for obs/action dims {policy.config.obs_dim}/"
+                                 f"{policy.config.action_dim}, the env has {obs_dim}/{action_dim}")
+        self.versions = {task: 0 for task in self.tasks}
+        self._pending_weights: dict[int, tuple[int, dict]] = {}
+        self.streams = {task: _Stream(task, policy.initial_state(1)) for task, policy in policies.items()}
+        self.finished_episodes: list[dict] = []
+        self.timing = CollectorTiming()
+        self.env_steps = 0
+        self._seed = seed
+        self._credit: dict[int, tuple[_Stream, int]] = {}
+        """task k+1 -> (task k's stream, index of task k's last step) awaiting U(k+1)"""
+        self._ready: list[TrajectoryChunk] = []
+        self._reset()
+
+    # ------------------------------------------------------------------ weights
+    def set_weights(self, task: int, version: int, arrays: dict[str, np.ndarray]) -> None:
+        """Queue new weights; they take effect at the task's next chunk start, so a chunk is acted by
+        one policy version (the one it is tagged with)."""
+        if task not in self.policies:
+            raise ValueError(f"weights for task {task}, this env runs tasks {self.tasks}")
+        self._pending_weights[task] = (version, arrays)
+        if len(self.streams[task]) == 0:
+            self._apply_weights(task)
+
+    def _apply_weights(self, task: int) -> None:
+        if task in self._pending_weights:
+            version, arrays = self._pending_weights.pop(task)
+            self.policies[task].load_arrays(arrays)
+            self.versions[task] = version
+
+    # ------------------------------------------------------------------ stepping
+    def _reset(self) -> None:
+        seed, self._seed = self._seed, None  # seed the first episode; later ones continue its RNG
+        self.obs, info = self.env.reset(seed=seed)
+        self.task = int(info.get("next_task", self.tasks[0]))
+        self._episode = dict(ret=0.0, length=0, completed=0)
+        for stream in self.streams.values():
+            stream.starting = True
+        self._credit.clear()
+
+    def collect(self, steps: int) -> list[TrajectoryChunk]:
+        """Take `steps` env steps; returns the chunks completed meanwhile."""
+        for _ in range(steps):
+            self.step()
+        return self.take_chunks()
+
+    def take_chunks(self) -> list[TrajectoryChunk]:
+        ready, self._ready = self._ready, []
+        return ready
+
+    def step(self) -> None:
+        stream = self.streams[self.task]
+        policy = self.policies[self.task]
+        if len(stream) == 0:
+            self._apply_weights(self.task)
+            stream.h0, stream.c0 = (s[:, 0].numpy().copy() for s in stream.state)
+            stream.version = self.versions[self.task]
+        t0 = time.perf_counter()
+        obs = torch.as_tensor(self.obs, dtype=torch.float32)[None]
+        start = torch.tensor([stream.starting])
+        action, logprob, value, stream.state = policy.act(obs, start, stream.state)
+        t1 = time.perf_counter()
+        next_obs, reward, terminated, truncated, info = self.env.step(action[0].numpy())
+        self.timing.env_s += time.perf_counter() - t1
+        self.timing.policy_s += t1 - t0
+        self.env_steps += 1
+        terminated, truncated = bool(terminated), bool(truncated) and not bool(terminated)
+        next_task = int(info.get("next_task", self.task))
+        switched = next_task != self.task and not (terminated or truncated)
+        task_done = switched or bool(info.get("task_success", info.get("success", False)))
+        truncation_value = self._value(policy, next_obs, stream.state) if truncated else 0.0
+        row = dict(obs=self.obs, actions=action[0].numpy(), logprobs=float(logprob[0]), values=float(value[0]),
+                   rewards=float(reward), next_task_rewards=0.0, episode_starts=stream.starting,
+                   terminated=terminated or switched, truncated=truncated, success=task_done and (terminated or switched),
+                   truncation_values=truncation_value)
+        for name, v in row.items():
+            stream.steps[name].append(v)
+        stream.starting = False
+        self._episode["ret"] += float(reward)
+        self._episode["length"] += 1
+        if task_done:
+            self._episode["completed"] += 1
+            self._book_next_task_reward(self.task, info)
+        if switched:
+            self._credit[next_task] = (stream, len(stream) - 1)
+            self.streams[next_task].starting = True
+        self.obs, self.task = next_obs, next_task
+        if len(stream) >= self.chunk_steps:
+            if any(s is stream for s, _ in self._credit.values()):
+                stream.held = True
+            else:
+                self._finish(stream, 0.0 if (terminated or truncated or switched) else None)
+        if terminated or truncated:
+            self.finished_episodes.append({"return": self._episode["ret"], "length": self._episode["length"],
+                                           "success": bool(info.get("success", False)),
+                                           "fail": bool(info.get("fail", False)),
+                                           "tasks_completed": self._episode["completed"]})
+            self._release_held()
+            self._reset()
+
+    def _book_next_task_reward(self, task: int, info: dict) -> None:
+        """Task `task` completed: credit its return U(task) to the previous task's last step."""
+        if task not in self._credit:
+            return
+        stream, index = self._credit.pop(task)
+        stream.steps["next_task_rewards"][index] = float(np.asarray(info["task_return"])[self.tasks.index(task)])
+        if stream.held:
+            self._finish(stream, 0.0)
+
+    def _release_held(self) -> None:
+        """The episode ended: credits still pending will never come (their task did not complete)."""
+        self._credit.clear()
+        for stream in self.streams.values():
+            if stream.held:
+                self._finish(stream, 0.0)
+
+    @staticmethod
+    def _value(policy: RecurrentPolicy, obs: np.ndarray, state) -> float:
+        _, _, value, _ = policy.act(torch.as_tensor(obs, dtype=torch.float32)[None], torch.tensor([False]), state)
+        return float(value[0])
+
+    def _finish(self, stream: _Stream, last_value: float | None) -> None:
+        """Cut the stream into a chunk. `last_value` None: the stream goes on, bootstrap from the value
+        of the next observation (acted by the same policy, from its current hidden state)."""
+        if last_value is None:
+            last_value = self._value(self.policies[stream.task], self.obs, stream.state)
+        arrays = {name: np.asarray(values) for name, values in stream.steps.items()}
+        arrays["obs"] = arrays["obs"].astype(np.float32)
+        arrays["actions"] = arrays["actions"].astype(np.float32)
+        for name in ("logprobs", "values", "rewards", "next_task_rewards", "truncation_values"):
+            arrays[name] = arrays[name].astype(np.float32)
+        arrays.update(h0=stream.h0, c0=stream.c0, last_value=np.array([last_value], np.float32))
+        self._ready.append(TrajectoryChunk(worker_id=self.worker_id, policy_version=stream.version, task=stream.task,
+                                           arrays=arrays))
+        stream.steps = {name: [] for name in STEP_ARRAYS}
+        stream.held = False
+
+    def take_episode_stats(self) -> list[dict]:
+        stats, self.finished_episodes = self.finished_episodes, []
+        return stats

@@ -1,0 +1,206 @@
+"""One task's learner state and its update: PPO on mixed env + GAIL rewards, BPTT over chunks.
+
+Everything a task's policy learns from lives here: the policy and its optimiser, the GAIL
+discriminator, the reward mix of the current stage and the counters. The learner process and
+the synchronous trainer each hold one `TaskLearner` per task and call `update` with a batch of
+chunks; nothing here knows about transport.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+import torch
+
+from ..messages import TrajectoryChunk, WeightsMessage
+from ..teleop.demos import TaskSegments
+from .bc import action_error, behaviour_cloning
+from .config import RewardMix, TrainConfig
+from .gae import compute_gae
+from .gail import GAIL
+from .policy import RecurrentPolicy, RunningNorm
+from .ppo_loss import PPOLossConfig, ppo_loss
+
+
+@dataclass
+class Batch:
+    """Chunks stacked along the env axis: step tensors [T, B], obs [T, B, D], LSTM state [L, B, H]."""
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    logprobs: torch.Tensor
+    values: torch.Tensor
+    rewards: torch.Tensor
+    next_task_rewards: torch.Tensor
+    episode_starts: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    success: torch.Tensor
+    truncation_values: torch.Tensor
+    h0: torch.Tensor
+    c0: torch.Tensor
+    last_value: torch.Tensor
+
+    @classmethod
+    def from_chunks(cls, chunks: list[TrajectoryChunk], device: str = "cpu") -> "Batch":
+        def stack(name: str, axis: int = 1) -> torch.Tensor:
+            return torch.as_tensor(np.stack([c.arrays[name] for c in chunks], axis=axis), device=device)
+
+        bools = {name: stack(name).bool() for name in ("episode_starts", "terminated", "truncated", "success")}
+        floats = {name: stack(name).float() for name in ("obs", "actions", "logprobs", "values", "rewards",
+                                                          "next_task_rewards", "truncation_values")}
+        return cls(**bools, **floats, h0=stack("h0"), c0=stack("c0"), last_value=stack("last_value", 0)[:, 0])
+
+    @property
+    def steps(self) -> int:
+        return self.rewards.numel()
+
+
+class TaskLearner:
+    def __init__(self, task: int, config: TrainConfig, demos: TaskSegments | None = None):
+        self.task, self.config, self.device = task, config, config.device
+        torch.manual_seed(config.seed + 1000 * task)
+        self.policy = RecurrentPolicy(config.policy).to(self.device)
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.ppo.lr, eps=1e-5)
+        if demos is None and (config.mix.gail > 0 or config.bc.steps > 0):
+            raise ValueError(f"task {task}: GAIL (mix.gail > 0) and BC (bc.steps > 0) need demo segments; "
+                             "set `demos` to a demo set folder")
+        self.demos = demos
+        self.gail = GAIL(demos, config.gail, self.device, seed=config.seed + task) if demos is not None else None
+        self.mix = replace(config.mix)
+        self.return_norm = RunningNorm(1, clip=float("inf")).to(self.device)
+        self.lr_scale = 1.0
+        """a stage's factor on the PPO learning rate (the schedule applies on top)"""
+        self.version = 0
+        self.env_steps = 0
+        self.updates = 0
+
+    # ------------------------------------------------------------------ stage controls
+    def set_mix(self, **weights: float) -> RewardMix:
+        self.mix = replace(self.mix, **weights)
+        if self.mix.gail > 0 and self.gail is None:
+            raise ValueError(f"task {self.task}: a GAIL weight needs demo segments for this task")
+        return self.mix
+
+    def set_gail_lr(self, lr: float) -> None:
+        if self.gail is not None:
+            self.gail.set_lr(lr)
+
+    def warm_start(self) -> dict[str, float]:
+        """Behaviour cloning from the task's demos (config.bc.steps > 0); bumps the version."""
+        if self.demos is None or self.config.bc.steps <= 0:
+            return {}
+        stats = behaviour_cloning(self.policy, self.demos, self.config.bc, self.device, self.config.seed + self.task)
+        self.version += 1
+        return stats
+
+    def weights(self) -> WeightsMessage:
+        return WeightsMessage(policy_version=self.version, task=self.task, arrays=self.policy.arrays())
+
+    # ------------------------------------------------------------------ learning
+    def _learning_rate(self) -> float:
+        ppo = self.config.ppo
+        progress = min(1.0, self.env_steps / max(1, self.config.total_env_steps))
+        decay = 1.0 - progress if ppo.lr_schedule == "linear" else 1.0
+        return ppo.lr * self.lr_scale * max(decay, 0.02)
+
+    def _rewards(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
+        """(mixed per-step rewards, terminal bootstrap values, stats) under the current stage's mix."""
+        mix = self.mix
+        env = mix.env_scale * (mix.env * batch.rewards + mix.next_task * batch.next_task_rewards)
+        terminal = torch.zeros_like(env)
+        stats = {"reward/env": float(batch.rewards.mean()), "reward/next_task": float(batch.next_task_rewards.sum())}
+        if mix.gail <= 0 or self.gail is None:
+            return env, terminal, stats
+        stats.update(self.gail.update(batch.obs, batch.actions, batch.terminated, batch.success))
+        gail, absorbing = self.gail.rewards(batch.obs, batch.actions)
+        absorbing_value = torch.where(batch.success, absorbing[0], absorbing[1]) * self.config.gail.absorbing_steps
+        terminal = torch.where(batch.terminated, mix.gail * absorbing_value, terminal)
+        stats.update({"reward/gail": float(gail.mean()), "reward/gail_absorbing_success": float(absorbing[0]),
+                      "reward/gail_absorbing_failure": float(absorbing[1])})
+        return env + mix.gail * gail, terminal, stats
+
+    def update(self, chunks: list[TrajectoryChunk]) -> dict[str, float]:
+        """One PPO (+ discriminator) update on a batch of this task's chunks; bumps the version."""
+        batch = Batch.from_chunks(chunks, self.device)
+        rewards, terminal_values, stats = self._rewards(batch)
+        ppo = self.config.ppo
+        if ppo.scale_rewards:
+            scale = self._return_scale(rewards, batch.episode_starts)
+            rewards, terminal_values = rewards / scale, terminal_values / scale
+            stats["reward/return_scale"] = scale
+        advantages, returns = compute_gae(rewards, batch.values, batch.terminated, batch.truncated,
+                                          batch.truncation_values, batch.last_value, ppo.gamma, ppo.gae_lambda,
+                                          terminal_values=terminal_values)
+        lr = self._learning_rate()
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        stats.update(self._ppo_epochs(batch, advantages, returns))
+        self.policy.obs_norm.update(batch.obs)  # for the next version: the batch was acted with the old one
+        self.env_steps += batch.steps
+        self.updates += 1
+        self.version += 1
+        stats.update({"ppo/lr": lr, "ppo/explained_variance": _explained_variance(batch.values, returns),
+                      "policy/log_std": float(self.policy.log_std.detach().mean()), "reward/mixed": float(rewards.mean())})
+        if self.demos is not None:
+            stats["policy/demo_action_error"] = action_error(self.policy, self.demos, self.device)
+        return stats
+
+    def _return_scale(self, rewards: torch.Tensor, episode_starts: torch.Tensor) -> float:
+        """Update the running variance of discounted returns (restarted at episode starts) with
+        this batch; returns their standard deviation (at least 1e-2)."""
+        running = torch.zeros_like(rewards[0])
+        returns = torch.empty_like(rewards)
+        for t in range(rewards.shape[0]):
+            running = torch.where(episode_starts[t], torch.zeros_like(running), running) * self.config.ppo.gamma + rewards[t]
+            returns[t] = running
+        self.return_norm.update(returns.reshape(-1, 1))
+        return max(float(self.return_norm.var.sqrt()), 1e-2)
+
+    def _ppo_epochs(self, batch: Batch, advantages: torch.Tensor, returns: torch.Tensor) -> dict[str, float]:
+        ppo = self.config.ppo
+        loss_config = PPOLossConfig(clip=ppo.clip, value_coef=ppo.value_coef, entropy_coef=ppo.entropy_coef)
+        n_envs = batch.obs.shape[1]
+        totals: dict[str, float] = {}
+        count = 0
+        for _ in range(ppo.epochs):
+            for envs in torch.randperm(n_envs).chunk(ppo.minibatches):
+                mean, value, _ = self.policy(batch.obs[:, envs], batch.episode_starts[:, envs],
+                                             (batch.h0[:, envs], batch.c0[:, envs]))
+                dist = self.policy.distribution(mean)
+                loss = ppo_loss(dist.log_prob(batch.actions[:, envs]).sum(-1), batch.logprobs[:, envs],
+                                advantages[:, envs], value, returns[:, envs], dist.entropy().sum(-1), loss_config)
+                self.optimizer.zero_grad()
+                loss.total.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), ppo.max_grad_norm)
+                self.optimizer.step()
+                for name, value_ in (("policy_loss", loss.policy), ("value_loss", loss.value), ("entropy", loss.entropy),
+                                     ("clip_fraction", loss.clip_fraction), ("approx_kl", loss.approx_kl),
+                                     ("grad_norm", grad_norm)):
+                    totals[f"ppo/{name}"] = totals.get(f"ppo/{name}", 0.0) + float(value_.detach())
+                count += 1
+        return {name: total / count for name, total in totals.items()}
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "return_norm": self.return_norm.state_dict(),
+                "gail": self.gail.state_dict() if self.gail else None, "mix": asdict(self.mix),
+                "lr_scale": self.lr_scale, "version": self.version, "env_steps": self.env_steps,
+                "updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.return_norm.load_state_dict(state["return_norm"])
+        if self.gail is not None and state["gail"] is not None:
+            self.gail.load_state_dict(state["gail"])
+        self.mix = RewardMix(**state["mix"])
+        self.lr_scale, self.version = state["lr_scale"], state["version"]
+        self.env_steps, self.updates = state["env_steps"], state["updates"]
+
+
+def _explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:
+    var = returns.var()
+    return float(1 - (returns - values).var() / var) if var > 0 else 0.0

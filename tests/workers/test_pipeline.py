@@ -1,0 +1,103 @@
+"""Two rollout workers and the learner over Zenoh on loopback: updates happen, workers pick up
+new weights, bad messages are rejected while the learner keeps going, and a killed worker
+neither stalls the learner nor keeps a restarted one from rejoining."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from ms_rcgrasp.messages import encode
+from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
+from ms_rcgrasp.rl.policy import PolicyConfig
+from ms_rcgrasp.transport import ZenohConfig, open_session
+from workers.launcher import start_worker, stop_processes
+from workers.learner import LearnerNode, LearnerNodeConfig
+from workers.topics import trajectory_key
+
+from ..net import free_endpoint
+from ..test_messages import _chunk
+
+pytestmark = pytest.mark.slow
+
+
+def _config(updates: int) -> TrainConfig:
+    return TrainConfig(env=EnvConfig(env_id="RCGrasp-FaceGraspDirection-v1"), policy=PolicyConfig(hidden=32),
+                       chunk_steps=16, batch_chunks=4, total_env_steps=64 * updates, max_policy_lag=2)
+
+
+def _learner(config: TrainConfig, endpoint: str, run: str, tmp_path) -> LearnerNode:
+    node = LearnerNodeConfig(run=run, zenoh=ZenohConfig(listen=[endpoint]), out=str(tmp_path), worker_timeout_s=3.0)
+    return LearnerNode(config, node, tasks=(1,))
+
+
+def _bad_payloads() -> list[bytes]:
+    good = encode(_chunk())
+    tampered = bytearray(good)
+    tampered[-3] ^= 0xFF
+    return [b"garbage", good[:50], good.replace(b'"rcgrasp_format":"2"', b'"rcgrasp_format":"7"'), bytes(tampered)]
+
+
+def test_two_workers_and_a_learner_over_zenoh(tmp_path):
+    endpoint, run = free_endpoint(), "pipeline"
+    learner = _learner(_config(updates=12), endpoint, run, tmp_path)
+    workers = [start_worker(run, endpoint, f"w{i}") for i in range(2)]
+    injector = open_session(ZenohConfig(connect=[endpoint]))
+
+    def inject(task, stats):
+        if stats["version"] == 2:  # the workers are streaming: throw bad messages in
+            for payload in _bad_payloads():
+                injector.put(trajectory_key(run), payload)
+
+    try:
+        summary = learner.run(on_update=inject, timeout_s=150)
+        for w in workers:
+            w.join(20)  # the learner's stop reaches them
+        exit_codes = [w.exitcode for w in workers]
+    finally:
+        stop_processes(workers)
+        injector.close()
+        learner.close()
+    assert summary["updates"] >= 12
+    assert exit_codes == [0, 0]
+    final = learner.learner.task_learners[1].version
+    for worker_id in ("w0", "w1"):
+        record = summary["workers"][worker_id]
+        assert record["chunks"] > 0
+        assert record["latest_version"][1] >= final - 1 - learner.config.max_policy_lag  # it followed the updates
+    rejected = summary["rejected"]
+    for reason in ("truncated message", "unsupported message format version", "checksum mismatch"):
+        assert any(reason in r for r in rejected), (reason, rejected)
+    assert summary["lag/max"] <= learner.config.max_policy_lag
+    assert 0.0 < summary["encode_publish_share"] < 1.0
+    assert (tmp_path / "stats.jsonl").read_text().count("\n") == summary["updates"]
+
+
+def test_a_killed_worker_does_not_stop_the_learner_and_a_restarted_one_rejoins(tmp_path):
+    endpoint, run = free_endpoint(), "kill"
+    learner = _learner(_config(updates=14), endpoint, run, tmp_path)
+    workers = {f"w{i}": start_worker(run, endpoint, f"w{i}") for i in range(2)}
+    events: dict[str, float] = {}
+    chunks_at_restart = {}
+
+    def chaos(task, stats):
+        version = stats["version"]
+        if version == 3 and "killed" not in events:
+            workers["w0"].kill()  # SIGKILL: no goodbye, no undeclare
+            events["killed"] = time.monotonic()
+        if version == 7 and "restarted" not in events:
+            chunks_at_restart["w0"] = learner.workers["w0"].chunks
+            workers["w0-restarted"] = start_worker(run, endpoint, "w0")
+            events["restarted"] = time.monotonic()
+
+    try:
+        summary = learner.run(on_update=chaos, timeout_s=180)
+    finally:
+        stop_processes(list(workers.values()))
+        learner.close()
+    assert summary["updates"] >= 14
+    assert {"killed", "restarted"} <= events.keys()
+    assert summary["workers"]["w0"]["chunks"] > chunks_at_restart["w0"]  # the restarted worker rejoined
+    assert summary["workers"]["w1"]["chunks"] > 0

@@ -1,0 +1,213 @@
+"""A rollout worker: start it by hand on any machine that reaches the learner.
+
+    python -m workers.rollout --connect tcp/HOST:7447 [--run main] [--worker-id NAME]
+
+It asks the learner for the run's `TrainConfig` and the current weights (Zenoh queries), builds
+the env from that config, and then loops: apply the newest weights (validated; a bad message is
+logged and the old weights kept), step the env, publish finished chunks tagged with its id and
+the acting policy version, and send a heartbeat with its timing every `heartbeat_s`. It stops on
+the learner's `stop`, on SIGTERM/SIGINT, or after `max_steps`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import torch
+import zenoh
+
+from ms_rcgrasp.messages import Control, Heartbeat, MessageError, WeightsMessage, decode, encode
+from ms_rcgrasp.rl.config import TrainConfig
+from ms_rcgrasp.rl.policy import RecurrentPolicy
+from ms_rcgrasp.rl.rollout import RolloutCollector, env_tasks, make_env
+from ms_rcgrasp.teleop.safety import RateLimitedLog
+from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
+
+from .topics import RUN_NAME, config_key, control_key, heartbeat_key, trajectory_key, weights_key
+
+log = logging.getLogger("rcgrasp.worker")
+RELIABLE = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+
+
+def default_worker_id() -> str:
+    return f"{socket.gethostname()}-{os.getpid()}"[:64].replace("/", "-")
+
+
+@dataclass
+class WorkerConfig:
+    run: str = "main"
+    worker_id: str = field(default_factory=default_worker_id)
+    zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(connect=[DEFAULT_ENDPOINT]))
+    seed: int | None = None
+    """env seed; None: the run's seed plus a hash of the worker id (distinct per worker)"""
+    connect_timeout_s: float = 60.0
+    heartbeat_s: float = 2.0
+    max_steps: int | None = None
+
+    def __post_init__(self):
+        if not RUN_NAME.match(self.worker_id):
+            raise ValueError(f"worker id {self.worker_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
+
+
+class RolloutWorker:
+    def __init__(self, config: WorkerConfig):
+        self.config = config
+        self.session = open_session(config.zenoh)
+        self.rate_log = RateLimitedLog(log)
+        self._latest_weights: dict[str, bytes] = {}
+        self._lock = threading.Lock()
+        self._controls: list[bytes] = []
+        self.stop_requested = threading.Event()
+        self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
+        self.chunks_sent = 0
+
+    # ------------------------------------------------------------------ startup queries
+    def _query(self, key: str, what: str) -> bytes:
+        deadline = time.monotonic() + self.config.connect_timeout_s
+        while time.monotonic() < deadline and not self.stop_requested.is_set():
+            for reply in self.session.get(key, timeout=2.0):
+                if reply.ok is not None:
+                    return reply.ok.payload.to_bytes()
+            time.sleep(0.5)
+        raise TimeoutError(f"no learner answered for the {what} on {key} within {self.config.connect_timeout_s:.0f} s: "
+                           f"is the learner of run {self.config.run!r} running, and do the endpoints "
+                           f"{self.config.zenoh.connect or self.config.zenoh.listen} reach it?")
+
+    def fetch_config(self) -> TrainConfig:
+        return TrainConfig.from_json(self._query(config_key(self.config.run), "run config").decode())
+
+    def _fetch_weights(self, task: int) -> WeightsMessage:
+        message = decode(self._query(weights_key(self.config.run, task), f"task {task} weights"), expect="weights")
+        if message.task != task:
+            raise MessageError(f"asked for task {task} weights, got task {message.task}")
+        return message
+
+    # ------------------------------------------------------------------ main loop
+    def run(self) -> int:
+        """Collect until stopped; returns the env steps taken."""
+        run_config = self.fetch_config()
+        torch.set_num_threads(run_config.torch_threads)
+        env = make_env(run_config.env)
+        seed = self.config.seed if self.config.seed is not None else run_config.seed + zlib.crc32(self.config.worker_id.encode()) % 100_000
+        policies = {task: RecurrentPolicy(run_config.policy) for task in env_tasks(env)}
+        collector = RolloutCollector(env, policies, run_config.chunk_steps, self.config.worker_id, seed=seed)
+        for task in collector.tasks:
+            weights = self._fetch_weights(task)
+            collector.set_weights(task, weights.policy_version, weights.arrays)
+        run = self.config.run
+        publisher = self.session.declare_publisher(trajectory_key(run), **RELIABLE)
+        heartbeat = self.session.declare_publisher(heartbeat_key(run, self.config.worker_id), **RELIABLE)
+        subs = [self.session.declare_subscriber(weights_key(run), self._on_weights),
+                self.session.declare_subscriber(control_key(run), self._on_control)]
+        log.info("worker %s: %s, tasks %s, versions %s", self.config.worker_id, run_config.env.env_id, collector.tasks,
+                 collector.versions)
+        start = last_beat = time.monotonic()
+        try:
+            while not self.stop_requested.is_set():
+                self._apply_controls()
+                self._apply_weights(collector)
+                collector.step()
+                chunks = collector.take_chunks()
+                if chunks:
+                    chunks[0].episode_stats = collector.take_episode_stats()
+                    t0 = time.perf_counter()
+                    for chunk in chunks:
+                        publisher.put(encode(chunk))
+                    self.timing["encode_publish_s"] += time.perf_counter() - t0
+                    self.chunks_sent += len(chunks)
+                now = time.monotonic()
+                if now - last_beat >= self.config.heartbeat_s:
+                    self._beat(heartbeat, collector, now - start)
+                    last_beat = now
+                if self.config.max_steps is not None and collector.env_steps >= self.config.max_steps:
+                    break
+            self._beat(heartbeat, collector, time.monotonic() - start)
+        finally:
+            for entity in (*subs, publisher, heartbeat):
+                entity.undeclare()
+            env.close()
+        log.info("worker %s: %d env steps, %d chunks, stopping", self.config.worker_id, collector.env_steps,
+                 self.chunks_sent)
+        return collector.env_steps
+
+    def _beat(self, publisher, collector: RolloutCollector, elapsed: float) -> None:
+        self.timing.update(total_s=elapsed, env_s=collector.timing.env_s, policy_s=collector.timing.policy_s)
+        publisher.put(encode(Heartbeat(self.config.worker_id, collector.env_steps,
+                                       {str(t): v for t, v in collector.versions.items()}, dict(self.timing))))
+
+    # ------------------------------------------------------------------ callbacks (enqueue only) and their handling
+    def _on_weights(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self._latest_weights[str(sample.key_expr)] = sample.payload.to_bytes()
+
+    def _on_control(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self._controls.append(sample.payload.to_bytes())
+
+    def _apply_weights(self, collector: RolloutCollector) -> None:
+        with self._lock:
+            pending, self._latest_weights = self._latest_weights, {}
+        for key, payload in pending.items():
+            try:
+                message = decode(payload, expect="weights")
+                if message.policy_version > collector.versions.get(message.task, -1):
+                    collector.set_weights(message.task, message.policy_version, message.arrays)
+            except (MessageError, ValueError) as exc:
+                self.rate_log.warning("weights", "ignored weights on %s (keeping the current ones): %s", key, exc)
+
+    def _apply_controls(self) -> None:
+        with self._lock:
+            pending, self._controls = self._controls, []
+        for payload in pending:
+            try:
+                message = decode(payload, expect="control")
+            except MessageError as exc:
+                self.rate_log.warning("control", "ignored a control message: %s", exc)
+                continue
+            if isinstance(message, Control) and message.command == "stop":
+                log.info("worker %s: the learner says stop (%s)", self.config.worker_id, message.args.get("reason"))
+                self.stop_requested.set()
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def run_worker(config: WorkerConfig) -> int:
+    """Process entry point (the launcher spawns this): SIGTERM/SIGINT stop the loop cleanly."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    worker = RolloutWorker(config)
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: worker.stop_requested.set())
+    try:
+        return worker.run()
+    finally:
+        worker.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m workers.rollout", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--connect", action="append", help=f"learner's Zenoh endpoint (default {DEFAULT_ENDPOINT})")
+    parser.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on")
+    parser.add_argument("--mode", default="peer", choices=("peer", "client"))
+    parser.add_argument("--run", default="main")
+    parser.add_argument("--worker-id", default=default_worker_id())
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--max-steps", type=int)
+    parser.add_argument("--connect-timeout", type=float, default=60.0)
+    args = parser.parse_args(argv)
+    zconfig = ZenohConfig(mode=args.mode, connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen)
+    run_worker(WorkerConfig(run=args.run, worker_id=args.worker_id, zenoh=zconfig, seed=args.seed,
+                            max_steps=args.max_steps, connect_timeout_s=args.connect_timeout))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
