@@ -26,18 +26,64 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from .pipeline import run_pipeline
 
-    summary = run_pipeline(args.out, episodes=args.episodes, demos=args.demos, seed=args.seed)
+    summary = run_pipeline(args.out, episodes=args.episodes, demos=args.demos, seed=args.seed,
+                           learn_steps=args.learn_steps if args.demos > 0 else 0)
     return 0 if summary["success_rate"] > 0 else 1
 
 
 def _add_run(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="the main job: render, scripted IK grasps, a recorded demo set "
-                                   "(learning lands with the orchestrator)")
+    p = sub.add_parser("run", help="the main job: render, scripted IK grasps, a recorded demo set, Task 1 "
+                                   "learned from it by the learner and 2 workers over Zenoh")
     p.add_argument("--out", default="runs/main", help="output folder (default: runs/main)")
     p.add_argument("--episodes", type=int, default=5, help="seeded expert episodes to run (default: 5)")
     p.add_argument("--demos", type=int, default=10, help="demonstrations to record (default: 10; 0 skips)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
+    p.add_argument("--learn-steps", type=int, default=20480, help="env steps of Task 1 learning (default 20480; 0 skips)")
     p.set_defaults(func=_run)
+
+
+def _learn(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import replace
+
+    from workers.launcher import train_distributed
+
+    from .rl.config import TrainConfig
+
+    config = TrainConfig.load(args.config) if args.config else TrainConfig()
+    overrides = {k: v for k, v in dict(total_env_steps=args.steps, demos=args.demos, seed=args.seed).items() if v is not None}
+    config = replace(config, **overrides)
+    if args.env:
+        config = replace(config, env=replace(config.env, env_id=args.env))
+    if args.bc_steps is not None:
+        config = replace(config, bc=replace(config.bc, steps=args.bc_steps))
+    if args.gail is not None or args.env_weight is not None:
+        mix = {k: v for k, v in dict(gail=args.gail, env=args.env_weight).items() if v is not None}
+        config = replace(config, mix=replace(config.mix, **mix))
+    config = TrainConfig.from_dict(config.to_dict())  # validate the combination
+    summary = train_distributed(config, workers=args.workers, out=args.out, run=args.run, listen=args.listen)
+    print(json.dumps({k: v for k, v in summary.items() if not isinstance(v, dict)}, indent=1))
+    return 0 if summary["env_steps"] >= config.total_env_steps else 1
+
+
+def _add_learn(sub: argparse._SubParsersAction) -> None:
+    from .transport import DEFAULT_ENDPOINT
+
+    p = sub.add_parser("learn", help="recurrent PPO (+ GAIL, BC warm start): the learner here, N local rollout "
+                                     "workers over Zenoh (more can join: python -m workers.rollout --connect EP)")
+    p.add_argument("--config", help="TrainConfig JSON (default: built-in defaults); the flags below override it")
+    p.add_argument("--env", help="env id (default: RCGrasp-FaceGraspDirection-v1)")
+    p.add_argument("--steps", type=int, help="env steps to learn from")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2; 0: remote only)")
+    p.add_argument("--demos", help="demo set folder (for GAIL and BC)")
+    p.add_argument("--bc-steps", type=int, help="behaviour-cloning warm start steps")
+    p.add_argument("--gail", type=float, help="GAIL reward weight")
+    p.add_argument("--env-weight", type=float, help="env reward weight")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--out", default="runs/learn", help="stats.jsonl, summary.json, config.json, learner.pt")
+    p.add_argument("--run", default="main", help="run name (Zenoh keys rcgrasp/<run>/...)")
+    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")
+    p.set_defaults(func=_learn)
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -54,7 +100,7 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = {"env": "env_step", "teleop": "teleop"}
+BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline"}
 
 
 def _zenoh_args(p: argparse.ArgumentParser, default_role: str) -> None:
@@ -153,13 +199,14 @@ def _add_demos(sub: argparse._SubParsersAction) -> None:
 def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="run a benchmark from benchmarks/ (results go to benchmarks/results/)")
     p.add_argument("name", choices=sorted(BENCHMARKS),
-                   help="env: env step rate against PickCube-v1; teleop: loop rate and latency against the bare env")
+                   help="env: env step rate against PickCube-v1; teleop: loop rate and latency against the bare env; "
+                        "pipeline: learner + 2 workers against the sync trainer and sb3-contrib RecurrentPPO")
     p.add_argument("args", nargs=argparse.REMAINDER, help="arguments passed to the benchmark script")
     p.set_defaults(func=_bench)
 
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    _add_run, _add_render, _add_teleop, _add_operator, _add_demos, _add_bench)
+    _add_run, _add_render, _add_teleop, _add_operator, _add_demos, _add_learn, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,10 +1,14 @@
-"""The main job until the learning pipeline lands: expert grasps and a recorded demonstration set.
+"""The main job until the orchestrator lands: expert grasps, a recorded demo set, and Task 1 learned
+from it by the distributed learner.
 
 `rcgrasp run` renders the workspace, drives `RCGrasp-Grasp-v1` with the privileged IK expert over
-seeded episodes (success and the step at which each task completed: what the learned pipeline will
-later be measured by), then records demonstrations the way the paper did, through the teleop
-client and the scripted operator over Zenoh, into `demos/`. It writes `summary.json`, `scene.png`
-and `grasp.png` (the end of the first episode) to the output folder. No learning happens here yet.
+seeded episodes (success and the step at which each task completed: what the learned pipeline is
+measured by), records demonstrations the way the paper did, through the teleop client and the
+scripted operator over Zenoh, into `demos/`, and then trains Task 1's policy from them: a BC warm
+start, then recurrent PPO on the env reward plus GAIL, with the learner in this process and two
+rollout workers over Zenoh. It writes `summary.json`, `scene.png`, `grasp.png` (the end of the
+first episode) and `learn/` (stats.jsonl, summary.json, learner.pt) to the output folder. The
+paper's staged curriculum over all three tasks is the orchestrator's job (issue 6).
 """
 
 from __future__ import annotations
@@ -20,9 +24,11 @@ from .render import render_scene, save_frame
 from .scripted import run_expert_episode
 from .teleop.demos import format_summary, record_demos
 from .tasks import CHAINED_ENV_ID
+from .transport import free_loopback_endpoint
 
 
-def run_pipeline(out: str | Path, episodes: int = 5, demos: int = 5, seed: int = 0) -> dict:
+def run_pipeline(out: str | Path, episodes: int = 5, demos: int = 5, seed: int = 0, learn_steps: int = 0,
+                 workers: int = 2) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"[rcgrasp run] rendering the workspace -> {out / 'scene.png'}", flush=True)
@@ -51,21 +57,14 @@ def run_pipeline(out: str | Path, episodes: int = 5, demos: int = 5, seed: int =
     if demos > 0:
         print(f"[rcgrasp run] recording {demos} demonstrations (teleop client + scripted operator over Zenoh) "
               f"-> {out / 'demos'}", flush=True)
-        summary["demos"] = record_demos(out / "demos", episodes=demos, seed=seed, endpoint=free_local_endpoint())
+        summary["demos"] = record_demos(out / "demos", episodes=demos, seed=seed, endpoint=free_loopback_endpoint())
         print(format_summary(summary["demos"]), flush=True)
+        if learn_steps > 0:
+            summary["learn"] = learn_task1(out, learn_steps, workers, seed)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"[rcgrasp run] success {summary['success_rate']:.0%}, mean {summary['mean_steps']:.1f} steps per episode; "
           f"wrote {out / 'summary.json'}")
     return summary
-
-
-def free_local_endpoint() -> str:
-    """A loopback endpoint on a free port, so `rcgrasp run` never collides with a running client."""
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def _episode(env, seed: int, snapshot: Path | None) -> dict:
@@ -80,3 +79,23 @@ def _episode(env, seed: int, snapshot: Path | None) -> dict:
         task_completion_step=info["task_completion_step"][0].tolist(),
         task_return=[round(x, 4) for x in info["task_return"][0].tolist()],
     )
+
+
+def learn_task1(out: Path, steps: int, workers: int, seed: int) -> dict:
+    """BC warm start + PPO on env reward and GAIL (weighted so GAIL's per-step reward does not
+    swamp Task 1's progress terms) from the demos just recorded; returns the learner's summary."""
+    from workers.launcher import train_distributed
+
+    from .rl.config import BCConfig, RewardMix, TrainConfig
+
+    config = TrainConfig(demos=str(out / "demos"), bc=BCConfig(steps=300), mix=RewardMix(env=1.0, gail=0.05),
+                         total_env_steps=steps, seed=seed)
+    print(f"[rcgrasp run] learning Task 1 from the demos: BC warm start, then PPO + GAIL for {steps} env steps "
+          f"(learner here, {workers} rollout workers over Zenoh) -> {out / 'learn'}", flush=True)
+    summary = train_distributed(config, workers=workers, out=out / "learn", listen=free_loopback_endpoint(),
+                                run="main-job")
+    print(f"[rcgrasp run] Task 1 after {summary['env_steps']:.0f} env steps ({summary['time/env_steps_per_s']:.0f}/s): "
+          f"return {summary.get('episode/return', float('nan')):.2f}, success rate "
+          f"{summary.get('episode/success_rate', float('nan')):.0%} over the last {min(100, int(summary['episodes']))} "
+          f"episodes", flush=True)
+    return {k: v for k, v in summary.items() if not isinstance(v, dict)}

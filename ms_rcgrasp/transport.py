@@ -43,3 +43,12 @@ def open_session(config: ZenohConfig) -> zenoh.Session:
         return zenoh.open(config.to_zenoh())
     except zenoh.ZError as exc:
         raise RuntimeError(f"could not open a Zenoh session ({config}): {exc}") from exc
+
+
+def free_loopback_endpoint() -> str:
+    """A loopback endpoint on a free port: local jobs never collide with a running client or learner."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"

@@ -32,3 +32,15 @@ def arm_env(make_env):
     env = make_env("Empty-v1", robot_uids="rcgrasp_arm", control_mode="pd_joint_vel")
     env.reset(seed=0)
     return env
+
+
+@pytest.fixture(scope="session")
+def recorded_demos(tmp_path_factory):
+    """(folder, summary): three demonstrations by the scripted operator in its own process, over
+    Zenoh, lockstep; shared read-only by the teleop and learning tests."""
+    from ms_rcgrasp.teleop.demos import record_demos
+
+    from .net import free_endpoint
+
+    folder = tmp_path_factory.mktemp("demos")
+    return folder, record_demos(folder, episodes=3, seed=11, endpoint=free_endpoint(), session="ci")

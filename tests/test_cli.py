@@ -14,7 +14,7 @@ from ms_rcgrasp.cli import build_parser
 def test_help_lists_every_subcommand_with_help_text():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    assert set(sub.choices) == {"run", "render", "teleop", "operator", "demos", "bench"}
+    assert set(sub.choices) == {"run", "render", "teleop", "operator", "demos", "learn", "bench"}
     for action in sub._choices_actions:
         assert action.help, f"subcommand {action.dest} has no help text"
     out = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "--help"], capture_output=True, text=True)
@@ -31,7 +31,7 @@ def test_unknown_benchmark_is_rejected():
 @pytest.mark.slow
 def test_main_job_runs_the_chained_grasp(tmp_path):
     result = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "run", "--out", str(tmp_path), "--episodes", "2",
-                             "--demos", "1"],
+                             "--demos", "1", "--learn-steps", "1024"],
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -43,3 +43,6 @@ def test_main_job_runs_the_chained_grasp(tmp_path):
     assert summary["success_rate"] > 0
     assert (tmp_path / "scene.png").stat().st_size > 10_000 and (tmp_path / "grasp.png").stat().st_size > 10_000
     assert summary["demos"]["episodes"] == 1 and (tmp_path / "demos" / "episode_0000.mcap").is_file()
+    learned = summary["learn"]  # Task 1 from the demo: BC warm start, then PPO + GAIL with 2 workers over Zenoh
+    assert learned["env_steps"] >= 1024 and learned["updates"] >= 1
+    assert (tmp_path / "learn" / "learner.pt").is_file() and (tmp_path / "learn" / "stats.jsonl").is_file()

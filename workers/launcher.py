@@ -54,6 +54,31 @@ def stop_processes(processes: list[BaseProcess], timeout_s: float = 10.0) -> Non
             p.join()
 
 
+def train_distributed(config: TrainConfig, workers: int = 2, out: str | Path | None = None, run: str = "main",
+                      listen: str = DEFAULT_ENDPOINT, on_update=None, timeout_s: float | None = None) -> dict:
+    """The learner in this process, `workers` spawned local workers connecting to it (0: only
+    workers started elsewhere with `python -m workers.rollout --connect ...`). Saves the final
+    learner state to `out/learner.pt`; returns the learner's summary."""
+    import torch
+
+    torch.set_num_threads(config.torch_threads)
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "config.json").write_text(config.to_json())
+    node = LearnerNode(config, LearnerNodeConfig(run=run, zenoh=ZenohConfig(listen=[listen]),
+                                                 out=None if out is None else str(out)))
+    connect = listen.replace("0.0.0.0", "127.0.0.1")
+    processes = [start_worker(run, connect, f"worker-{i}") for i in range(workers)]
+    try:
+        summary = node.run(on_update=on_update, timeout_s=timeout_s)
+        if out is not None:
+            torch.save({task: t.state_dict() for task, t in node.learner.task_learners.items()}, Path(out) / "learner.pt")
+    finally:
+        stop_processes(processes)
+        node.close()
+    return summary
+
+
 class LocalCluster:
     """`with LocalCluster(config, workers=2, out=dir) as cluster: cluster.wait()`."""
 

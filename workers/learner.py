@@ -116,6 +116,13 @@ class LearnerNode:
     def send_control(self, command: str, **args) -> None:
         self._control_pub.put(encode(Control(command, args)))
 
+    def set_reward_weights(self, task: int, **weights: float) -> None:
+        """Change the env reward weights of `task` on every worker (the orchestrator's adaptive
+        schedules); workers that join later get them with the run config."""
+        current = self.config.env.kwargs.setdefault("reward_weights", {})
+        current[str(task)] = {**current.get(str(task), {}), **weights}
+        self.send_control("set_reward_weights", task=task, weights=weights)
+
     # ------------------------------------------------------------------ main loop
     def run(self, on_update: Callable[[int, dict], None] | None = None, timeout_s: float | None = None) -> dict:
         """Learn until the budget is used (or `stop()`, or `timeout_s`); returns the summary."""

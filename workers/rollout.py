@@ -112,7 +112,7 @@ class RolloutWorker:
         start = last_beat = time.monotonic()
         try:
             while not self.stop_requested.is_set():
-                self._apply_controls()
+                self._apply_controls(env)
                 self._apply_weights(collector)
                 collector.step()
                 chunks = collector.take_chunks()
@@ -124,7 +124,7 @@ class RolloutWorker:
                     self.timing["encode_publish_s"] += time.perf_counter() - t0
                     self.chunks_sent += len(chunks)
                 now = time.monotonic()
-                if now - last_beat >= self.config.heartbeat_s:
+                if now - last_beat >= self.config.heartbeat_s or (chunks and self.chunks_sent == len(chunks)):
                     self._beat(heartbeat, collector, now - start)
                     last_beat = now
                 if self.config.max_steps is not None and collector.env_steps >= self.config.max_steps:
@@ -163,7 +163,7 @@ class RolloutWorker:
             except (MessageError, ValueError) as exc:
                 self.rate_log.warning("weights", "ignored weights on %s (keeping the current ones): %s", key, exc)
 
-    def _apply_controls(self) -> None:
+    def _apply_controls(self, env) -> None:
         with self._lock:
             pending, self._controls = self._controls, []
         for payload in pending:
@@ -172,9 +172,19 @@ class RolloutWorker:
             except MessageError as exc:
                 self.rate_log.warning("control", "ignored a control message: %s", exc)
                 continue
-            if isinstance(message, Control) and message.command == "stop":
+            if message.command == "stop":
                 log.info("worker %s: the learner says stop (%s)", self.config.worker_id, message.args.get("reason"))
                 self.stop_requested.set()
+            elif message.command == "set_reward_weights":
+                self._set_reward_weights(env, message)
+
+    def _set_reward_weights(self, env, message: Control) -> None:
+        try:
+            task, weights = int(message.args["task"]), dict(message.args["weights"])
+            new = env.get_wrapper_attr("set_reward_weights")(task, **weights)
+            log.info("worker %s: task %d reward weights now %s", self.config.worker_id, task, new)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            self.rate_log.warning("reward weights", "ignored set_reward_weights %s: %s", message.args, exc)
 
     def close(self) -> None:
         self.session.close()

@@ -40,10 +40,11 @@ class PPOConfig:
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     max_grad_norm: float = 0.5
-    scale_rewards: bool = True
-    """divide the mixed rewards by the running std of their discounted returns (as SB3's
-    VecNormalize does): the value head shares the LSTM with the policy, and value targets of
-    hundreds (GAIL's per-step reward, Task 3's success bonus) would own the clipped gradient"""
+    normalize_values: bool = True
+    """the value head predicts returns standardised by running statistics (kept in the policy's
+    `value_norm`): it shares the LSTM with the action head, and raw targets far from zero
+    (GAIL's positive per-step reward, Task 3's success bonus) would own the clipped gradient and
+    starve the policy (we saw PPO not learn at all at gamma 0.99 with all-positive rewards)"""
 
 
 @dataclass

@@ -42,6 +42,9 @@ class Learner:
         self.lags: list[int] = []
         self.received_steps = 0
         self.started = time.monotonic()
+        self.first_chunk_at: float | None = None
+        """when the first chunk was accepted: throughput is measured from there (process start-up
+        and env construction excluded)"""
 
     @property
     def env_steps(self) -> int:
@@ -79,6 +82,8 @@ class Learner:
             log.debug("dropped a chunk from %s: %s", chunk.worker_id, problem)
             return problem
         self.lags.append(self.task_learners[chunk.task].version - chunk.policy_version)
+        if self.first_chunk_at is None:
+            self.first_chunk_at = time.monotonic()
         self.queues[chunk.task].append(chunk)
         self.received_steps += self.config.chunk_steps
         return None
@@ -109,7 +114,7 @@ class Learner:
         """Rolling episode metrics (last 100 episodes), lag and throughput."""
         episodes = list(self.episodes)
         lags = self.lags[-1000:]
-        elapsed = time.monotonic() - self.started
+        elapsed = time.monotonic() - (self.first_chunk_at or self.started)
         out = {"env_steps": float(self.env_steps), "episodes": float(self.episodes_seen),
                "lag/mean": float(np.mean(lags)) if lags else 0.0, "lag/max": float(max(lags)) if lags else 0.0,
                "dropped_chunks": float(sum(self.dropped.values())), "time/elapsed_s": elapsed,

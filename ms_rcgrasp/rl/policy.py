@@ -53,6 +53,8 @@ class RecurrentPolicy(nn.Module):
         super().__init__()
         self.config = config
         self.obs_norm = RunningNorm(config.obs_dim, config.obs_clip)
+        self.value_norm = RunningNorm(1, clip=float("inf"))
+        """statistics of the returns the value head learns (standardised); see `value_scale`"""
         self.lstm = nn.LSTM(config.obs_dim, config.hidden, num_layers=config.layers)
         self.mean_head = nn.Linear(config.hidden, config.action_dim)
         self.value_head = nn.Linear(config.hidden, 1)
@@ -85,6 +87,13 @@ class RecurrentPolicy(nn.Module):
             outputs.append(out)
         features = torch.cat(outputs, dim=0)
         return self.mean_head(features), self.value_head(features).squeeze(-1), (h, c)
+
+    def denormalize_values(self, values: torch.Tensor) -> torch.Tensor:
+        """Value-head outputs (standardised returns) -> returns."""
+        return values * torch.sqrt(self.value_norm.var + 1e-8) + self.value_norm.mean
+
+    def normalize_returns(self, returns: torch.Tensor) -> torch.Tensor:
+        return (returns - self.value_norm.mean) / torch.sqrt(self.value_norm.var + 1e-8)
 
     def distribution(self, mean: torch.Tensor) -> Normal:
         return Normal(mean, self.log_std.exp().expand_as(mean))

@@ -39,8 +39,10 @@ def make_env(config: EnvConfig) -> gym.Env:
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
     kwargs = dict(obs_mode=config.obs_mode, control_mode=config.control_mode, reward_mode=config.reward_mode,
-                  render_backend="cpu", sim_backend="cpu", num_envs=1)
-    return CPUGymWrapper(gym.make(config.env_id, **{**kwargs, **config.kwargs}))
+                  render_backend="cpu", sim_backend="cpu", num_envs=1, **config.kwargs)
+    if "reward_weights" in kwargs:  # JSON object keys are strings; the env's tasks are ints
+        kwargs["reward_weights"] = {int(task): weights for task, weights in kwargs["reward_weights"].items()}
+    return CPUGymWrapper(gym.make(config.env_id, **kwargs))
 
 
 def env_tasks(env: gym.Env) -> tuple[int, ...]:

@@ -19,7 +19,7 @@ from .bc import action_error, behaviour_cloning
 from .config import RewardMix, TrainConfig
 from .gae import compute_gae
 from .gail import GAIL
-from .policy import RecurrentPolicy, RunningNorm
+from .policy import RecurrentPolicy
 from .ppo_loss import PPOLossConfig, ppo_loss
 
 
@@ -69,7 +69,6 @@ class TaskLearner:
         self.demos = demos
         self.gail = GAIL(demos, config.gail, self.device, seed=config.seed + task) if demos is not None else None
         self.mix = replace(config.mix)
-        self.return_norm = RunningNorm(1, clip=float("inf")).to(self.device)
         self.lr_scale = 1.0
         """a stage's factor on the PPO learning rate (the schedule applies on top)"""
         self.version = 0
@@ -126,37 +125,30 @@ class TaskLearner:
         batch = Batch.from_chunks(chunks, self.device)
         rewards, terminal_values, stats = self._rewards(batch)
         ppo = self.config.ppo
-        if ppo.scale_rewards:
-            scale = self._return_scale(rewards, batch.episode_starts)
-            rewards, terminal_values = rewards / scale, terminal_values / scale
-            stats["reward/return_scale"] = scale
-        advantages, returns = compute_gae(rewards, batch.values, batch.terminated, batch.truncated,
-                                          batch.truncation_values, batch.last_value, ppo.gamma, ppo.gae_lambda,
-                                          terminal_values=terminal_values)
+        values, truncation_values, last_value = batch.values, batch.truncation_values, batch.last_value
+        if ppo.normalize_values:  # the stored values are standardised: back to returns for GAE
+            denormalize = self.policy.denormalize_values
+            values, truncation_values, last_value = denormalize(values), denormalize(truncation_values), denormalize(last_value)
+        advantages, returns = compute_gae(rewards, values, batch.terminated, batch.truncated, truncation_values,
+                                          last_value, ppo.gamma, ppo.gae_lambda, terminal_values=terminal_values)
+        stats["ppo/explained_variance"] = _explained_variance(values, returns)
+        if ppo.normalize_values:
+            self.policy.value_norm.update(returns.reshape(-1, 1))
+            targets = self.policy.normalize_returns(returns)
+        else:
+            targets = returns
         lr = self._learning_rate()
         for group in self.optimizer.param_groups:
             group["lr"] = lr
-        stats.update(self._ppo_epochs(batch, advantages, returns))
+        stats.update(self._ppo_epochs(batch, advantages, targets))
         self.policy.obs_norm.update(batch.obs)  # for the next version: the batch was acted with the old one
         self.env_steps += batch.steps
         self.updates += 1
         self.version += 1
-        stats.update({"ppo/lr": lr, "ppo/explained_variance": _explained_variance(batch.values, returns),
-                      "policy/log_std": float(self.policy.log_std.detach().mean()), "reward/mixed": float(rewards.mean())})
+        stats.update({"ppo/lr": lr, "policy/log_std": float(self.policy.log_std.detach().mean()), "reward/mixed": float(rewards.mean())})
         if self.demos is not None:
             stats["policy/demo_action_error"] = action_error(self.policy, self.demos, self.device)
         return stats
-
-    def _return_scale(self, rewards: torch.Tensor, episode_starts: torch.Tensor) -> float:
-        """Update the running variance of discounted returns (restarted at episode starts) with
-        this batch; returns their standard deviation (at least 1e-2)."""
-        running = torch.zeros_like(rewards[0])
-        returns = torch.empty_like(rewards)
-        for t in range(rewards.shape[0]):
-            running = torch.where(episode_starts[t], torch.zeros_like(running), running) * self.config.ppo.gamma + rewards[t]
-            returns[t] = running
-        self.return_norm.update(returns.reshape(-1, 1))
-        return max(float(self.return_norm.var.sqrt()), 1e-2)
 
     def _ppo_epochs(self, batch: Batch, advantages: torch.Tensor, returns: torch.Tensor) -> dict[str, float]:
         ppo = self.config.ppo
@@ -185,7 +177,6 @@ class TaskLearner:
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "return_norm": self.return_norm.state_dict(),
                 "gail": self.gail.state_dict() if self.gail else None, "mix": asdict(self.mix),
                 "lr_scale": self.lr_scale, "version": self.version, "env_steps": self.env_steps,
                 "updates": self.updates}
@@ -193,7 +184,6 @@ class TaskLearner:
     def load_state_dict(self, state: dict) -> None:
         self.policy.load_state_dict(state["policy"])
         self.optimizer.load_state_dict(state["optimizer"])
-        self.return_norm.load_state_dict(state["return_norm"])
         if self.gail is not None and state["gail"] is not None:
             self.gail.load_state_dict(state["gail"])
         self.mix = RewardMix(**state["mix"])

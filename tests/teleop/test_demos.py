@@ -8,17 +8,12 @@ import h5py
 import numpy as np
 import pytest
 
-from ms_rcgrasp.teleop.demos import DemoSet, export_maniskill, record_demos
-
-from ..net import free_endpoint
+from ms_rcgrasp.teleop.demos import DemoSet, export_maniskill
 
 
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    """Three demonstrations by the scripted operator in its own process, over Zenoh, lockstep."""
-    folder = tmp_path_factory.mktemp("demos")
-    summary = record_demos(folder, episodes=3, seed=11, endpoint=free_endpoint(), session="ci")
-    return folder, summary
+@pytest.fixture
+def recorded(recorded_demos):
+    return recorded_demos
 
 
 @pytest.mark.slow

@@ -77,27 +77,27 @@ def test_two_workers_and_a_learner_over_zenoh(tmp_path):
 
 def test_a_killed_worker_does_not_stop_the_learner_and_a_restarted_one_rejoins(tmp_path):
     endpoint, run = free_endpoint(), "kill"
-    learner = _learner(_config(updates=14), endpoint, run, tmp_path)
+    learner = _learner(_config(updates=1000), endpoint, run, tmp_path)
     workers = {f"w{i}": start_worker(run, endpoint, f"w{i}") for i in range(2)}
-    events: dict[str, float] = {}
-    chunks_at_restart = {}
+    events: dict[str, int] = {}
 
     def chaos(task, stats):
         version = stats["version"]
         if version == 3 and "killed" not in events:
             workers["w0"].kill()  # SIGKILL: no goodbye, no undeclare
-            events["killed"] = time.monotonic()
-        if version == 7 and "restarted" not in events:
-            chunks_at_restart["w0"] = learner.workers["w0"].chunks
+            events["killed"] = version
+        elif "killed" in events and "restarted" not in events and version >= events["killed"] + 3:
+            events["restarted"], events["w0_chunks"] = version, learner.workers["w0"].chunks  # w1 alone meanwhile
             workers["w0-restarted"] = start_worker(run, endpoint, "w0")
-            events["restarted"] = time.monotonic()
+        elif "restarted" in events and learner.workers["w0"].chunks >= events["w0_chunks"] + 3:
+            events["rejoined"] = version
+            learner.stop()
 
     try:
         summary = learner.run(on_update=chaos, timeout_s=180)
     finally:
         stop_processes(list(workers.values()))
         learner.close()
-    assert summary["updates"] >= 14
-    assert {"killed", "restarted"} <= events.keys()
-    assert summary["workers"]["w0"]["chunks"] > chunks_at_restart["w0"]  # the restarted worker rejoined
+    assert {"killed", "restarted", "rejoined"} <= events.keys(), events
+    assert events["restarted"] >= events["killed"] + 3  # the learner kept updating without w0
     assert summary["workers"]["w1"]["chunks"] > 0

@@ -1,0 +1,118 @@
+"""End-to-end training throughput: learner + 2 workers over Zenoh vs our synchronous trainer vs
+sb3-contrib's RecurrentPPO, on the same env and network, in one command.
+
+All three train `RCGrasp-FaceGraspDirection-v1` (CPU sim, pd_joint_vel, 63-dim state) with the
+paper's network (3 LSTM layers of 256, Gaussian head, value head) and the same PPO shape
+(1024 env steps per update, 4 epochs, 4 minibatches). Env steps per second count steps learned
+from, from the first collected step to the end of the budget (process start-up and env
+construction excluded for all three). The sync trainer gets both cores' threads; each
+distributed process gets one. RecurrentPPO runs through ManiSkill's `CPUGymWrapper`, the way
+a user would drop our env into it, with one LSTM shared by actor and critic like ours.
+
+    python benchmarks/pipeline.py [--steps 16384] [--sync-steps 8192] [--sb3-steps 4096]
+    (or: rcgrasp bench pipeline)
+
+writes benchmarks/results/pipeline.json; the README's table quotes it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
+from ms_rcgrasp.rl.rollout import make_env
+from ms_rcgrasp.rl.trainer import SyncTrainer
+from ms_rcgrasp.transport import free_loopback_endpoint
+from workers.launcher import LocalCluster
+
+RESULT = Path(__file__).resolve().parent / "results" / "pipeline.json"
+ENV = EnvConfig(env_id="RCGrasp-FaceGraspDirection-v1")
+
+
+def config(steps: int, threads: int) -> TrainConfig:
+    return TrainConfig(env=ENV, ppo=PPOConfig(epochs=4, minibatches=4), chunk_steps=64, batch_chunks=16,
+                       total_env_steps=steps, torch_threads=threads)
+
+
+def distributed(steps: int, workers: int) -> dict:
+    with tempfile.TemporaryDirectory() as out:
+        with LocalCluster(config(steps, threads=1), workers=workers, run="bench", endpoint=free_loopback_endpoint(),
+                          out=out) as cluster:
+            code = cluster.wait(timeout_s=1800)
+        if code != 0:
+            raise RuntimeError(f"the learner exited with {code}")
+        summary = json.loads((Path(out) / "summary.json").read_text())
+    return dict(env_steps=summary["env_steps"], seconds=summary["time/elapsed_s"],
+                steps_per_s=summary["time/env_steps_per_s"], encode_publish_share=summary["encode_publish_share"],
+                lag_mean=summary["lag/mean"], dropped_chunks=summary["dropped_chunks"])
+
+
+def synchronous(steps: int) -> dict:
+    trainer = SyncTrainer(config(steps, threads=os.cpu_count() or 1))
+    t0 = time.perf_counter()
+    trainer.run()
+    seconds = time.perf_counter() - t0
+    trainer.close()
+    timing = trainer.collector.timing
+    return dict(env_steps=trainer.learner.env_steps, seconds=seconds, steps_per_s=trainer.learner.env_steps / seconds,
+                acting_share=(timing.env_s + timing.policy_s) / seconds)
+
+
+def recurrent_ppo(steps: int) -> dict:
+    from sb3_contrib import RecurrentPPO
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    env = make_env(ENV)
+    model = RecurrentPPO("MlpLstmPolicy", env, n_steps=1024, batch_size=256, n_epochs=4, learning_rate=3e-4,
+                         policy_kwargs=dict(lstm_hidden_size=256, n_lstm_layers=3, shared_lstm=True,
+                                            enable_critic_lstm=False, net_arch=[]), verbose=0, device="cpu")
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    seconds = time.perf_counter() - t0
+    env.close()
+    return dict(env_steps=model.num_timesteps, seconds=seconds, steps_per_s=model.num_timesteps / seconds)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=16384, help="distributed run's env steps")
+    parser.add_argument("--sync-steps", type=int, default=8192)
+    parser.add_argument("--sb3-steps", type=int, default=4096)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=RESULT)
+    args = parser.parse_args()
+    print(f"distributed: learner + {args.workers} workers, {args.steps} env steps ...", flush=True)
+    dist = distributed(args.steps, args.workers)
+    print(f"  {dist['steps_per_s']:.0f} env steps/s", flush=True)
+    print(f"synchronous trainer, {args.sync_steps} env steps ...", flush=True)
+    sync = synchronous(args.sync_steps)
+    print(f"  {sync['steps_per_s']:.0f} env steps/s", flush=True)
+    print(f"sb3-contrib RecurrentPPO (3 x 256 LSTM), {args.sb3_steps} env steps ...", flush=True)
+    sb3 = recurrent_ppo(args.sb3_steps)
+    print(f"  {sb3['steps_per_s']:.0f} env steps/s", flush=True)
+    result = dict(
+        ratio=dist["steps_per_s"] / sync["steps_per_s"],
+        ratio_vs_recurrent_ppo=dist["steps_per_s"] / sb3["steps_per_s"],
+        encode_publish_share=dist["encode_publish_share"],
+        distributed=dist, synchronous=sync, recurrent_ppo=sb3,
+        env=ENV.env_id, network="LSTM 3 x 256, Gaussian + value heads", workers=args.workers,
+        machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
+    )
+    print(f"distributed / synchronous: {result['ratio']:.2f}x   distributed / RecurrentPPO: "
+          f"{result['ratio_vs_recurrent_ppo']:.2f}x   encode+publish share of worker time: "
+          f"{100 * result['encode_publish_share']:.2f}%")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

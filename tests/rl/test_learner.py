@@ -1,0 +1,89 @@
+"""The learner's bookkeeping: which chunks it learns from (task, shapes, policy lag), when it
+updates, and the run config's JSON form."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from ms_rcgrasp.rl.config import PPOConfig, TrainConfig
+from ms_rcgrasp.rl.learner import Learner
+from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
+from ms_rcgrasp.rl.rollout import RolloutCollector
+from ms_rcgrasp.rl.task_learner import TaskLearner
+
+from .chain_env import ChainEnv
+
+SMALL = PolicyConfig(obs_dim=3, action_dim=2, hidden=8, layers=2)
+
+
+def _setup(max_lag: int = 1, batch_chunks: int = 2):
+    config = TrainConfig(policy=SMALL, ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=batch_chunks,
+                         max_policy_lag=max_lag, total_env_steps=10_000)
+    torch.manual_seed(0)
+    collector = RolloutCollector(ChainEnv(task_steps=(20, 1, 1)), {t: RecurrentPolicy(SMALL) for t in (1, 2, 3)}, 4, "w")
+    return config, Learner(config, (1, 2, 3)), collector
+
+
+def test_updates_once_a_task_has_a_full_batch_and_the_version_moves():
+    config, learner, collector = _setup()
+    for chunk in collector.collect(8):  # two task-1 chunks
+        assert learner.submit(chunk) is None
+    results = learner.step()
+    assert list(results) == [1] and learner.task_learners[1].version == 1 and learner.task_learners[2].version == 0
+    assert np.isfinite(results[1]["ppo/policy_loss"]) and learner.env_steps == 8
+
+
+def test_stale_future_foreign_and_misshapen_chunks_are_dropped_with_reasons():
+    config, learner, collector = _setup(max_lag=1)
+    chunk = collector.collect(4)[0]
+    learner.task_learners[1].version = 3
+    assert learner.submit(chunk).startswith("stale: policy lag 3 > max_policy_lag 1")
+    chunk.policy_version = 5
+    assert "newer than the learner" in learner.submit(chunk)
+    chunk.policy_version, chunk.task = 3, 9
+    assert "task 9 is not trained" in learner.submit(chunk)
+    chunk.task = 1
+    chunk.arrays["obs"] = chunk.arrays["obs"][:, :2]
+    assert "array 'obs' has shape (4, 2)" in learner.submit(chunk)
+    assert sum(learner.dropped.values()) == 4 and not learner.queues[1]
+
+
+def test_queued_chunks_that_an_update_makes_stale_are_dropped():
+    config, learner, collector = _setup(max_lag=0, batch_chunks=1)
+    first, second = collector.collect(8)
+    learner.submit(first), learner.submit(second)
+    learner.step()  # learns from `first`; `second` was acted by version 0, now lag 1 > 0
+    assert learner.queues[1] == [] and learner.task_learners[1].version == 1
+
+
+def test_task_learner_state_round_trips():
+    config = TrainConfig(policy=SMALL, ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2)
+    a, b = TaskLearner(1, config), TaskLearner(1, config)
+    _, learner, collector = _setup()
+    a.update(collector.collect(8)[:2])
+    b.load_state_dict(a.state_dict())
+    assert (b.version, b.env_steps, b.updates) == (1, 8, 1)
+    for name, value in a.policy.state_dict().items():
+        torch.testing.assert_close(b.policy.state_dict()[name], value)
+
+
+def test_config_round_trips_through_json_and_rejects_typos():
+    config = TrainConfig(policy=SMALL, chunk_steps=8)
+    assert TrainConfig.from_json(config.to_json()) == config
+    data = json.loads(config.to_json())
+    data["ppo"]["learning_rate"] = 1e-3
+    with pytest.raises(ValueError, match="learning_rate"):
+        TrainConfig.from_dict(data)
+    with pytest.raises(ValueError, match="minibatches"):
+        TrainConfig(batch_chunks=2)
+    with pytest.raises(ValueError, match="not JSON"):
+        TrainConfig.from_json("{")
+
+
+def test_gail_without_demos_is_a_config_error():
+    with pytest.raises(ValueError, match="need demo segments"):
+        TaskLearner(1, TrainConfig.from_dict({"mix": {"gail": 1.0}}))

@@ -1,0 +1,49 @@
+"""Control messages reach the env: reward-weight changes apply on a worker's env, bad ones are
+ignored with a log line, and late joiners get the changed weights with the run config."""
+
+from __future__ import annotations
+
+import logging
+
+from ms_rcgrasp.messages import Control, encode
+from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
+from ms_rcgrasp.rl.rollout import make_env
+from ms_rcgrasp.transport import ZenohConfig
+from workers.learner import LearnerNode, LearnerNodeConfig
+from workers.rollout import RolloutWorker, WorkerConfig
+
+from ..net import free_endpoint
+
+
+def test_reward_weight_commands_apply_to_the_workers_env(caplog):
+    worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
+    env = make_env(EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
+    try:
+        worker._controls = [encode(Control("set_reward_weights", {"task": 2, "weights": {"collision_target": -2.0}}))]
+        worker._apply_controls(env)
+        assert env.unwrapped.get_reward_weights()[2]["collision_target"] == -2.0
+        with caplog.at_level(logging.WARNING):
+            worker._controls = [encode(Control("set_reward_weights", {"task": 2, "weights": {"no_such_term": 1.0}}))]
+            worker._apply_controls(env)
+        assert "no_such_term" in caplog.text and not worker.stop_requested.is_set()
+        worker._controls = [encode(Control("stop", {"reason": "test"}))]
+        worker._apply_controls(env)
+        assert worker.stop_requested.is_set()
+    finally:
+        env.close()
+        worker.close()
+
+
+def test_late_workers_get_changed_reward_weights_with_the_config():
+    config = TrainConfig(env=EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
+    node = LearnerNode(config, LearnerNodeConfig(run="ctl", zenoh=ZenohConfig(listen=[free_endpoint()])), tasks=(2,))
+    try:
+        node.set_reward_weights(2, step=-0.1)
+        served = TrainConfig.from_json(config.to_json())  # what the config queryable answers
+    finally:
+        node.close()
+    env = make_env(served.env)
+    try:
+        assert env.unwrapped.get_reward_weights()[2]["step"] == -0.1
+    finally:
+        env.close()
