@@ -4,7 +4,7 @@ neither stalls the learner nor keeps a restarted one from rejoining."""
 
 from __future__ import annotations
 
-import threading
+import logging
 import time
 
 import pytest
@@ -40,7 +40,8 @@ def _bad_payloads() -> list[bytes]:
     return [b"garbage", good[:50], good.replace(b'"rcgrasp_format":"2"', b'"rcgrasp_format":"7"'), bytes(tampered)]
 
 
-def test_two_workers_and_a_learner_over_zenoh(tmp_path):
+def test_two_workers_and_a_learner_over_zenoh(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, logger="rcgrasp.learner")
     endpoint, run = free_endpoint(), "pipeline"
     learner = _learner(_config(updates=12), endpoint, run, tmp_path)
     workers = [start_worker(run, endpoint, f"w{i}") for i in range(2)]
@@ -70,6 +71,7 @@ def test_two_workers_and_a_learner_over_zenoh(tmp_path):
     rejected = summary["rejected"]
     for reason in ("truncated message", "unsupported message format version", "checksum mismatch"):
         assert any(reason in r for r in rejected), (reason, rejected)
+        assert f"rejected a trajectory message: {reason}" in caplog.text  # a log line that names the problem
     assert summary["lag/max"] <= learner.config.max_policy_lag
     assert 0.0 < summary["encode_publish_share"] < 1.0
     assert (tmp_path / "stats.jsonl").read_text().count("\n") == summary["updates"]
