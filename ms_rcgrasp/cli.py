@@ -205,8 +205,20 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_bench)
 
 
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    from orchestrator.cli import add_train
+
+    add_train(sub)
+
+
+def _add_eval(sub: argparse._SubParsersAction) -> None:
+    from orchestrator.cli import add_eval
+
+    add_eval(sub)
+
+
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    _add_run, _add_render, _add_teleop, _add_operator, _add_demos, _add_learn, _add_bench)
+    _add_run, _add_render, _add_teleop, _add_operator, _add_demos, _add_learn, _add_train, _add_eval, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
 
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -36,7 +37,8 @@ def _learner_main(config_json: str, node: LearnerNodeConfig) -> None:
 
 
 def start_worker(run: str, endpoint: str, worker_id: str, **kwargs) -> BaseProcess:
-    config = WorkerConfig(run=run, worker_id=worker_id, zenoh=ZenohConfig(connect=[endpoint]), **kwargs)
+    config = WorkerConfig(run=run, worker_id=worker_id, zenoh=ZenohConfig(connect=[endpoint]), parent_pid=os.getpid(),
+                          **kwargs)
     process = mp.get_context("spawn").Process(target=run_worker, args=(config,), name=worker_id, daemon=True)
     process.start()
     return process

@@ -58,14 +58,17 @@ class WorkerRecord:
 
 class LearnerNode:
     def __init__(self, config: TrainConfig, node: LearnerNodeConfig = LearnerNodeConfig(),
-                 learner: Learner | None = None, tasks: tuple[int, ...] | None = None):
+                 learner: Learner | None = None, tasks: tuple[int, ...] | None = None,
+                 session: zenoh.Session | None = None):
+        """`session`: an open session to declare on (the orchestrator keeps one across its phases,
+        so the endpoint workers connect to stays up); by default the node opens its own."""
         self.config, self.node = config, node
         if learner is None:
             from ms_rcgrasp.rl.rollout import env_tasks, make_env
 
             if tasks is None:  # ask the env which tasks it chains (one policy each)
                 env = make_env(config.env)
-                tasks = env_tasks(env)
+                tasks = env_tasks(env, config.single_policy)
                 env.close()
             learner = Learner(config, tasks)
         self.learner = learner
@@ -76,7 +79,8 @@ class LearnerNode:
         self.history: list[dict] = []
         self._weights_payload: dict[int, bytes] = {}
         self._stop = False
-        self.session = open_session(node.zenoh)
+        self._own_session = session is None
+        self.session = open_session(node.zenoh) if session is None else session
         self._declare()
 
     # ------------------------------------------------------------------ zenoh
@@ -124,8 +128,10 @@ class LearnerNode:
         self.send_control("set_reward_weights", task=task, weights=weights)
 
     # ------------------------------------------------------------------ main loop
-    def run(self, on_update: Callable[[int, dict], None] | None = None, timeout_s: float | None = None) -> dict:
-        """Learn until the budget is used (or `stop()`, or `timeout_s`); returns the summary."""
+    def run(self, on_update: Callable[[int, dict], None] | None = None, timeout_s: float | None = None,
+            restart_workers: bool = False) -> dict:
+        """Learn until the budget is used (or `stop()`, or `timeout_s`); returns the summary.
+        `restart_workers`: the final `stop` tells workers to fetch the next phase's config."""
         for task, task_learner in self.learner.task_learners.items():
             stats = task_learner.warm_start()
             if stats:
@@ -144,7 +150,8 @@ class LearnerNode:
             for task, stats in self.learner.step().items():
                 self._after_update(task, stats, on_update)
             self._check_workers()
-        self.send_control("stop", reason="budget learned" if self.learner.done else "learner stopped")
+        self.send_control("stop", reason="budget learned" if self.learner.done else "learner stopped",
+                          restart=restart_workers)
         return self._summary()
 
     def stop(self) -> None:
@@ -221,7 +228,8 @@ class LearnerNode:
     def close(self) -> None:
         for entity in (*self._declared, *self._weights_pubs.values(), self._stats_pub, self._control_pub):
             entity.undeclare()
-        self.session.close()
+        if self._own_session:
+            self.session.close()
 
 
 def main(argv: list[str] | None = None) -> int:

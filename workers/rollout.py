@@ -48,13 +48,22 @@ class WorkerConfig:
     zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(connect=[DEFAULT_ENDPOINT]))
     seed: int | None = None
     """env seed; None: the run's seed plus a hash of the worker id (distinct per worker)"""
-    connect_timeout_s: float = 60.0
+    connect_timeout_s: float = 300.0
+    """how long to wait for the learner's answer (at start, and while the orchestrator prepares
+    its next phase: initial-state pools take a minute)"""
     heartbeat_s: float = 2.0
     max_steps: int | None = None
+    parent_pid: int | None = None
+    """stop when this process is no longer our parent (the launcher's, so that workers never
+    outlive a killed orchestrator); None for workers started by hand"""
 
     def __post_init__(self):
         if not RUN_NAME.match(self.worker_id):
             raise ValueError(f"worker id {self.worker_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
+
+
+class WorkerStopped(Exception):
+    """Asked to stop (signal, or the launcher gone) before the learner answered."""
 
 
 class RolloutWorker:
@@ -66,13 +75,16 @@ class RolloutWorker:
         self._lock = threading.Lock()
         self._controls: list[bytes] = []
         self.stop_requested = threading.Event()
+        self.restart_requested = threading.Event()
         self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
         self.chunks_sent = 0
 
     # ------------------------------------------------------------------ startup queries
     def _query(self, key: str, what: str) -> bytes:
         deadline = time.monotonic() + self.config.connect_timeout_s
-        while time.monotonic() < deadline and not self.stop_requested.is_set():
+        while time.monotonic() < deadline:
+            if self.stop_requested.is_set() or self._orphaned():
+                raise WorkerStopped(f"stopped while waiting for the {what}")
             for reply in self.session.get(key, timeout=2.0):
                 if reply.ok is not None:
                     return reply.ok.payload.to_bytes()
@@ -92,13 +104,29 @@ class RolloutWorker:
 
     # ------------------------------------------------------------------ main loop
     def run(self) -> int:
-        """Collect until stopped; returns the env steps taken."""
+        """Collect until stopped; returns the env steps taken. A `stop` with `restart` (the
+        orchestrator moving to its next phase) makes the worker fetch the new config and go on."""
+        steps = 0
+        while True:
+            try:
+                steps += self._run_phase()
+            except WorkerStopped as exc:
+                log.info("worker %s: %s", self.config.worker_id, exc)
+                return steps
+            if not self.restart_requested.is_set() or self._orphaned():
+                return steps
+            self.restart_requested.clear()
+            self.stop_requested.clear()
+            log.info("worker %s: the run moves on; fetching its new config", self.config.worker_id)
+
+    def _run_phase(self) -> int:
         run_config = self.fetch_config()
         torch.set_num_threads(run_config.torch_threads)
         env = make_env(run_config.env)
         seed = self.config.seed if self.config.seed is not None else run_config.seed + zlib.crc32(self.config.worker_id.encode()) % 100_000
-        policies = {task: RecurrentPolicy(run_config.policy) for task in env_tasks(env)}
-        collector = RolloutCollector(env, policies, run_config.chunk_steps, self.config.worker_id, seed=seed)
+        policies = {task: RecurrentPolicy(run_config.policy) for task in env_tasks(env, run_config.single_policy)}
+        collector = RolloutCollector(env, policies, run_config.chunk_steps, self.config.worker_id, seed=seed,
+                                     single_policy=run_config.single_policy)
         for task in collector.tasks:
             weights = self._fetch_weights(task)
             collector.set_weights(task, weights.policy_version, weights.arrays)
@@ -109,6 +137,8 @@ class RolloutWorker:
                 self.session.declare_subscriber(control_key(run), self._on_control)]
         log.info("worker %s: %s, tasks %s, versions %s", self.config.worker_id, run_config.env.env_id, collector.tasks,
                  collector.versions)
+        self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
+        self.chunks_sent = 0
         start = last_beat = time.monotonic()
         try:
             while not self.stop_requested.is_set():
@@ -127,6 +157,8 @@ class RolloutWorker:
                 if now - last_beat >= self.config.heartbeat_s or (chunks and self.chunks_sent == len(chunks)):
                     self._beat(heartbeat, collector, now - start)
                     last_beat = now
+                    if self._orphaned():
+                        break
                 if self.config.max_steps is not None and collector.env_steps >= self.config.max_steps:
                     break
             self._beat(heartbeat, collector, time.monotonic() - start)
@@ -134,9 +166,15 @@ class RolloutWorker:
             for entity in (*subs, publisher, heartbeat):
                 entity.undeclare()
             env.close()
-        log.info("worker %s: %d env steps, %d chunks, stopping", self.config.worker_id, collector.env_steps,
+        log.info("worker %s: %d env steps, %d chunks, phase over", self.config.worker_id, collector.env_steps,
                  self.chunks_sent)
         return collector.env_steps
+
+    def _orphaned(self) -> bool:
+        if self.config.parent_pid is None or os.getppid() == self.config.parent_pid:
+            return False
+        log.warning("worker %s: its launcher (pid %d) is gone: stopping", self.config.worker_id, self.config.parent_pid)
+        return True
 
     def _beat(self, publisher, collector: RolloutCollector, elapsed: float) -> None:
         self.timing.update(total_s=elapsed, env_s=collector.timing.env_s, policy_s=collector.timing.policy_s)
@@ -174,6 +212,8 @@ class RolloutWorker:
                 continue
             if message.command == "stop":
                 log.info("worker %s: the learner says stop (%s)", self.config.worker_id, message.args.get("reason"))
+                if message.args.get("restart"):
+                    self.restart_requested.set()
                 self.stop_requested.set()
             elif message.command == "set_reward_weights":
                 self._set_reward_weights(env, message)
@@ -211,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--worker-id", default=default_worker_id())
     parser.add_argument("--seed", type=int)
     parser.add_argument("--max-steps", type=int)
-    parser.add_argument("--connect-timeout", type=float, default=60.0)
+    parser.add_argument("--connect-timeout", type=float, default=300.0)
     args = parser.parse_args(argv)
     zconfig = ZenohConfig(mode=args.mode, connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen)
     run_worker(WorkerConfig(run=args.run, worker_id=args.worker_id, zenoh=zconfig, seed=args.seed,

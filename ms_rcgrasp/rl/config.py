@@ -104,6 +104,9 @@ class TrainConfig:
     total_env_steps: int = 100_000
     max_policy_lag: int = 2
     """chunks acted by a policy more than this many versions old are dropped by the learner"""
+    single_policy: bool = False
+    """one policy for the whole motion of a chained env (the paper's gail-only and rl-only
+    baselines): task switches do not end its episodes and its demos are whole episodes"""
     seed: int = 0
     torch_threads: int = 1
     device: str = "cpu"

@@ -27,14 +27,22 @@ def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> dict[int,
     if not config.demos:
         return {}
     demos = DemoSet(Path(config.demos))
+    if config.single_policy:
+        return {1: demos.whole_episodes()}
     return {task: demos.segments(task - 1) for task in tasks}
 
 
 class Learner:
-    def __init__(self, config: TrainConfig, tasks: tuple[int, ...], demos: dict[int, TaskSegments] | None = None):
+    def __init__(self, config: TrainConfig, tasks: tuple[int, ...], demos: dict[int, TaskSegments] | None = None,
+                 task_learners: dict[int, TaskLearner] | None = None):
+        """`task_learners` carries policies (and everything they learned) over from an earlier
+        phase: the orchestrator trains Task 1 alone, then Task 2, ..., then all three together."""
         self.config, self.tasks = config, tasks
-        demos = load_demo_segments(config, tasks) if demos is None else demos
-        self.task_learners = {task: TaskLearner(task, config, demos.get(task)) for task in tasks}
+        task_learners = dict(task_learners or {})
+        missing = [task for task in tasks if task not in task_learners]
+        demos = (load_demo_segments(config, tuple(missing)) if demos is None else demos) if missing else {}
+        task_learners.update({task: TaskLearner(task, config, demos.get(task)) for task in missing})
+        self.task_learners = {task: task_learners[task] for task in tasks}
         self.queues: dict[int, list[TrajectoryChunk]] = {task: [] for task in tasks}
         self.episodes: deque[dict] = deque(maxlen=100)
         self.episodes_seen = 0

@@ -45,9 +45,10 @@ def make_env(config: EnvConfig) -> gym.Env:
     return CPUGymWrapper(gym.make(config.env_id, **kwargs))
 
 
-def env_tasks(env: gym.Env) -> tuple[int, ...]:
-    """The paper's task numbers an env runs in order; a foreign env is one task, numbered 1."""
-    return tuple(getattr(env.unwrapped, "task_sequence", (1,)))
+def env_tasks(env: gym.Env, single_policy: bool = False) -> tuple[int, ...]:
+    """The policies an env needs: one per task it runs (a foreign env is one task, numbered 1), or
+    policy 1 alone in single-policy mode."""
+    return (1,) if single_policy else tuple(getattr(env.unwrapped, "task_sequence", (1,)))
 
 
 @dataclass
@@ -78,9 +79,10 @@ class RolloutCollector:
     """Steps one env with per-task policies and cuts each policy's experience into chunks."""
 
     def __init__(self, env: gym.Env, policies: dict[int, RecurrentPolicy], chunk_steps: int, worker_id: str,
-                 seed: int = 0):
+                 seed: int = 0, single_policy: bool = False):
         self.env, self.policies, self.chunk_steps, self.worker_id = env, policies, chunk_steps, worker_id
-        self.tasks = env_tasks(env)
+        self.single_policy = single_policy
+        self.tasks = env_tasks(env, single_policy)
         if set(self.tasks) != set(policies):
             raise ValueError(f"env runs tasks {self.tasks} but policies were given for {sorted(policies)}")
         obs_dim, action_dim = env.observation_space.shape[-1], env.action_space.shape[-1]
@@ -120,7 +122,7 @@ class RolloutCollector:
     def _reset(self) -> None:
         seed, self._seed = self._seed, None  # seed the first episode; later ones continue its RNG
         self.obs, info = self.env.reset(seed=seed)
-        self.task = int(info.get("next_task", self.tasks[0]))
+        self.task = self._acting(info)
         self._episode = dict(ret=0.0, length=0, completed=0)
         for stream in self.streams.values():
             stream.starting = True
@@ -153,9 +155,9 @@ class RolloutCollector:
         self.timing.policy_s += t1 - t0
         self.env_steps += 1
         terminated, truncated = bool(terminated), bool(truncated) and not bool(terminated)
-        next_task = int(info.get("next_task", self.task))
+        next_task = self._acting(info)
         switched = next_task != self.task and not (terminated or truncated)
-        task_done = switched or bool(info.get("task_success", info.get("success", False)))
+        task_done = switched or bool(info.get("success" if self.single_policy else "task_success", info.get("success", False)))
         truncation_value = self._value(policy, next_obs, stream.state) if truncated else 0.0
         row = dict(obs=self.obs, actions=action[0].numpy(), logprobs=float(logprob[0]), values=float(value[0]),
                    rewards=float(reward), next_task_rewards=0.0, episode_starts=stream.starting,
@@ -185,6 +187,10 @@ class RolloutCollector:
                                            "tasks_completed": self._episode["completed"]})
             self._release_held()
             self._reset()
+
+    def _acting(self, info: dict) -> int:
+        """The policy that acts on the current observation: the env's next task, or 1 alone."""
+        return 1 if self.single_policy else int(info.get("next_task", self.tasks[0]))
 
     def _book_next_task_reward(self, task: int, info: dict) -> None:
         """Task `task` completed: credit its return U(task) to the previous task's last step."""

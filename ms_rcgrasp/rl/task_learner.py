@@ -71,6 +71,7 @@ class TaskLearner:
         self.mix = replace(config.mix)
         self.lr_scale = 1.0
         """a stage's factor on the PPO learning rate (the schedule applies on top)"""
+        self.warm_started = False
         self.version = 0
         self.env_steps = 0
         self.updates = 0
@@ -88,8 +89,9 @@ class TaskLearner:
 
     def warm_start(self) -> dict[str, float]:
         """Behaviour cloning from the task's demos (config.bc.steps > 0); bumps the version."""
-        if self.demos is None or self.config.bc.steps <= 0:
+        if self.demos is None or self.config.bc.steps <= 0 or self.warm_started:
             return {}
+        self.warm_started = True
         stats = behaviour_cloning(self.policy, self.demos, self.config.bc, self.device, self.config.seed + self.task)
         self.version += 1
         return stats
@@ -178,7 +180,7 @@ class TaskLearner:
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "gail": self.gail.state_dict() if self.gail else None, "mix": asdict(self.mix),
-                "lr_scale": self.lr_scale, "version": self.version, "env_steps": self.env_steps,
+                "lr_scale": self.lr_scale, "warm_started": self.warm_started, "version": self.version, "env_steps": self.env_steps,
                 "updates": self.updates}
 
     def load_state_dict(self, state: dict) -> None:
@@ -187,7 +189,7 @@ class TaskLearner:
         if self.gail is not None and state["gail"] is not None:
             self.gail.load_state_dict(state["gail"])
         self.mix = RewardMix(**state["mix"])
-        self.lr_scale, self.version = state["lr_scale"], state["version"]
+        self.lr_scale, self.version, self.warm_started = state["lr_scale"], state["version"], state["warm_started"]
         self.env_steps, self.updates = state["env_steps"], state["updates"]
 
 

@@ -28,10 +28,11 @@ class SyncTrainer:
         self.config = config
         torch.set_num_threads(config.torch_threads)
         self.env = make_env(config.env)
-        tasks = env_tasks(self.env)
+        tasks = env_tasks(self.env, config.single_policy)
         self.learner = Learner(config, tasks, demos)
         policies = {task: RecurrentPolicy(config.policy) for task in tasks}
-        self.collector = RolloutCollector(self.env, policies, config.chunk_steps, worker_id, seed=config.seed)
+        self.collector = RolloutCollector(self.env, policies, config.chunk_steps, worker_id, seed=config.seed,
+                                          single_policy=config.single_policy)
         for task, task_learner in self.learner.task_learners.items():
             stats = task_learner.warm_start()
             if stats:

@@ -71,6 +71,17 @@ class DemoSet:
         return TaskSegments(task_index, np.concatenate(obs).astype(np.float32), np.concatenate(actions).astype(np.float32),
                             np.concatenate(starts), lengths)
 
+    def whole_episodes(self) -> TaskSegments:
+        """Every frame of the successful episodes, one segment per episode (task_index -1): the
+        undivided motion of the paper's gail-only baseline."""
+        episodes = self.successful()
+        if not episodes:
+            raise ValueError(f"{self.folder}: no successful episodes")
+        obs = np.concatenate([e.array("pose_state") for e in episodes]).astype(np.float32)
+        actions = np.concatenate([e.array("action") for e in episodes]).astype(np.float32)
+        starts = np.concatenate([np.arange(len(e.steps)) == 0 for e in episodes])
+        return TaskSegments(-1, obs, actions, starts, [len(e.steps) for e in episodes])
+
     def summary(self) -> dict:
         per_task = {}
         for k, name in TASK_NAMES.items():

@@ -1,0 +1,79 @@
+"""`rcgrasp train` / `rcgrasp eval` (also `python -m orchestrator train|eval`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from pathlib import Path
+
+from .config import EXPERIMENTS, OrchestratorConfig
+
+
+def _train(args: argparse.Namespace) -> int:
+    from .run import Orchestrator
+
+    if args.resume:
+        orchestrator = Orchestrator.resume(args.resume, listen=args.listen, workers=args.workers)
+    else:
+        if not args.run_dir:
+            raise SystemExit("rcgrasp train: give --run-dir DIR (or --resume DIR)")
+        if (Path(args.run_dir) / "checkpoint.pt").exists():
+            raise SystemExit(f"rcgrasp train: {args.run_dir} holds a run already; continue it with --resume "
+                             f"{args.run_dir} or pick another --run-dir (nothing was touched)")
+        config = OrchestratorConfig.load(args.config) if args.config else OrchestratorConfig.preset_config(args.preset)
+        if args.experiment:
+            config = OrchestratorConfig.from_dict({**json.loads(config.to_json()), "experiment": args.experiment})
+        orchestrator = Orchestrator(config, args.run_dir, demos=args.demos, listen=args.listen, workers=args.workers)
+    report = orchestrator.run()
+    print(report.read_text())
+    return 0
+
+
+def add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="the paper's curriculum end to end: demos, Tasks 1-3 in stages, whole motion, "
+                                     "evaluation, report (resumable)")
+    p.add_argument("--preset", default="quick", help="quick (the README's main job), paper, smoke")
+    p.add_argument("--config", help="an orchestrator config JSON instead of a preset")
+    p.add_argument("--run-dir", help="the run directory (checkpoints, metrics, plots, report)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--experiment", choices=EXPERIMENTS, help="fused (default), or a baseline of the paper")
+    p.add_argument("--workers", type=int, help="local rollout workers (default: the preset's; 0: remote only)")
+    p.add_argument("--demos", help="an existing demo set (default: record the preset's with the scripted operator)")
+    p.add_argument("--listen", help="learner endpoint for remote workers, e.g. tcp/0.0.0.0:7447 (default: a free "
+                                    "loopback port)")
+    p.set_defaults(func=_train)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from .evaluate import evaluate
+    from .run import Orchestrator
+
+    orchestrator = Orchestrator.resume(args.dir)
+    if not orchestrator.task_learners:
+        raise SystemExit(f"rcgrasp eval: {args.dir} has no learned policies yet")
+    policies = {t: tl.policy for t, tl in orchestrator.task_learners.items()}
+    result = evaluate(policies, args.episodes, single_policy=orchestrator.config.experiment != "fused",
+                      demo_mean_steps=orchestrator.state.get("demo_mean_steps", 0.0),
+                      video_dir=Path(args.dir) / "videos" if args.video else None)
+    print(json.dumps(result, indent=1))
+    (Path(args.dir) / "eval.json").write_text(json.dumps(result, indent=1) + "\n")
+    return 0
+
+
+def add_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="evaluate a run's learned chained policy on seeded episodes")
+    p.add_argument("dir", help="the run directory")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--video", action="store_true", help="also write videos of the first episodes (RecordEpisode)")
+    p.set_defaults(func=_eval)
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="[%(name)s] %(message)s")
+    parser = argparse.ArgumentParser(prog="python -m orchestrator")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_train(sub)
+    add_eval(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)

@@ -1,0 +1,123 @@
+"""The curriculum's configuration: per-task stage thresholds, the paper's adaptive reward
+schedules, the whole-motion stage, budgets and intervals. Presets are JSON files in
+`orchestrator/presets/` (`quick`, `paper`, `smoke`) read into these dataclasses; unknown keys are
+errors, like the training config they embed."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import dacite
+
+from ms_rcgrasp.rl.config import TrainConfig
+
+PRESETS = Path(__file__).resolve().parent / "presets"
+EXPERIMENTS = ("fused", "gail-only", "rl-only")
+TASK_ENVS = {1: "RCGrasp-FaceGraspDirection-v1", 2: "RCGrasp-ApproachGraspPoint-v1", 3: "RCGrasp-CloseHand-v1"}
+CHAINED_ENV = "RCGrasp-Grasp-v1"
+
+
+@dataclass
+class Schedule:
+    """One reward-weight change of the paper's adaptive reward design, applied to the running envs
+    through `set_reward_weights` when its trigger first holds for its task.
+
+    Triggers: `task_steps` (the task has trained `at` env steps), `first_success` (the first
+    successful episode of the task), `stage` (the task enters stage `at`)."""
+
+    when: str
+    weights: dict[str, float]
+    at: float | str | None = None
+    note: str = ""
+
+    def __post_init__(self):
+        if self.when not in ("task_steps", "first_success", "stage"):
+            raise ValueError(f"schedule trigger must be task_steps, first_success or stage, got {self.when!r}")
+
+
+@dataclass
+class TaskPlan:
+    task: int
+    gail_success: float = 0.3
+    """GAIL -> GAIL + env reward when the success rate (last 100 episodes) reaches this"""
+    rl_success: float = 0.7
+    """GAIL + env reward -> + step penalty when the success rate reaches this"""
+    min_episodes: int = 20
+    """success rates count only once this many episodes of the stage are in"""
+    gail_lr_factor: float = 0.1
+    """the discriminator's learning rate is multiplied by this when the env reward joins"""
+    rl_gail_weight: float = 0.05
+    """GAIL reward weight once the env reward joins (1.0 in the GAIL stage, env 0)"""
+    step_penalty: float = -1.0
+    """weight of the env's `step` term in the step-penalty stage (reward units per step, before env_scale)"""
+    plateau_points: int = 4
+    """the plateau test compares the means of the last two windows of this many updates"""
+    plateau_tolerance: float = 0.05
+    """relative change of mean return and of mean steps per episode below which they stopped changing"""
+    max_env_steps: int = 500_000
+    """the task moves on when its stages have taken this many env steps (logged as 'budget')"""
+    schedules: list[Schedule] = field(default_factory=list)
+
+
+@dataclass
+class WholeMotionPlan:
+    env_steps: int = 200_000
+    next_task_weight: float = 1.0
+    gail_weight: float = 0.0
+
+
+@dataclass
+class OrchestratorConfig:
+    preset: str = "quick"
+    experiment: str = "fused"
+    train: TrainConfig = field(default_factory=TrainConfig)
+    tasks: list[TaskPlan] = field(default_factory=lambda: [TaskPlan(1), TaskPlan(2), TaskPlan(3)])
+    whole: WholeMotionPlan = field(default_factory=WholeMotionPlan)
+    baseline_env_steps: int = 500_000
+    """budget of the gail-only and rl-only experiments (one policy, the undivided motion)"""
+    demo_episodes: int = 50
+    demo_seed: int = 0
+    pool_episodes: int = 48
+    """rollouts of the learned previous-task policies that make the next task's initial states"""
+    min_pool_states: int = 8
+    workers: int = 2
+    metrics_every: int = 20_000
+    checkpoint_every: int = 20_000
+    eval_episodes: int = 100
+
+    def __post_init__(self):
+        if self.experiment not in EXPERIMENTS:
+            raise ValueError(f"experiment must be one of {EXPERIMENTS}, got {self.experiment!r}")
+        if sorted(p.task for p in self.tasks) != [1, 2, 3]:
+            raise ValueError(f"the curriculum needs one plan per task 1, 2, 3, got {[p.task for p in self.tasks]}")
+
+    def plan(self, task: int) -> TaskPlan:
+        return next(p for p in self.tasks if p.task == task)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=1)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "OrchestratorConfig":
+        try:
+            return dacite.from_dict(cls, data, config=dacite.Config(strict=True, cast=[tuple]))
+        except (dacite.DaciteError, TypeError) as exc:
+            raise ValueError(f"invalid orchestrator config: {exc}") from None
+
+    @classmethod
+    def load(cls, path: str | Path) -> "OrchestratorConfig":
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not JSON: {exc}") from None
+        return cls.from_dict(data)
+
+    @classmethod
+    def preset_config(cls, name: str) -> "OrchestratorConfig":
+        path = PRESETS / f"{name}.json"
+        if not path.is_file():
+            known = sorted(p.stem for p in PRESETS.glob("*.json"))
+            raise ValueError(f"unknown preset {name!r} (known: {known})")
+        return cls.load(path)

@@ -1,0 +1,78 @@
+"""Seeded evaluation of the learned chained policy, optionally with a video.
+
+Deterministic actions (the Gaussian's mean), each task's policy acting while the env's task index
+says so (or the single policy of a baseline), seeds 100000 + i so every run is judged on the same
+episodes. The video uses ManiSkill's own `RecordEpisode`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from ms_rcgrasp.rl.policy import RecurrentPolicy
+
+from .config import CHAINED_ENV
+
+EVAL_SEED = 100_000
+
+
+def _make(video_dir: Path | None):
+    from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    import ms_rcgrasp  # noqa: F401
+
+    env = gym.make(CHAINED_ENV, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu",
+                   render_mode="rgb_array" if video_dir else None)
+    if video_dir is not None:
+        env = RecordEpisode(env, output_dir=str(video_dir), save_trajectory=False, save_video=True,
+                            video_fps=20, info_on_video=False)
+    return CPUGymWrapper(env)
+
+
+@torch.no_grad()
+def _episode(env, policies: dict[int, RecurrentPolicy], seed: int, single_policy: bool) -> dict:
+    obs, info = env.reset(seed=seed)
+    task = 1 if single_policy else int(info["next_task"])
+    states = {t: p.initial_state(1) for t, p in policies.items()}
+    start, steps, completed = True, 0, 0
+    while True:
+        action, _, _, states[task] = policies[task].act(torch.as_tensor(obs, dtype=torch.float32)[None],
+                                                        torch.tensor([start]), states[task], deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action[0].clamp(-1, 1).numpy())
+        steps += 1
+        next_task = 1 if single_policy else int(info["next_task"])
+        completed += int(bool(info.get("task_success", False)))
+        if terminated or truncated:
+            return dict(success=bool(info["success"]), steps=steps, tasks_completed=completed)
+        start, task = next_task != task, next_task
+
+
+def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_policy: bool = False,
+             demo_mean_steps: float = 0.0, video_dir: str | Path | None = None, video_episodes: int = 3) -> dict:
+    for policy in policies.values():
+        policy.eval()
+    env = _make(None)
+    try:
+        results = [_episode(env, policies, EVAL_SEED + i, single_policy) for i in range(episodes)]
+    finally:
+        env.close()
+    videos = []
+    if video_dir is not None:
+        video_env = _make(Path(video_dir))
+        try:
+            for i in range(min(video_episodes, episodes)):
+                _episode(video_env, policies, EVAL_SEED + i, single_policy)
+        finally:
+            video_env.close()
+        videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
+    successes = [r for r in results if r["success"]]
+    return dict(env=CHAINED_ENV, episodes=episodes, success_rate=len(successes) / max(1, episodes),
+                mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
+                mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
+                mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
+                demo_mean_steps=demo_mean_steps, videos=videos)

@@ -1,0 +1,59 @@
+"""Initial states of Tasks 2 and 3 from the learned previous-task policies, as in the paper.
+
+The chained env runs the learned policies of Tasks 1..k deterministically (the env's task index
+picks each); when Task k completes, the arm's configuration and the cup's pose are the start
+state of Task k+1. Episodes where Task k is not reached give nothing. When too few states come
+out (the previous task is not learned well enough), the caller falls back to the env's scripted
+IK starts and says so in the report.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ms_rcgrasp.rl.config import EnvConfig
+from ms_rcgrasp.rl.policy import RecurrentPolicy
+from ms_rcgrasp.rl.rollout import make_env
+from ms_rcgrasp.tasks.initial_states import InitialStatePool
+
+from .config import CHAINED_ENV
+
+
+def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: int, seed: int,
+               step_limit: int = 400) -> tuple[InitialStatePool | None, int]:
+    """Roll out tasks 1..`last_task`; returns (pool of states where `last_task` completed or None,
+    number of episodes that got there)."""
+    env = make_env(EnvConfig(env_id=CHAINED_ENV, kwargs={"step_limit": step_limit}))
+    qpos, cup = [], []
+    try:
+        for episode in range(episodes):
+            state = _rollout(env, policies, last_task, seed + episode)
+            if state is not None:
+                qpos.append(state[0])
+                cup.append(state[1])
+    finally:
+        env.close()
+    if not qpos:
+        return None, 0
+    return InitialStatePool(qpos=np.stack(qpos), cup_pose=np.stack(cup)), len(qpos)
+
+
+@torch.no_grad()
+def _rollout(env, policies: dict[int, RecurrentPolicy], last_task: int, seed: int):
+    obs, info = env.reset(seed=seed)
+    task = int(info["next_task"])
+    states = {t: p.initial_state(1) for t, p in policies.items()}
+    start = True
+    while True:
+        action, _, _, states[task] = policies[task].act(torch.as_tensor(obs, dtype=torch.float32)[None],
+                                                        torch.tensor([start]), states[task], deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action[0].clamp(-1, 1).numpy())
+        next_task = int(info["next_task"])
+        if next_task > last_task or (next_task == last_task and bool(info.get("success"))):
+            base = env.unwrapped
+            return (base.agent.robot.get_qpos()[0].cpu().numpy(), base.cup.pose.raw_pose[0].cpu().numpy())
+        if terminated or truncated:
+            return None
+        start = next_task != task
+        task = next_task

@@ -1,0 +1,122 @@
+"""What a run leaves behind besides checkpoints: metrics (CSV as the paper plots them, and
+TensorBoard), the paper's plots and the markdown report."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+CSV_FIELDS = ("total_steps", "phase", "task", "stage", "task_steps", "episodes", "return", "length", "success_rate",
+              "reward_env", "reward_gail", "demo_action_error", "lag_mean", "env_steps_per_s")
+STAGE_COLOURS = {"gail": "tab:red", "gail+rl": "tab:green", "rl+step": "tab:blue", "whole": "tab:gray",
+                 "gail-only": "tab:red", "rl-only": "tab:blue"}
+
+
+class MetricsLog:
+    """A CSV row every `every` env steps (and at every stage switch); TensorBoard every update."""
+
+    def __init__(self, run_dir: Path, every: int):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.path = run_dir / "metrics.csv"
+        self.every = every
+        self.next_row = every
+        if self.path.exists():
+            rows = read_rows(self.path)
+            self.next_row = (int(rows[-1]["total_steps"]) // every + 1) * every if rows else every
+        else:
+            with open(self.path, "w", newline="") as f:
+                csv.writer(f).writerow(CSV_FIELDS)
+        self.tensorboard = SummaryWriter(str(run_dir / "tensorboard"))
+
+    def record(self, total_steps: int, phase: str, task: int, stage: str, task_steps: int, stats: dict,
+               force: bool = False) -> None:
+        for name, value in stats.items():
+            if isinstance(value, (int, float)):
+                self.tensorboard.add_scalar(f"task{task}/{name}", value, total_steps)
+        if total_steps < self.next_row and not force:
+            return
+        self.next_row = (total_steps // self.every + 1) * self.every
+        row = [total_steps, phase, task, stage, task_steps, stats.get("episodes", 0), stats.get("episode/return", ""),
+               stats.get("episode/length", ""), stats.get("episode/success_rate", ""), stats.get("reward/env", ""),
+               stats.get("reward/gail", ""), stats.get("policy/demo_action_error", ""), stats.get("lag/mean", ""),
+               stats.get("time/env_steps_per_s", "")]
+        with open(self.path, "a", newline="") as f:
+            csv.writer(f).writerow(row)
+
+    def truncate(self, total_steps: int) -> None:
+        """Drop rows after a checkpoint (on resume: that work is redone)."""
+        rows = [r for r in read_rows(self.path) if int(r["total_steps"]) <= total_steps]
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, CSV_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+        self.next_row = (total_steps // self.every + 1) * self.every
+
+    def close(self) -> None:
+        self.tensorboard.close()
+
+
+def read_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def plot(run_dir: Path) -> list[Path]:
+    """The paper's figures: average cumulative reward per episode per task with its stages marked,
+    average steps per episode, success rate; one PNG each."""
+    rows = [r for r in read_rows(run_dir / "metrics.csv") if r["return"] != ""]
+    if not rows:
+        return []
+    made = []
+    tasks = sorted({int(r["task"]) for r in rows})
+    for key, label, name in (("return", "average cumulative reward per episode", "reward"),
+                             ("length", "average steps per episode", "steps"),
+                             ("success_rate", "success rate (last 100 episodes)", "success")):
+        fig, axes = plt.subplots(len(tasks), 1, figsize=(7, 2.6 * len(tasks)), squeeze=False, sharex=True)
+        for ax, task in zip(axes[:, 0], tasks):
+            mine = [r for r in rows if int(r["task"]) == task]
+            for stage in dict.fromkeys(r["stage"] for r in mine):
+                part = [r for r in mine if r["stage"] == stage]
+                ax.plot([int(r["total_steps"]) for r in part], [float(r[key]) for r in part], ".-",
+                        color=STAGE_COLOURS.get(stage, "black"), label=stage)
+            ax.set_ylabel(f"task {task}" if len(tasks) > 1 else label)
+            ax.legend(loc="best", fontsize=7)
+            ax.grid(alpha=0.3)
+        axes[-1, 0].set_xlabel("env steps")
+        fig.suptitle(label)
+        fig.tight_layout()
+        path = run_dir / f"{name}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        made.append(path)
+    return made
+
+
+def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: dict | None, notes: list[str],
+                 plots: list[Path]) -> Path:
+    lines = [f"# {title}", ""]
+    lines += ["## Stage switches", "", "| total env steps | phase | task | from | to | task env steps | metric | value | threshold |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for s in switches:
+        lines.append(f"| {s['total_steps']} | {s['phase']} | {s['task']} | {s['source']} | {s['target']} | "
+                     f"{s['task_steps']} | {s['metric']} | {s['value']:.3f} | {s['threshold']:.3f} |")
+    lines += ["", "## Final evaluation", ""]
+    if evaluation:
+        lines += [f"- episodes: {evaluation['episodes']} seeded episodes of `{evaluation['env']}`",
+                  f"- success rate: **{evaluation['success_rate']:.1%}**",
+                  f"- mean steps per episode: {evaluation['mean_steps']:.1f} (successful: "
+                  f"{evaluation['mean_success_steps']:.1f}); the demos' mean: {evaluation['demo_mean_steps']:.1f}",
+                  f"- tasks completed per episode: {evaluation['mean_tasks_completed']:.2f} of 3"]
+    else:
+        lines.append("not evaluated yet")
+    lines += ["", "## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    lines += [f"![{p.stem}]({p.name})" for p in plots]
+    path = run_dir / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

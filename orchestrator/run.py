@@ -1,0 +1,313 @@
+"""The orchestrator: demonstrations -> Task 1 -> Task 2 -> Task 3 -> whole motion -> evaluation.
+
+One run directory holds everything: `config.json`, `checkpoint.pt` (resume from it), `metrics.csv`,
+`switches.jsonl`, `tensorboard/`, `pools/`, the plots and `report.md`. The learner runs in this
+process on one Zenoh session that stays up across phases; the local workers are spawned once
+and re-read the run config at each phase change (a `stop` with `restart`), so workers started by
+hand elsewhere (`python -m workers.rollout --connect ... --run NAME`) follow the curriculum too.
+
+Per task the stage machine (`stages.py`) decides when GAIL gets the env reward and a lowered
+discriminator learning rate, when the per-step penalty joins, and when the task is done; the
+paper's adaptive reward schedules (`config.Schedule`) change reward weights on the running envs.
+A checkpoint (every task learner's full state, the stage machines, counters, RNG states) is
+written atomically every `checkpoint_every` env steps and at every phase end; `--resume`
+continues from it in the same phase and stage.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import random
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
+from ms_rcgrasp.rl.learner import Learner
+from ms_rcgrasp.rl.task_learner import TaskLearner
+from ms_rcgrasp.teleop.demos import DemoSet, record_demos
+from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
+from workers.launcher import start_worker, stop_processes
+from workers.learner import LearnerNode, LearnerNodeConfig
+
+from .config import CHAINED_ENV, TASK_ENVS, OrchestratorConfig
+from .evaluate import evaluate
+from .pools import end_states
+from .reporting import MetricsLog, plot, write_report
+from .stages import Metrics, Stage, StageMachine, switch_row
+
+log = logging.getLogger("rcgrasp.orchestrator")
+FUSED_PHASES = ("demos", "task1", "task2", "task3", "whole", "eval", "done")
+BASELINE_PHASES = ("demos", "baseline", "eval", "done")
+
+
+class Orchestrator:
+    def __init__(self, config: OrchestratorConfig, run_dir: str | Path, demos: str | Path | None = None,
+                 listen: str | None = None, workers: int | None = None):
+        self.config, self.run_dir = config, Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.listen = listen or free_loopback_endpoint()
+        self.n_workers = config.workers if workers is None else workers
+        self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
+        self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
+                                reward_weights={}, first_success=[], demos=str(demos) if demos else None,
+                                evaluation=None)
+        self.machines = {p.task: StageMachine(p) for p in config.tasks}
+        self.task_learners: dict[int, TaskLearner] = {}
+        self.next_checkpoint = config.checkpoint_every
+        self.node: LearnerNode | None = None
+        (self.run_dir / "config.json").write_text(config.to_json())
+
+    # ------------------------------------------------------------------ checkpoints
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.run_dir / "checkpoint.pt"
+
+    def save_checkpoint(self) -> None:
+        """Atomic: written beside and renamed, so a kill mid-write leaves the previous one intact."""
+        data = dict(state=self.state, machines={t: m.state() for t, m in self.machines.items()},
+                    task_learners={t: tl.state_dict() for t, tl in self.task_learners.items()},
+                    rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()))
+        tmp = self.checkpoint_path.with_suffix(".tmp")
+        torch.save(data, tmp)
+        os.replace(tmp, self.checkpoint_path)
+        log.info("checkpoint at %d env steps (%s)", self.state["total_steps"], self.state["phase"])
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, **kwargs) -> "Orchestrator":
+        run_dir = Path(run_dir)
+        config = OrchestratorConfig.load(run_dir / "config.json")
+        orchestrator = cls(config, run_dir, **kwargs)
+        path = orchestrator.checkpoint_path
+        if not path.is_file():
+            log.info("%s has no checkpoint yet: starting from the beginning", run_dir)
+            return orchestrator
+        try:
+            data = torch.load(path, weights_only=False)
+        except Exception as exc:  # a truncated or foreign file: say which, touch nothing
+            raise ValueError(f"{path}: not a readable checkpoint ({exc}); the run directory is left as it is") from exc
+        orchestrator.state = data["state"]
+        orchestrator.machines = {t: StageMachine.from_state(config.plan(t), s) for t, s in data["machines"].items()}
+        for task, state in data["task_learners"].items():
+            orchestrator.task_learners[task] = orchestrator._new_task_learner(task)
+            orchestrator.task_learners[task].load_state_dict(state)
+        torch.set_rng_state(data["rng"]["torch"])
+        np.random.set_state(data["rng"]["numpy"])
+        random.setstate(data["rng"]["python"])
+        total = orchestrator.state["total_steps"]
+        orchestrator.next_checkpoint = (total // config.checkpoint_every + 1) * config.checkpoint_every
+        log.info("resuming %s at %d env steps, phase %s, stages %s", run_dir, total, orchestrator.state["phase"],
+                 {t: m.stage.value for t, m in orchestrator.machines.items()})
+        return orchestrator
+
+    # ------------------------------------------------------------------ the run
+    def run(self) -> Path:
+        self.state["launches"] += 1
+        self.metrics = MetricsLog(self.run_dir, self.config.metrics_every)
+        self.metrics.truncate(self.state["total_steps"])  # rows and switches after the checkpoint are redone
+        (self.run_dir / "switches.jsonl").write_text("".join(json.dumps(row) + "\n" for row in self.state["switches"]))
+        session = open_session(ZenohConfig(listen=[self.listen]))
+        workers = []
+        try:
+            for phase in self.phases[self.phases.index(self.state["phase"]):]:
+                self.state["phase"] = phase
+                if phase in ("task1", "task2", "task3", "whole", "baseline") and not workers:
+                    workers = [start_worker(self._run_name, self.listen, f"worker-{i}") for i in range(self.n_workers)]
+                self._dispatch(phase, session)
+        finally:
+            stop_processes(workers)
+            session.close()
+            self.metrics.close()
+        return self.run_dir / "report.md"
+
+    @property
+    def _run_name(self) -> str:
+        return "orchestrator"
+
+    def _dispatch(self, phase: str, session) -> None:
+        if phase == "demos":
+            self._demos()
+        elif phase.startswith("task"):
+            self._train(phase, (int(phase[-1]),), session)
+            if int(phase[-1]) < 3:
+                self._pool(int(phase[-1]))
+        elif phase in ("whole", "baseline"):
+            self._train(phase, (1, 2, 3) if phase == "whole" else (1,), session)
+        elif phase == "eval":
+            self._evaluate()
+        elif phase == "done":
+            self._report()
+            return
+        self.state["phase"] = self.phases[self.phases.index(phase) + 1]
+        self.save_checkpoint()
+
+    # ------------------------------------------------------------------ phases
+    def _demos(self) -> None:
+        if self.state["demos"] is None:
+            folder = self.run_dir / "demos"
+            log.info("recording %d demonstrations with the scripted operator -> %s", self.config.demo_episodes, folder)
+            record_demos(folder, episodes=self.config.demo_episodes, seed=self.config.demo_seed,
+                         endpoint=free_loopback_endpoint())
+            self.state["demos"] = str(folder)
+        summary = DemoSet(self.state["demos"]).summary()
+        self.state["demo_mean_steps"] = summary["mean_episode_steps"]
+        self._note(f"demos: {summary['successful']} successful of {summary['episodes']} in {self.state['demos']}, "
+                   f"{summary['mean_episode_steps']:.0f} steps per successful episode")
+
+    def _new_task_learner(self, task: int) -> TaskLearner:
+        config = replace(self.config.train, demos=self.state["demos"],
+                         single_policy=self.config.experiment != "fused")
+        return Learner(config, (task,)).task_learners[task]
+
+    def _phase_config(self, phase: str) -> TrainConfig:
+        base = self.config.train
+        if phase.startswith("task"):
+            task = int(phase[-1])
+            kwargs = dict(base.env.kwargs)
+            if self.state["pools"].get(str(task)):
+                kwargs["initial_state_pool"] = self.state["pools"][str(task)]
+            weights = self.state["reward_weights"].get(str(task))
+            if weights:
+                kwargs["reward_weights"] = {str(task): weights}
+            env = EnvConfig(env_id=TASK_ENVS[task], kwargs=kwargs)
+            budget = self.config.plan(task).max_env_steps + base.batch_steps  # the stage machine's budget rule fires first
+            return replace(base, env=env, demos=self.state["demos"], total_env_steps=budget,
+                           seed=base.seed + 7919 * self.state["launches"])
+        budget = self._whole_base() + self.config.whole.env_steps if phase == "whole" else self.config.baseline_env_steps
+        kwargs = dict(base.env.kwargs)
+        if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
+            kwargs["reward_weights"] = {str(t): {**self.state["reward_weights"].get(str(t), {}), "step": 0.0} for t in (1, 2, 3)}
+        return replace(base, env=EnvConfig(env_id=CHAINED_ENV, kwargs=kwargs), demos=self.state["demos"],
+                       total_env_steps=budget, single_policy=phase == "baseline",
+                       seed=base.seed + 7919 * self.state["launches"])
+
+    def _whole_base(self) -> int:
+        if "whole_start_steps" not in self.state:
+            self.state["whole_start_steps"] = sum(tl.env_steps for tl in self.task_learners.values())
+        return self.state["whole_start_steps"]
+
+    def _train(self, phase: str, tasks: tuple[int, ...], session) -> None:
+        config = self._phase_config(phase)
+        for task in tasks:
+            if task not in self.task_learners:
+                self.task_learners[task] = self._new_task_learner(task)
+                self._apply_stage(task, self.machines[task].stage, node=None)
+        if phase == "whole":
+            for task in tasks:
+                self.task_learners[task].set_mix(env=1.0, gail=self.config.whole.gail_weight,
+                                                 next_task=self.config.whole.next_task_weight)
+        elif phase == "baseline":
+            gail = self.config.experiment == "gail-only"
+            self.task_learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)
+        learner = Learner(config, tasks, task_learners=self.task_learners)
+        node_config = LearnerNodeConfig(run=self._run_name, zenoh=ZenohConfig(listen=[self.listen]),
+                                        out=str(self.run_dir))
+        self.node = LearnerNode(config, node_config, learner=learner, session=session)
+        if learner.done:
+            log.info("%s: budget already learned", phase)
+        total = config.total_env_steps - learner.env_steps
+        with tqdm(total=max(total, 0), desc=phase, unit="step", dynamic_ncols=True) as bar:
+            self._bar = bar
+            try:
+                more = any(p.startswith(("task", "whole")) for p in self.phases[self.phases.index(phase) + 1:])
+                self.node.run(on_update=lambda task, stats: self._on_update(phase, task, stats), restart_workers=more)
+            finally:
+                self.node.close()
+                self.node = None
+
+    def _on_update(self, phase: str, task: int, stats: dict) -> None:
+        self.state["total_steps"] += self.config.train.batch_steps
+        tl = self.task_learners[task]
+        m = Metrics(task_steps=tl.env_steps, episodes=int(stats.get("episodes", 0)),
+                    success_rate=float(stats.get("episode/success_rate", 0.0)),
+                    mean_return=float(stats.get("episode/return", 0.0)), mean_length=float(stats.get("episode/length", 0.0)))
+        stage_label = self.machines[task].stage.value if phase.startswith("task") else (
+            "whole" if phase == "whole" else self.config.experiment)
+        if phase.startswith("task"):
+            self._task_rules(phase, task, m)
+        self.metrics.record(self.state["total_steps"], phase, task, stage_label, tl.env_steps, stats)
+        self._bar.update(self.config.train.batch_steps)
+        self._bar.set_postfix(task=task, stage=stage_label, success=f"{m.success_rate:.2f}", ret=f"{m.mean_return:.1f}")
+        if self.state["total_steps"] >= self.next_checkpoint:
+            self.next_checkpoint += self.config.checkpoint_every
+            self.save_checkpoint()
+
+    def _task_rules(self, phase: str, task: int, m: Metrics) -> None:
+        machine = self.machines[task]
+        first_success = m.success_rate > 0 and task not in self.state["first_success"]
+        if first_success:
+            self.state["first_success"].append(task)
+        for schedule in machine.due_schedules(m, first_success):
+            self._set_reward_weights(task, schedule.weights)
+            self._note(f"task {task} at {m.task_steps} steps: {schedule.when} schedule {schedule.weights} {schedule.note}")
+        switch = machine.observe(m)
+        if switch is None:
+            return
+        row = switch_row(switch, self.state["total_steps"], phase)
+        self.state["switches"].append(row)
+        with open(self.run_dir / "switches.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+        tqdm.write(f"[orchestrator] task {task}: {switch.source} -> {switch.target} at {switch.task_steps} task steps "
+                   f"({switch.metric} {switch.value:.3f} vs {switch.threshold:.3f})")
+        self._apply_stage(task, machine.stage, self.node)
+        for schedule in machine.due_schedules(m, False):  # `stage` schedules of the new stage
+            self._set_reward_weights(task, schedule.weights)
+
+    def _apply_stage(self, task: int, stage: Stage, node: LearnerNode | None) -> None:
+        plan, tl = self.config.plan(task), self.task_learners[task]
+        if stage is Stage.GAIL:
+            tl.set_mix(env=0.0, gail=1.0)
+        elif stage is Stage.GAIL_RL:
+            tl.set_mix(env=1.0, gail=plan.rl_gail_weight)
+            tl.set_gail_lr(self.config.train.gail.lr * plan.gail_lr_factor)
+        elif stage is Stage.RL_STEP:
+            self._set_reward_weights(task, {"step": plan.step_penalty})
+        elif stage is Stage.DONE and node is not None:
+            node.stop()
+
+    def _set_reward_weights(self, task: int, weights: dict[str, float]) -> None:
+        self.state["reward_weights"].setdefault(str(task), {}).update(weights)
+        if self.node is not None:
+            self.node.set_reward_weights(task, **weights)
+
+    def _pool(self, task: int) -> None:
+        """Roll out the learned policies of tasks 1..`task` for Task `task + 1`'s initial states."""
+        policies = {t: self.task_learners[t].policy for t in range(1, task + 1)}
+        pool, reached = end_states(policies, task, self.config.pool_episodes, seed=50_000 + 1000 * task)
+        if pool is None or reached < self.config.min_pool_states:
+            self.state["pools"][str(task + 1)] = None
+            self._note(f"task {task + 1} initial states: the learned policies reached the end of task {task} in "
+                       f"{reached} of {self.config.pool_episodes} rollouts (< {self.config.min_pool_states}); "
+                       f"task {task + 1} starts from the env's scripted IK starts instead")
+            return
+        path = self.run_dir / "pools" / f"task{task + 1}.npz"
+        path.parent.mkdir(exist_ok=True)
+        pool.save(path)
+        self.state["pools"][str(task + 1)] = str(path)
+        self._note(f"task {task + 1} initial states: {reached} of {self.config.pool_episodes} rollouts of the learned "
+                   f"policies -> {path.name}")
+
+    def _evaluate(self) -> None:
+        policies = {t: tl.policy for t, tl in self.task_learners.items()}
+        self.state["evaluation"] = evaluate(policies, self.config.eval_episodes,
+                                            single_policy=self.config.experiment != "fused",
+                                            demo_mean_steps=self.state.get("demo_mean_steps", 0.0))
+        e = self.state["evaluation"]
+        self._note(f"evaluation: {e['success_rate']:.1%} success over {e['episodes']} seeded episodes, "
+                   f"{e['mean_steps']:.1f} steps per episode (demos: {e['demo_mean_steps']:.1f})")
+
+    def _report(self) -> None:
+        plots = plot(self.run_dir)
+        title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"
+        path = write_report(self.run_dir, title, self.state["switches"], self.state["evaluation"], self.state["notes"],
+                            plots)
+        tqdm.write(f"[orchestrator] report: {path}")
+
+    def _note(self, text: str) -> None:
+        self.state["notes"].append(text)
+        tqdm.write(f"[orchestrator] {text}")

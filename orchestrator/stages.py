@@ -1,0 +1,126 @@
+"""The paper's per-task stage machine, as pure logic over a stream of learner metrics.
+
+GAIL -> (success rate >= gail_success) GAIL with a lowered discriminator learning rate plus env
+reward -> (success rate >= rl_success) plus the per-step penalty -> (mean return and mean steps per
+episode stop changing, by a windowed test) done, next task. A task also moves on when its budget
+is spent. Nothing here touches a learner: `observe` returns the `Switch` to apply, so every rule
+is testable with synthetic metrics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from .config import Schedule, TaskPlan
+
+
+class Stage(str, Enum):
+    GAIL = "gail"
+    GAIL_RL = "gail+rl"
+    RL_STEP = "rl+step"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """One update's view of a task: its env steps so far and the last-100-episode figures."""
+
+    task_steps: int
+    episodes: int
+    success_rate: float
+    mean_return: float
+    mean_length: float
+
+
+@dataclass(frozen=True)
+class Switch:
+    task: int
+    source: str
+    target: str
+    task_steps: int
+    metric: str
+    value: float
+    threshold: float
+
+
+@dataclass
+class StageMachine:
+    plan: TaskPlan
+    stage: Stage = Stage.GAIL
+    stage_start_steps: int = 0
+    stage_start_episodes: int = 0
+    points: list[tuple[float, float]] = field(default_factory=list)
+    """(mean return, mean length) at each update of the current stage: the plateau test's input"""
+    fired: list[int] = field(default_factory=list)
+    """indices of `plan.schedules` already applied"""
+
+    def observe(self, m: Metrics) -> Switch | None:
+        """Feed one update's metrics; returns the switch it triggers, already applied to `stage`."""
+        if self.stage is Stage.DONE:
+            return None
+        self.points.append((m.mean_return, m.mean_length))
+        switch = self._rule(m)
+        if switch is not None:
+            self.stage = Stage(switch.target)
+            self.stage_start_steps, self.stage_start_episodes, self.points = m.task_steps, m.episodes, []
+        return switch
+
+    def _rule(self, m: Metrics) -> Switch | None:
+        p = self.plan
+        if m.task_steps >= p.max_env_steps:
+            return self._switch(Stage.DONE, m, "budget", m.task_steps, p.max_env_steps)
+        enough = m.episodes - self.stage_start_episodes >= p.min_episodes
+        if self.stage is Stage.GAIL and enough and m.success_rate >= p.gail_success:
+            return self._switch(Stage.GAIL_RL, m, "success_rate", m.success_rate, p.gail_success)
+        if self.stage is Stage.GAIL_RL and enough and m.success_rate >= p.rl_success:
+            return self._switch(Stage.RL_STEP, m, "success_rate", m.success_rate, p.rl_success)
+        if self.stage is Stage.RL_STEP:
+            change = plateau_change(self.points, p.plateau_points)
+            if change is not None and change <= p.plateau_tolerance:
+                return self._switch(Stage.DONE, m, "plateau", change, p.plateau_tolerance)
+        return None
+
+    def _switch(self, target: Stage, m: Metrics, metric: str, value: float, threshold: float) -> Switch:
+        return Switch(self.plan.task, self.stage.value, target.value, m.task_steps, metric, float(value), float(threshold))
+
+    def due_schedules(self, m: Metrics, first_success: bool) -> list[Schedule]:
+        """Schedules whose trigger holds now and that have not fired yet (marked fired)."""
+        due = []
+        for i, schedule in enumerate(self.plan.schedules):
+            if i in self.fired:
+                continue
+            if ((schedule.when == "task_steps" and m.task_steps >= float(schedule.at))
+                    or (schedule.when == "first_success" and first_success)
+                    or (schedule.when == "stage" and self.stage.value == schedule.at)):
+                self.fired.append(i)
+                due.append(schedule)
+        return due
+
+    def state(self) -> dict:
+        return dict(stage=self.stage.value, stage_start_steps=self.stage_start_steps,
+                    stage_start_episodes=self.stage_start_episodes, points=self.points, fired=self.fired)
+
+    @classmethod
+    def from_state(cls, plan: TaskPlan, state: dict) -> "StageMachine":
+        return cls(plan, Stage(state["stage"]), state["stage_start_steps"], state["stage_start_episodes"],
+                   [tuple(p) for p in state["points"]], list(state["fired"]))
+
+
+def plateau_change(points: list[tuple[float, float]], window: int) -> float | None:
+    """Largest relative change, over (mean return, mean length), between the means of the last
+    `window` points and the `window` before them; None until there are 2 x `window` points.
+    Changes are relative to the larger magnitude of the two means, floored at 1 (a return near 0
+    should not make noise look like change)."""
+    if len(points) < 2 * window:
+        return None
+    recent, before = np.asarray(points[-window:]), np.asarray(points[-2 * window:-window])
+    a, b = recent.mean(0), before.mean(0)
+    scale = np.maximum(np.maximum(np.abs(a), np.abs(b)), 1.0)
+    return float(np.max(np.abs(a - b) / scale))
+
+
+def switch_row(switch: Switch, total_steps: int, phase: str) -> dict:
+    return {**asdict(switch), "total_steps": total_steps, "phase": phase}

@@ -1,0 +1,87 @@
+"""The smoke preset end to end (all three tasks in stages, pools, the whole-motion stage, the
+evaluation and the report) with real workers over Zenoh; and a run killed with SIGKILL mid-stage
+resuming in the same stage with the checkpoint's counters and weights."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from orchestrator.reporting import read_rows
+from orchestrator.run import Orchestrator
+
+pytestmark = pytest.mark.slow
+
+
+def _train(args: list[str], **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "orchestrator", "train", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True, **kwargs)
+
+
+def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
+    run_dir = tmp_path / "run"
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])])
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, out[-3000:]
+    switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
+    for task in (1, 2, 3):  # every stage of every task, in order
+        assert [(s["source"], s["target"]) for s in switches if s["task"] == task] == [
+            ("gail", "gail+rl"), ("gail+rl", "rl+step"), ("rl+step", "done")]
+    rows = read_rows(run_dir / "metrics.csv")
+    assert {r["phase"] for r in rows} == {"task1", "task2", "task3", "whole"}
+    assert {r["task"] for r in rows if r["phase"] == "whole"} >= {"1"}
+    report = (run_dir / "report.md").read_text()
+    assert "## Stage switches" in report and "success rate" in report
+    for name in ("reward.png", "steps.png", "success.png", "checkpoint.pt"):
+        assert (run_dir / name).stat().st_size > 1000
+    assert any((run_dir / "tensorboard").iterdir())
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
+    assert state["phase"] == "done" and state["evaluation"]["episodes"] == 2
+
+
+def _checkpoint(run_dir):
+    try:
+        return torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    except (FileNotFoundError, EOFError, RuntimeError):
+        return None
+
+
+def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_demos):
+    run_dir = tmp_path / "run"
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])])
+    deadline = time.monotonic() + 400
+    try:
+        while time.monotonic() < deadline:  # wait for a checkpoint inside Task 2 (not at a phase boundary)
+            data = _checkpoint(run_dir)
+            if data and data["state"]["phase"] == "task2" and 2 in data["task_learners"]:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("no mid-Task-2 checkpoint appeared")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the orchestrator and everything it started
+        proc.wait()
+    saved = _checkpoint(run_dir)  # what is on disk after the kill: the last complete checkpoint
+    resumed = Orchestrator.resume(run_dir)
+    assert resumed.state["phase"] == "task2" and resumed.state["total_steps"] == saved["state"]["total_steps"]
+    assert resumed.machines[2].state() == saved["machines"][2]
+    for task, learner_state in saved["task_learners"].items():
+        tl = resumed.task_learners[task]
+        assert (tl.version, tl.env_steps, tl.updates) == (learner_state["version"], learner_state["env_steps"],
+                                                          learner_state["updates"])
+        for name, value in learner_state["policy"].items():
+            torch.testing.assert_close(tl.policy.state_dict()[name], value)
+    proc = _train(["--resume", str(run_dir)])
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, out[-3000:]
+    switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
+    assert [s["target"] for s in switches if s["task"] == 1] == ["gail+rl", "rl+step", "done"]  # not redone
+    assert [s["target"] for s in switches if s["task"] == 3][-1] == "done"
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]["phase"] == "done"

@@ -1,0 +1,96 @@
+"""The stage machine on synthetic metric streams: each switch fires when, and only when, its
+condition holds; schedules fire once, at the right step."""
+
+from __future__ import annotations
+
+import pytest
+
+from orchestrator.config import OrchestratorConfig, Schedule, TaskPlan
+from orchestrator.stages import Metrics, Stage, StageMachine, plateau_change
+
+PLAN = TaskPlan(1, gail_success=0.3, rl_success=0.7, min_episodes=10, plateau_points=3, plateau_tolerance=0.05,
+                max_env_steps=10_000)
+
+
+def m(steps, episodes, success, ret=0.0, length=100.0):
+    return Metrics(task_steps=steps, episodes=episodes, success_rate=success, mean_return=ret, mean_length=length)
+
+
+def test_gail_moves_on_at_the_success_threshold_and_not_before():
+    machine = StageMachine(PLAN)
+    assert machine.observe(m(1000, 50, 0.29)) is None and machine.stage is Stage.GAIL
+    switch = machine.observe(m(2000, 60, 0.30))
+    assert (switch.source, switch.target, switch.metric, switch.task_steps) == ("gail", "gail+rl", "success_rate", 2000)
+    assert machine.stage is Stage.GAIL_RL and machine.stage_start_steps == 2000
+
+
+def test_success_counts_only_with_enough_episodes_in_the_stage():
+    machine = StageMachine(PLAN)
+    assert machine.observe(m(1000, 9, 1.0)) is None  # 9 < min_episodes
+    assert machine.observe(m(1100, 10, 1.0)).target == "gail+rl"
+    assert machine.observe(m(1200, 15, 1.0)) is None  # only 5 episodes since the switch
+    assert machine.observe(m(1300, 20, 1.0)).target == "rl+step"
+
+
+def test_step_stage_ends_on_a_plateau_of_both_return_and_length():
+    machine = StageMachine(PLAN, stage=Stage.RL_STEP)
+    for i in range(3):  # return still climbing
+        assert machine.observe(m(100 * i, 0, 1.0, ret=10 + 5 * i, length=80)) is None
+    for i in range(3):
+        assert machine.observe(m(400 + 100 * i, 0, 1.0, ret=30.0, length=80)) is None  # compared with the climb
+    for i in range(2):
+        assert machine.observe(m(700 + 100 * i, 0, 1.0, ret=30.0, length=80 - 20 * i)) is None  # length still falling
+    for i in range(5):
+        switch = machine.observe(m(900 + 100 * i, 0, 1.0, ret=30.0, length=60))
+        if switch:
+            break
+    assert switch is not None and switch.metric == "plateau" and switch.value <= 0.05 and machine.stage is Stage.DONE
+
+
+def test_budget_ends_the_task_in_any_stage():
+    machine = StageMachine(PLAN)
+    assert machine.observe(m(9_999, 0, 0.0)) is None
+    switch = machine.observe(m(10_000, 0, 0.0))
+    assert (switch.target, switch.metric) == ("done", "budget") and machine.observe(m(20_000, 0, 1.0)) is None
+
+
+def test_plateau_change_is_relative_and_floored():
+    assert plateau_change([(1.0, 1.0)] * 3, 2) is None
+    assert plateau_change([(100, 50), (100, 50), (110, 50), (110, 50)], 2) == pytest.approx(10 / 110)
+    assert plateau_change([(0.01, 0), (0.01, 0), (0.02, 0), (0.02, 0)], 2) == pytest.approx(0.01)  # floor 1
+
+
+def test_schedules_fire_once_at_their_trigger():
+    plan = TaskPlan(2, schedules=[Schedule("task_steps", {"collision_target": -2.0}, at=500),
+                                  Schedule("first_success", {"collision_target": -10.0}),
+                                  Schedule("stage", {"step": -0.5}, at="gail+rl")])
+    machine = StageMachine(plan)
+    assert machine.due_schedules(m(499, 0, 0), first_success=False) == []
+    assert [s.weights for s in machine.due_schedules(m(500, 0, 0), False)] == [{"collision_target": -2.0}]
+    assert machine.due_schedules(m(600, 0, 0), False) == []
+    assert [s.weights for s in machine.due_schedules(m(700, 0, 0.1), True)] == [{"collision_target": -10.0}]
+    machine.stage = Stage.GAIL_RL
+    assert [s.weights for s in machine.due_schedules(m(800, 0, 0.1), False)] == [{"step": -0.5}]
+    assert machine.due_schedules(m(900, 0, 0.1), True) == []
+
+
+def test_state_round_trips():
+    machine = StageMachine(PLAN)
+    machine.observe(m(1000, 50, 0.5))
+    machine.observe(m(1100, 55, 0.5, ret=3.0))
+    back = StageMachine.from_state(PLAN, machine.state())
+    assert back.state() == machine.state() and back.stage is Stage.GAIL_RL
+
+
+def test_presets_load_and_bad_configs_name_the_problem():
+    for name in ("smoke", "quick", "paper"):
+        config = OrchestratorConfig.preset_config(name)
+        assert [p.task for p in config.tasks] == [1, 2, 3]
+    with pytest.raises(ValueError, match="unknown preset 'fast'"):
+        OrchestratorConfig.preset_config("fast")
+    with pytest.raises(ValueError, match="experiment"):
+        OrchestratorConfig(experiment="dagger")
+    with pytest.raises(ValueError, match="trigger"):
+        Schedule("sometimes", {})
+    with pytest.raises(ValueError, match="gail_sucess"):
+        OrchestratorConfig.from_dict({"tasks": [{"task": 1, "gail_sucess": 0.3}, {"task": 2}, {"task": 3}]})
