@@ -8,9 +8,14 @@ RUN_DIR ?= runs/main
 setup:
 	bash scripts/bootstrap.sh
 
-# The main job: the most complete pipeline that exists so far (see README).
+# The main job: the paper's curriculum on the quick preset (see README). An existing run directory
+# is resumed from its last checkpoint (a finished one just prints its report again).
 run: setup
-	$(VENV)/bin/rcgrasp run --out $(RUN_DIR)
+	@if [ -f $(RUN_DIR)/checkpoint.pt ]; then \
+		$(VENV)/bin/rcgrasp train --resume $(RUN_DIR); \
+	else \
+		$(VENV)/bin/rcgrasp train --preset quick --run-dir $(RUN_DIR); \
+	fi
 
 # All tests, slow end-to-end ones included. pytest's exit code 5 (nothing collected) is a failure
 # here on purpose: this suite always has tests.

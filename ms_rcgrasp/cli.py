@@ -100,7 +100,7 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline"}
+BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sample-efficiency": "sample_efficiency"}
 
 
 def _zenoh_args(p: argparse.ArgumentParser, default_role: str) -> None:

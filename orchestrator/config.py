@@ -44,6 +44,10 @@ class TaskPlan:
     """GAIL -> GAIL + env reward when the success rate (last 100 episodes) reaches this"""
     rl_success: float = 0.7
     """GAIL + env reward -> + step penalty when the success rate reaches this"""
+    gail_max_env_steps: int | None = None
+    """GAIL -> GAIL + env reward after this many steps in the GAIL stage even without the success
+    rate (logged as 'stage budget'): from a few human-like demos GAIL alone may never succeed
+    within a short budget; None keeps the paper's rule alone"""
     min_episodes: int = 20
     """success rates count only once this many episodes of the stage are in"""
     gail_lr_factor: float = 0.1

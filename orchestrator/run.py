@@ -30,6 +30,7 @@ from tqdm import tqdm
 from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
+from ms_rcgrasp.tasks.initial_states import InitialStatePool
 from ms_rcgrasp.teleop.demos import DemoSet, record_demos
 from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
 from workers.launcher import start_worker, stop_processes
@@ -160,8 +161,9 @@ class Orchestrator:
                    f"{summary['mean_episode_steps']:.0f} steps per successful episode")
 
     def _new_task_learner(self, task: int) -> TaskLearner:
-        config = replace(self.config.train, demos=self.state["demos"],
-                         single_policy=self.config.experiment != "fused")
+        config = replace(self.config.train, demos=self.state["demos"], single_policy=self.config.experiment != "fused")
+        if self.config.experiment == "rl-only":  # the paper's RL baseline sees no demonstrations at all
+            config = replace(config, demos=None, bc=replace(config.bc, steps=0))
         return Learner(config, (task,)).task_learners[task]
 
     def _phase_config(self, phase: str) -> TrainConfig:
@@ -169,8 +171,9 @@ class Orchestrator:
         if phase.startswith("task"):
             task = int(phase[-1])
             kwargs = dict(base.env.kwargs)
-            if self.state["pools"].get(str(task)):
-                kwargs["initial_state_pool"] = self.state["pools"][str(task)]
+            if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
+                pool = InitialStatePool.load(self.state["pools"][str(task)])
+                kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
             weights = self.state["reward_weights"].get(str(task))
             if weights:
                 kwargs["reward_weights"] = {str(task): weights}
@@ -196,7 +199,8 @@ class Orchestrator:
         for task in tasks:
             if task not in self.task_learners:
                 self.task_learners[task] = self._new_task_learner(task)
-                self._apply_stage(task, self.machines[task].stage, node=None)
+                if phase.startswith("task"):
+                    self._apply_stage(task, self.machines[task].stage, node=None)
         if phase == "whole":
             for task in tasks:
                 self.task_learners[task].set_mix(env=1.0, gail=self.config.whole.gail_weight,
@@ -206,7 +210,7 @@ class Orchestrator:
             self.task_learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)
         learner = Learner(config, tasks, task_learners=self.task_learners)
         node_config = LearnerNodeConfig(run=self._run_name, zenoh=ZenohConfig(listen=[self.listen]),
-                                        out=str(self.run_dir))
+                                        out=str(self.run_dir), log_updates=False)
         self.node = LearnerNode(config, node_config, learner=learner, session=session)
         if learner.done:
             log.info("%s: budget already learned", phase)

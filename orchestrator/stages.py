@@ -75,6 +75,9 @@ class StageMachine:
         enough = m.episodes - self.stage_start_episodes >= p.min_episodes
         if self.stage is Stage.GAIL and enough and m.success_rate >= p.gail_success:
             return self._switch(Stage.GAIL_RL, m, "success_rate", m.success_rate, p.gail_success)
+        in_stage = m.task_steps - self.stage_start_steps
+        if self.stage is Stage.GAIL and p.gail_max_env_steps is not None and in_stage >= p.gail_max_env_steps:
+            return self._switch(Stage.GAIL_RL, m, "stage budget", in_stage, p.gail_max_env_steps)
         if self.stage is Stage.GAIL_RL and enough and m.success_rate >= p.rl_success:
             return self._switch(Stage.RL_STEP, m, "success_rate", m.success_rate, p.rl_success)
         if self.stage is Stage.RL_STEP:

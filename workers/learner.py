@@ -42,6 +42,8 @@ class LearnerNodeConfig:
     out: str | None = None
     """folder for `stats.jsonl` (one line per update) and `summary.json`; None: write nothing"""
     worker_timeout_s: float = 10.0
+    log_updates: bool = True
+    """one INFO line per update (the orchestrator turns it off: its progress bar shows the same)"""
     inbox_size: int = 2000
     """received messages waiting for the main loop; beyond it new ones are dropped (and counted)"""
 
@@ -204,9 +206,10 @@ class LearnerNode:
         if self.node.out:
             with open(Path(self.node.out) / "stats.jsonl", "a") as f:
                 f.write(json.dumps(stats) + "\n")
-        log.info("task %d v%d: %d env steps (%.0f/s), return %.2f, success %.2f, lag %.2f, workers %d", task,
-                 stats["version"], stats["env_steps"], stats["time/env_steps_per_s"], stats.get("episode/return", float("nan")),
-                 stats.get("episode/success_rate", float("nan")), stats["lag/mean"], stats["workers_alive"])
+        (log.info if self.node.log_updates else log.debug)(
+            "task %d v%d: %d env steps (%.0f/s), return %.2f, success %.2f, lag %.2f, workers %d", task,
+            stats["version"], stats["env_steps"], stats["time/env_steps_per_s"], stats.get("episode/return", float("nan")),
+            stats.get("episode/success_rate", float("nan")), stats["lag/mean"], stats["workers_alive"])
         if on_update:
             on_update(task, stats)
 

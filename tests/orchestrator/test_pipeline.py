@@ -44,6 +44,25 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     assert any((run_dir / "tensorboard").iterdir())
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
     assert state["phase"] == "done" and state["evaluation"]["episodes"] == 2
+    evaluation = subprocess.run([sys.executable, "-m", "orchestrator", "eval", str(run_dir), "--episodes", "1",
+                                 "--video"], capture_output=True, text=True, timeout=300)
+    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    result = json.loads((run_dir / "eval.json").read_text())
+    assert result["episodes"] == 1 and 0 < result["mean_steps"] <= 400
+    assert result["videos"] and all(os.path.getsize(v) > 10_000 for v in result["videos"])
+
+
+def test_the_rl_only_baseline_trains_one_policy_on_the_undivided_motion(tmp_path, recorded_demos):
+    run_dir = tmp_path / "rl-only"
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0]),
+                   "--experiment", "rl-only"])
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, out[-3000:]
+    rows = read_rows(run_dir / "metrics.csv")
+    assert {r["phase"] for r in rows} == {"baseline"} and {r["task"] for r in rows} == {"1"}
+    data = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert list(data["task_learners"]) == [1] and data["task_learners"][1]["mix"]["gail"] == 0.0
+    assert data["state"]["evaluation"]["episodes"] == 2
 
 
 def _checkpoint(run_dir):

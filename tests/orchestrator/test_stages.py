@@ -47,6 +47,14 @@ def test_step_stage_ends_on_a_plateau_of_both_return_and_length():
     assert switch is not None and switch.metric == "plateau" and switch.value <= 0.05 and machine.stage is Stage.DONE
 
 
+def test_a_gail_stage_budget_brings_the_env_reward_in_without_success():
+    machine = StageMachine(TaskPlan(1, gail_max_env_steps=5000, min_episodes=0))
+    assert machine.observe(m(4999, 50, 0.0)) is None
+    switch = machine.observe(m(5000, 60, 0.0))
+    assert (switch.target, switch.metric, switch.value) == ("gail+rl", "stage budget", 5000)
+    assert machine.observe(m(50_000, 100, 0.0)) is None  # the success rule alone from here
+
+
 def test_budget_ends_the_task_in_any_stage():
     machine = StageMachine(PLAN)
     assert machine.observe(m(9_999, 0, 0.0)) is None
