@@ -11,6 +11,13 @@ from .config import EXPERIMENTS, OrchestratorConfig
 
 
 def _train(args: argparse.Namespace) -> int:
+    try:
+        return _train_or_resume(args)
+    except ValueError as exc:  # bad preset, config, checkpoint or run directory: say which, touch nothing
+        raise SystemExit(f"rcgrasp train: {exc}") from None
+
+
+def _train_or_resume(args: argparse.Namespace) -> int:
     from .run import Orchestrator
 
     if args.resume:
@@ -49,7 +56,10 @@ def _eval(args: argparse.Namespace) -> int:
     from .evaluate import evaluate
     from .run import Orchestrator
 
-    orchestrator = Orchestrator.resume(args.dir)
+    try:
+        orchestrator = Orchestrator.resume(args.dir)
+    except ValueError as exc:
+        raise SystemExit(f"rcgrasp eval: {exc}") from None
     if not orchestrator.task_learners:
         raise SystemExit(f"rcgrasp eval: {args.dir} has no learned policies yet")
     policies = {t: tl.policy for t, tl in orchestrator.task_learners.items()}

@@ -82,6 +82,8 @@ class Orchestrator:
     @classmethod
     def resume(cls, run_dir: str | Path, **kwargs) -> "Orchestrator":
         run_dir = Path(run_dir)
+        if not (run_dir / "config.json").is_file():
+            raise ValueError(f"{run_dir} is not a run directory (no config.json)")
         config = OrchestratorConfig.load(run_dir / "config.json")
         orchestrator = cls(config, run_dir, **kwargs)
         path = orchestrator.checkpoint_path

@@ -102,3 +102,26 @@ def test_presets_load_and_bad_configs_name_the_problem():
         Schedule("sometimes", {})
     with pytest.raises(ValueError, match="gail_sucess"):
         OrchestratorConfig.from_dict({"tasks": [{"task": 1, "gail_sucess": 0.3}, {"task": 2}, {"task": 3}]})
+
+
+def test_train_refuses_bad_run_directories_without_touching_them(tmp_path):
+    import subprocess
+    import sys
+
+    def train(*args):
+        return subprocess.run([sys.executable, "-m", "orchestrator", "train", *args], capture_output=True, text=True,
+                              timeout=120)
+
+    result = train("--resume", str(tmp_path / "nothing"))
+    assert result.returncode != 0 and "not a run directory" in result.stderr
+    result = train("--preset", "fast", "--run-dir", str(tmp_path / "r"))
+    assert result.returncode != 0 and "unknown preset 'fast'" in result.stderr
+    run = tmp_path / "broken"
+    run.mkdir()
+    (run / "config.json").write_text(OrchestratorConfig.preset_config("smoke").to_json())
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    result = train("--resume", str(run))
+    assert result.returncode != 0 and "not a readable checkpoint" in result.stderr
+    assert (run / "checkpoint.pt").read_bytes() == b"not a checkpoint"
+    result = train("--preset", "smoke", "--run-dir", str(run))
+    assert result.returncode != 0 and "holds a run already" in result.stderr
