@@ -234,16 +234,17 @@ class Orchestrator:
                     mean_return=float(stats.get("episode/return", 0.0)), mean_length=float(stats.get("episode/length", 0.0)))
         stage_label = self.machines[task].stage.value if phase.startswith("task") else (
             "whole" if phase == "whole" else self.config.experiment)
-        if phase.startswith("task"):
-            self._task_rules(phase, task, m)
-        self.metrics.record(self.state["total_steps"], phase, task, stage_label, tl.env_steps, stats)
+        switched = self._task_rules(phase, task, m) if phase.startswith("task") else False
+        # a row at every switch, under the stage that just ended, so each stage's curve has its end point
+        self.metrics.record(self.state["total_steps"], phase, task, stage_label, tl.env_steps, stats, force=switched)
         self._bar.update(self.config.train.batch_steps)
         self._bar.set_postfix(task=task, stage=stage_label, success=f"{m.success_rate:.2f}", ret=f"{m.mean_return:.1f}")
         if self.state["total_steps"] >= self.next_checkpoint:
             self.next_checkpoint += self.config.checkpoint_every
             self.save_checkpoint()
 
-    def _task_rules(self, phase: str, task: int, m: Metrics) -> None:
+    def _task_rules(self, phase: str, task: int, m: Metrics) -> bool:
+        """Schedules and the stage machine for one update; True if the stage switched."""
         machine = self.machines[task]
         first_success = m.success_rate > 0 and task not in self.state["first_success"]
         if first_success:
@@ -253,7 +254,7 @@ class Orchestrator:
             self._note(f"task {task} at {m.task_steps} steps: {schedule.when} schedule {schedule.weights} {schedule.note}")
         switch = machine.observe(m)
         if switch is None:
-            return
+            return False
         row = switch_row(switch, self.state["total_steps"], phase)
         self.state["switches"].append(row)
         with open(self.run_dir / "switches.jsonl", "a") as f:
@@ -263,6 +264,7 @@ class Orchestrator:
         self._apply_stage(task, machine.stage, self.node)
         for schedule in machine.due_schedules(m, False):  # `stage` schedules of the new stage
             self._set_reward_weights(task, schedule.weights)
+        return True
 
     def _apply_stage(self, task: int, stage: Stage, node: LearnerNode | None) -> None:
         plan, tl = self.config.plan(task), self.task_learners[task]
