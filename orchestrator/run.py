@@ -45,6 +45,8 @@ from .stages import Metrics, Stage, StageMachine, switch_row
 log = logging.getLogger("rcgrasp.orchestrator")
 FUSED_PHASES = ("demos", "task1", "task2", "task3", "whole", "eval", "done")
 BASELINE_PHASES = ("demos", "baseline", "eval", "done")
+RUN_NAME = "orchestrator"
+"""the Zenoh run name of every phase (remote workers: `python -m workers.rollout --run orchestrator`)"""
 
 
 class Orchestrator:
@@ -120,17 +122,13 @@ class Orchestrator:
             for phase in self.phases[self.phases.index(self.state["phase"]):]:
                 self.state["phase"] = phase
                 if phase in ("task1", "task2", "task3", "whole", "baseline") and not workers:
-                    workers = [start_worker(self._run_name, self.listen, f"worker-{i}") for i in range(self.n_workers)]
+                    workers = [start_worker(RUN_NAME, self.listen, f"worker-{i}") for i in range(self.n_workers)]
                 self._dispatch(phase, session)
         finally:
             stop_processes(workers)
             session.close()
             self.metrics.close()
         return self.run_dir / "report.md"
-
-    @property
-    def _run_name(self) -> str:
-        return "orchestrator"
 
     def _dispatch(self, phase: str, session) -> None:
         if phase == "demos":
@@ -211,7 +209,7 @@ class Orchestrator:
             gail = self.config.experiment == "gail-only"
             self.task_learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)
         learner = Learner(config, tasks, task_learners=self.task_learners)
-        node_config = LearnerNodeConfig(run=self._run_name, zenoh=ZenohConfig(listen=[self.listen]),
+        node_config = LearnerNodeConfig(run=RUN_NAME, zenoh=ZenohConfig(listen=[self.listen]),
                                         out=str(self.run_dir), log_updates=False)
         self.node = LearnerNode(config, node_config, learner=learner, session=session)
         if learner.done:

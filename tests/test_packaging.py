@@ -1,4 +1,4 @@
-"""A non-editable install of the wheel finds its assets from any working directory."""
+"""A non-editable install of the wheel finds its assets and presets from any working directory."""
 
 from __future__ import annotations
 
@@ -19,6 +19,10 @@ assert ARM_URDF.is_file() and (CUP_DIR / "cup_collision.obj").is_file() and (CUP
 import gymnasium as gym, mani_skill.envs
 env = gym.make("Empty-v1", robot_uids="rcgrasp_arm", render_backend="cpu")
 env.reset(seed=0)
+import orchestrator, workers.rollout
+from orchestrator.config import OrchestratorConfig
+assert orchestrator.__file__.startswith(sys.argv[1]), orchestrator.__file__
+assert [OrchestratorConfig.preset_config(name).preset for name in ("quick", "paper", "smoke")] == ["quick", "paper", "smoke"]
 print("ok", env.action_space.shape)
 """
 
