@@ -24,8 +24,9 @@ class Schedule:
     """One reward-weight change of the paper's adaptive reward design, applied to the running envs
     through `set_reward_weights` when its trigger first holds for its task.
 
-    Triggers: `task_steps` (the task has trained `at` env steps), `first_success` (the first
-    successful episode of the task), `stage` (the task enters stage `at`)."""
+    Triggers: `task_steps` (the task has trained `at` env steps), `first_success` (the task's
+    recent success rate is above 0), `stage` (the task is in stage `at`). A task's schedules fire
+    in the order listed: each waits for the ones before it."""
 
     when: str
     weights: dict[str, float]

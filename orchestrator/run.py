@@ -58,7 +58,7 @@ class Orchestrator:
         self.n_workers = config.workers if workers is None else workers
         self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
-                                reward_weights={}, first_success=[], demos=str(demos) if demos else None,
+                                reward_weights={}, demos=str(demos) if demos else None,
                                 evaluation=None)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
         self.task_learners: dict[int, TaskLearner] = {}
@@ -244,10 +244,7 @@ class Orchestrator:
     def _task_rules(self, phase: str, task: int, m: Metrics) -> bool:
         """Schedules and the stage machine for one update; True if the stage switched."""
         machine = self.machines[task]
-        first_success = m.success_rate > 0 and task not in self.state["first_success"]
-        if first_success:
-            self.state["first_success"].append(task)
-        for schedule in machine.due_schedules(m, first_success):
+        for schedule in machine.due_schedules(m):
             self._set_reward_weights(task, schedule.weights)
             self._note(f"task {task} at {m.task_steps} steps: {schedule.when} schedule {schedule.weights} {schedule.note}")
         switch = machine.observe(m)
@@ -260,7 +257,7 @@ class Orchestrator:
         tqdm.write(f"[orchestrator] task {task}: {switch.source} -> {switch.target} at {switch.task_steps} task steps "
                    f"({switch.metric} {switch.value:.3f} vs {switch.threshold:.3f})")
         self._apply_stage(task, machine.stage, self.node)
-        for schedule in machine.due_schedules(m, False):  # `stage` schedules of the new stage
+        for schedule in machine.due_schedules(m):  # `stage` schedules of the new stage
             self._set_reward_weights(task, schedule.weights)
         return True
 

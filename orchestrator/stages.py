@@ -89,17 +89,20 @@ class StageMachine:
     def _switch(self, target: Stage, m: Metrics, metric: str, value: float, threshold: float) -> Switch:
         return Switch(self.plan.task, self.stage.value, target.value, m.task_steps, metric, float(value), float(threshold))
 
-    def due_schedules(self, m: Metrics, first_success: bool) -> list[Schedule]:
-        """Schedules whose trigger holds now and that have not fired yet (marked fired)."""
+    def due_schedules(self, m: Metrics) -> list[Schedule]:
+        """Schedules that fire now (marked fired). They fire in the order listed, as the paper's
+        lists read: one waits until those before it have fired, so Task 2's "harden the collision
+        penalty when Task 2 succeeds" comes after "soften it after N steps", never before."""
         due = []
         for i, schedule in enumerate(self.plan.schedules):
             if i in self.fired:
                 continue
-            if ((schedule.when == "task_steps" and m.task_steps >= float(schedule.at))
-                    or (schedule.when == "first_success" and first_success)
+            if not ((schedule.when == "task_steps" and m.task_steps >= float(schedule.at))
+                    or (schedule.when == "first_success" and m.success_rate > 0)
                     or (schedule.when == "stage" and self.stage.value == schedule.at)):
-                self.fired.append(i)
-                due.append(schedule)
+                break
+            self.fired.append(i)
+            due.append(schedule)
         return due
 
     def state(self) -> dict:

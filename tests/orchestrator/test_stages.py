@@ -68,18 +68,18 @@ def test_plateau_change_is_relative_and_floored():
     assert plateau_change([(0.01, 0), (0.01, 0), (0.02, 0), (0.02, 0)], 2) == pytest.approx(0.01)  # floor 1
 
 
-def test_schedules_fire_once_at_their_trigger():
+def test_schedules_fire_once_in_order_at_their_trigger():
     plan = TaskPlan(2, schedules=[Schedule("task_steps", {"collision_target": -2.0}, at=500),
                                   Schedule("first_success", {"collision_target": -10.0}),
                                   Schedule("stage", {"step": -0.5}, at="gail+rl")])
     machine = StageMachine(plan)
-    assert machine.due_schedules(m(499, 0, 0), first_success=False) == []
-    assert [s.weights for s in machine.due_schedules(m(500, 0, 0), False)] == [{"collision_target": -2.0}]
-    assert machine.due_schedules(m(600, 0, 0), False) == []
-    assert [s.weights for s in machine.due_schedules(m(700, 0, 0.1), True)] == [{"collision_target": -10.0}]
+    assert machine.due_schedules(m(100, 0, 0.2)) == []  # a success before the softening does not harden
+    assert [s.weights for s in machine.due_schedules(m(500, 0, 0))] == [{"collision_target": -2.0}]
+    assert machine.due_schedules(m(600, 0, 0)) == []
+    assert [s.weights for s in machine.due_schedules(m(700, 0, 0.1))] == [{"collision_target": -10.0}]
     machine.stage = Stage.GAIL_RL
-    assert [s.weights for s in machine.due_schedules(m(800, 0, 0.1), False)] == [{"step": -0.5}]
-    assert machine.due_schedules(m(900, 0, 0.1), True) == []
+    assert [s.weights for s in machine.due_schedules(m(800, 0, 0.1))] == [{"step": -0.5}]
+    assert machine.due_schedules(m(900, 0, 0.1)) == []
 
 
 def test_state_round_trips():
