@@ -9,9 +9,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import dacite
-
-from ms_rcgrasp.rl.config import TrainConfig
+from ms_rcgrasp.rl.config import TrainConfig, strict_from_dict
 
 PRESETS = Path(__file__).resolve().parent / "presets"
 EXPERIMENTS = ("fused", "gail-only", "rl-only")
@@ -106,10 +104,7 @@ class OrchestratorConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "OrchestratorConfig":
-        try:
-            return dacite.from_dict(cls, data, config=dacite.Config(strict=True, cast=[tuple]))
-        except (dacite.DaciteError, TypeError) as exc:
-            raise ValueError(f"invalid orchestrator config: {exc}") from None
+        return strict_from_dict(cls, data, "orchestrator config")
 
     @classmethod
     def load(cls, path: str | Path) -> "OrchestratorConfig":

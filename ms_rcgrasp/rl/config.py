@@ -16,6 +16,14 @@ import dacite
 from .policy import PolicyConfig
 
 
+def strict_from_dict(cls, data: dict, what: str):
+    """`cls` from a JSON-like dict; unknown or mistyped keys raise a ValueError naming them."""
+    try:
+        return dacite.from_dict(cls, data, config=dacite.Config(strict=True, cast=[tuple]))
+    except (dacite.DaciteError, TypeError) as exc:
+        raise ValueError(f"invalid {what}: {exc}") from None
+
+
 @dataclass
 class EnvConfig:
     env_id: str = "RCGrasp-FaceGraspDirection-v1"
@@ -130,10 +138,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
-        try:
-            return dacite.from_dict(cls, data, config=dacite.Config(strict=True, cast=[tuple]))
-        except (dacite.DaciteError, TypeError) as exc:
-            raise ValueError(f"invalid training config: {exc}") from None
+        return strict_from_dict(cls, data, "training config")
 
     @classmethod
     def from_json(cls, text: str) -> "TrainConfig":

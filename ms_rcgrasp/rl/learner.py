@@ -48,7 +48,6 @@ class Learner:
         self.episodes_seen = 0
         self.dropped: Counter[str] = Counter()
         self.lags: list[int] = []
-        self.received_steps = 0
         self.started = time.monotonic()
         self.first_chunk_at: float | None = None
         """when the first chunk was accepted: throughput is measured from there (process start-up
@@ -83,7 +82,7 @@ class Learner:
 
     def submit(self, chunk: TrajectoryChunk) -> str | None:
         """Queue a chunk for its task; returns the reason when it is dropped (logged and counted)."""
-        self._record_episodes(chunk.episode_stats)
+        self.record_episodes(chunk.episode_stats)
         problem = self._problem(chunk)
         if problem is not None:
             self.dropped[problem.split(":")[0]] += 1
@@ -93,10 +92,9 @@ class Learner:
         if self.first_chunk_at is None:
             self.first_chunk_at = time.monotonic()
         self.queues[chunk.task].append(chunk)
-        self.received_steps += self.config.chunk_steps
         return None
 
-    def _record_episodes(self, stats: list) -> None:
+    def record_episodes(self, stats: list) -> None:
         for episode in stats:
             if isinstance(episode, dict) and isinstance(episode.get("return"), (int, float)):
                 self.episodes.append(episode)

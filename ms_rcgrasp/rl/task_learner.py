@@ -69,8 +69,6 @@ class TaskLearner:
         self.demos = demos
         self.gail = GAIL(demos, config.gail, self.device, seed=config.seed + task) if demos is not None else None
         self.mix = replace(config.mix)
-        self.lr_scale = 1.0
-        """a stage's factor on the PPO learning rate (the schedule applies on top)"""
         self.warm_started = False
         self.version = 0
         self.env_steps = 0
@@ -104,7 +102,7 @@ class TaskLearner:
         ppo = self.config.ppo
         progress = min(1.0, self.env_steps / max(1, self.config.total_env_steps))
         decay = 1.0 - progress if ppo.lr_schedule == "linear" else 1.0
-        return ppo.lr * self.lr_scale * max(decay, 0.02)
+        return ppo.lr * max(decay, 0.02)
 
     def _rewards(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
         """(mixed per-step rewards, terminal bootstrap values, stats) under the current stage's mix."""
@@ -180,7 +178,7 @@ class TaskLearner:
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "gail": self.gail.state_dict() if self.gail else None, "mix": asdict(self.mix),
-                "lr_scale": self.lr_scale, "warm_started": self.warm_started, "version": self.version, "env_steps": self.env_steps,
+                "warm_started": self.warm_started, "version": self.version, "env_steps": self.env_steps,
                 "updates": self.updates}
 
     def load_state_dict(self, state: dict) -> None:
@@ -189,7 +187,7 @@ class TaskLearner:
         if self.gail is not None and state["gail"] is not None:
             self.gail.load_state_dict(state["gail"])
         self.mix = RewardMix(**state["mix"])
-        self.lr_scale, self.version, self.warm_started = state["lr_scale"], state["version"], state["warm_started"]
+        self.version, self.warm_started = state["version"], state["warm_started"]
         self.env_steps, self.updates = state["env_steps"], state["updates"]
 
 
