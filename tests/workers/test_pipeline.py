@@ -84,14 +84,14 @@ def test_a_killed_worker_does_not_stop_the_learner_and_a_restarted_one_rejoins(t
     events: dict[str, int] = {}
 
     def chaos(task, stats):
-        version = stats["version"]
-        if version == 3 and "killed" not in events:
+        version, w0 = stats["version"], learner.workers.get("w0")
+        if "killed" not in events and w0 is not None and w0.chunks >= 2:  # kill only once it has contributed
             workers["w0"].kill()  # SIGKILL: no goodbye, no undeclare
             events["killed"] = version
         elif "killed" in events and "restarted" not in events and version >= events["killed"] + 3:
-            events["restarted"], events["w0_chunks"] = version, learner.workers["w0"].chunks  # w1 alone meanwhile
+            events["restarted"], events["w0_chunks"] = version, w0.chunks  # w1 alone meanwhile
             workers["w0-restarted"] = start_worker(run, endpoint, "w0")
-        elif "restarted" in events and learner.workers["w0"].chunks >= events["w0_chunks"] + 3:
+        elif "restarted" in events and w0.chunks >= events["w0_chunks"] + 3:
             events["rejoined"] = version
             learner.stop()
 
