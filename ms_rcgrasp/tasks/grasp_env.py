@@ -31,6 +31,8 @@ from .geometry import (
     grasp_geometry,
     keeps_facing,
 )
+from ..perception.config import TARGET_SOURCES
+from ..perception.config import perception_config as _perception_config
 from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
 from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
 from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms, updated_weights, weighted
@@ -50,7 +52,12 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
     def __init__(self, *args, thresholds: GraspThresholds | None = None,
                  reward_weights: dict[int, TaskRewards | dict] | None = None,
                  initial_state_pool=None, start_noise: ScriptedStartNoise | None = None,
-                 terminate_on_failure: bool = True, step_limit: int | None = None, **kwargs):
+                 terminate_on_failure: bool = True, step_limit: int | None = None,
+                 target_source: str = "sim", perception=None, **kwargs):
+        if target_source not in TARGET_SOURCES:
+            raise ValueError(f"target_source must be one of {TARGET_SOURCES}, got {target_source!r}")
+        self.target_source = target_source
+        self.perception_config = _perception_config(perception)
         self.thresholds = thresholds or GraspThresholds()
         self.reward_weights: dict[int, TaskRewards] = {t: TASK_REWARDS[t]() for t in self.task_sequence}
         for task, weights in (reward_weights or {}).items():
@@ -98,6 +105,12 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         """index into `task_sequence` of each env's active task"""
         self.completion_step = torch.full((n, k), -1, dtype=torch.long, device=self.device)
         self.task_return = torch.zeros((n, k), device=self.device)
+        self.perceived_target = None
+        if self.target_source == "perceived":
+            from ..perception.target import PerceivedTarget, workspace_prior  # open3d only when asked for
+
+            prior = workspace_prior(self.workspace.cup_center, float(np.mean(self.workspace.handle_yaw)))
+            self.perceived_target = PerceivedTarget(self.perception_config, prior, n)
 
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
@@ -112,6 +125,17 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
                     self._start_scripted(env_idx, first)
                 self._update_grasp_marker()
             self._reset_bookkeeping(env_idx)
+        if self.perceived_target is not None:
+            self.perceived_target.reset(env_idx)
+            self.perceived_target.update(self, env_idx)
+
+    def _after_control_step(self):
+        super()._after_control_step()
+        every = self.perception_config.every
+        if self.perceived_target is not None and every > 0:
+            due = torch.nonzero(self.elapsed_steps_tensor() % every == 0).flatten()
+            if len(due):
+                self.perceived_target.update(self, due)
 
     def _reset_bookkeeping(self, env_idx: torch.Tensor):
         self.task_position[env_idx] = 0
@@ -190,7 +214,17 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             grasp_point=point,
             approach_direction=approach,
             **flags,
+            **self._perception_info(),
         )
+
+    def _perception_info(self) -> dict:
+        """With a perceived target: whether each env's target entry is an estimate (not the prior)
+        and the confidence of its latest estimate."""
+        if self.perceived_target is None:
+            return {}
+        return dict(target_estimated=torch.as_tensor(self.perceived_target.estimated, device=self.device),
+                    target_confidence=torch.as_tensor(self.perceived_target.confidence, dtype=torch.float32,
+                                                      device=self.device))
 
     def current_task(self) -> torch.Tensor:
         """The paper's task number (1, 2 or 3) active in each env."""
@@ -265,8 +299,10 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
 
     # ------------------------------------------------------------------ observations
     def pose_state(self) -> torch.Tensor:
-        """The paper's 63-dim state (layout in `pose_state.py`)."""
-        frames = [link.pose for link in self._frame_links] + [self.agent.tcp_pose, self.cup.pose]
+        """The paper's 63-dim state (layout in `pose_state.py`); the target frame is the perceived
+        cup pose under `target_source="perceived"`."""
+        target = self.cup.pose if self.perceived_target is None else self.perceived_target.as_pose(self.device)
+        frames = [link.pose for link in self._frame_links] + [self.agent.tcp_pose, target]
         return pose_state(self.agent.robot.pose, frames)
 
     def _get_obs_state_dict(self, info: dict):

@@ -1,0 +1,70 @@
+"""The perceived target: what the state's target entry shows when the envs run on estimated poses.
+
+With `target_source="perceived"` an RCGrasp env fills the 63-dim state's target frame (columns
+56-62) from `CupPoseEstimator` on its depth camera instead of the simulator's cup pose. Rewards,
+success tests and every other observation keep the simulator's truth: the option changes what the
+policy is told, not the task.
+
+Per env the entry holds the latest confident estimate of the current episode. Before there is one
+(the estimator said "no estimate": yaw ambiguous, occluded, empty view) it holds the workspace
+prior, the centre of the cup's spawn region with the handle toward the robot, and
+`info["target_estimated"]` is False, so nothing downstream mistakes the prior for a measurement.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from mani_skill.utils.structs.pose import Pose
+from scipy.spatial.transform import Rotation
+
+from ..pointclouds import capture_camera_clouds
+from .config import PerceptionConfig
+from .estimator import CupPoseEstimator, PoseEstimate
+
+class PerceivedTarget:
+    def __init__(self, config: PerceptionConfig, prior: np.ndarray, num_envs: int):
+        self.config = config
+        self.estimator = CupPoseEstimator(config.estimator)
+        self.prior = np.asarray(prior, dtype=np.float64)
+        self.pose = np.repeat(self.prior[None], num_envs, axis=0)
+        """[B, 4, 4] world pose each env's target entry shows"""
+        self.estimated = np.zeros(num_envs, dtype=bool)
+        self.confidence = np.zeros(num_envs)
+        self.latest: list[PoseEstimate | None] = [None] * num_envs
+        """the last estimate of each env, confident or not (for display and logs)"""
+
+    def reset(self, env_idx: torch.Tensor) -> None:
+        idx = env_idx.cpu().numpy()
+        self.pose[idx] = self.prior
+        self.estimated[idx] = False
+        self.confidence[idx] = 0.0
+        for i in idx:
+            self.latest[i] = None
+
+    def update(self, env, env_idx: torch.Tensor) -> None:
+        """Capture the camera and estimate the cup's pose in the envs `env_idx`."""
+        clouds = capture_camera_clouds(env, self.config.camera)
+        for i in env_idx.cpu().numpy().tolist():
+            cup_id = env.cup._objs[i].per_scene_id if self.config.use_segmentation else None
+            estimate = self.estimator.estimate(clouds[i], cup_id)
+            self.latest[i] = estimate
+            self.confidence[i] = estimate.confidence
+            if estimate.ok:
+                self.pose[i] = estimate.pose
+                self.estimated[i] = True
+
+    def as_pose(self, device) -> Pose:
+        """The target poses as a batched ManiSkill `Pose` (quaternions wxyz)."""
+        xyzw = Rotation.from_matrix(self.pose[:, :3, :3]).as_quat()
+        q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+        return Pose.create_from_pq(torch.as_tensor(self.pose[:, :3, 3], dtype=torch.float32, device=device),
+                                   torch.as_tensor(q, dtype=torch.float32, device=device))
+
+
+def workspace_prior(cup_center: tuple[float, float], yaw: float) -> np.ndarray:
+    """The cup upright on the table at `cup_center` with yaw `yaw`: what is assumed before an estimate."""
+    prior = np.eye(4)
+    prior[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
+    prior[:2, 3] = cup_center
+    return prior
