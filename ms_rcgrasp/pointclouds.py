@@ -73,8 +73,3 @@ def downsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
         points = np.asarray(cloud.voxel_down_sample(voxel_size).points)
     return np.asarray(points, dtype=np.float32)
-
-
-def capture_point_cloud(env, voxel_size: float = 0.005, camera: str = CAMERA) -> np.ndarray:
-    """[N, 3] float32 world points of everything the camera sees (background dropped), voxel-downsampled."""
-    return downsample(capture_camera_cloud(env, camera).points, voxel_size)

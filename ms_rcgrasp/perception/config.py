@@ -38,6 +38,9 @@ class EstimatorConfig:
     min_yaw_margin: float = 0.04
     """confidence lead the best start needs over every start at least `distinct_yaw` away"""
     distinct_yaw_deg: float = 20.0
+    min_handle_points: int = 4
+    """the fitted handle must be backed by this many matched points (of the ~6 mm model grid) for
+    the yaw to count as measured"""
     # segmentation-free isolation
     plane_distance: float = 0.004
     cluster_eps: float = 0.02

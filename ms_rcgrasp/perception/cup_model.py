@@ -15,6 +15,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from ..objects.cup import load_cup_spec
 from ..paths import CUP_DIR
 
 
@@ -29,6 +30,9 @@ class CupModel:
     """FPFH of `features_cloud`, for RANSAC's correspondences"""
     dense_tree: cKDTree
     """nearest-neighbour index of `dense`: fitness of every start without rebuilding it"""
+    coarse_handle: np.ndarray
+    """[len(coarse)] bool: the point lies on the handle (outside the body's radius), the one part
+    of the cup that fixes its yaw"""
 
 
 @lru_cache(maxsize=4)
@@ -41,8 +45,9 @@ def load_cup_model(feature_voxel: float = 0.005, feature_radius: float = 0.03, n
     coarse = mesh.sample_points_poisson_disk(coarse_points, use_triangle_normal=True)
     features_cloud = dense.voxel_down_sample(feature_voxel)
     features = fpfh(features_cloud, feature_radius)
+    handle = np.linalg.norm(np.asarray(coarse.points)[:, :2], axis=1) > load_cup_spec().outer_radius + 0.002
     return CupModel(dense=dense, coarse=coarse, features_cloud=features_cloud, features=features,
-                    dense_tree=cKDTree(np.asarray(dense.points)))
+                    dense_tree=cKDTree(np.asarray(dense.points)), coarse_handle=handle)
 
 
 def fpfh(cloud: o3d.geometry.PointCloud, radius: float) -> o3d.pipelines.registration.Feature:

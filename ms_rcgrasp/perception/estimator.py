@@ -12,7 +12,9 @@
    *coverage* the share of model points the camera should see from where it stands (hidden point
    removal) that were observed. A wrong or half-hidden fit scores low on one of the two; the
    confidence is their product. When the best start beats every start at a clearly different yaw
-   by less than `min_yaw_margin` (the handle is hidden behind the body), the yaw is ambiguous.
+   by less than `min_yaw_margin`, or when fewer than `min_handle_points` of the fitted handle's
+   points visible from the camera were observed (a handle hidden behind the body fits "no handle
+   points" perfectly, but then nothing has measured the yaw), the yaw is ambiguous.
 
 Anything that is not a confident, unambiguous fit comes back as "no estimate" with its reason and
 confidence: a wrong pose must never pass silently into the state.
@@ -50,6 +52,8 @@ class PoseEstimate:
     rmse: float = float("nan")
     """RMS distance of the inlier points to the model, m"""
     yaw_margin: float = 0.0
+    handle_points: int = 0
+    """observed points on the fitted handle: the evidence for the yaw"""
     num_points: int = 0
     reason: str | None = None
     """None when `pose` is set; otherwise what went wrong, in words"""
@@ -63,7 +67,7 @@ class PoseEstimate:
         """JSON-ready scalars (the teleop state and recordings carry these)."""
         return dict(ok=self.ok, confidence=self.confidence, fitness=self.fitness, coverage=self.coverage,
                     rmse=None if np.isnan(self.rmse) else self.rmse, yaw_margin=self.yaw_margin,
-                    num_points=self.num_points, reason=self.reason)
+                    handle_points=self.handle_points, num_points=self.num_points, reason=self.reason)
 
 
 def no_estimate(reason: str, num_points: int = 0) -> PoseEstimate:
@@ -76,6 +80,7 @@ class _Fit:
     fitness: float
     coverage: float
     rmse: float
+    handle_seen: int = 0
 
     @property
     def confidence(self) -> float:
@@ -145,14 +150,17 @@ class CupPoseEstimator:
         margin = leader.confidence - max(rivals, default=0.0)
         best = self._fit(view, leader.pose, view.cloud, self.model.dense, c.fine_icp_distances, with_coverage=True)
         result = dict(confidence=best.confidence, fitness=best.fitness, coverage=best.coverage, rmse=best.rmse,
-                      yaw_margin=margin, num_points=n, fit=best.pose)
+                      yaw_margin=margin, handle_points=best.handle_seen, num_points=n, fit=best.pose)
         if best.confidence < c.min_confidence:
             return PoseEstimate(pose=None, reason=f"confidence {best.confidence:.2f} below {c.min_confidence} "
                                 f"(fitness {best.fitness:.2f}, coverage {best.coverage:.2f}): occluded or not a cup",
                                 **result)
+        if best.handle_seen < c.min_handle_points:
+            return PoseEstimate(pose=None, reason=f"yaw ambiguous: {best.handle_seen} handle points seen "
+                                f"(at least {c.min_handle_points} needed), the handle is hidden", **result)
         if margin < c.min_yaw_margin:
-            return PoseEstimate(pose=None, reason=f"yaw ambiguous (margin {margin:.3f} < {c.min_yaw_margin}): "
-                                "the handle is not visible", **result)
+            return PoseEstimate(pose=None, reason=f"yaw ambiguous: margin {margin:.3f} < {c.min_yaw_margin} over "
+                                "the best fit at another yaw", **result)
         return PoseEstimate(pose=best.pose, **result)
 
     def _starts(self, view: _Observation) -> list[np.ndarray]:
@@ -217,7 +225,8 @@ class CupPoseEstimator:
         for i, fit in enumerate(fits):
             if fit.fitness < best - self.config.min_yaw_margin:
                 break
-            fits[i] = replace(fit, coverage=self._coverage(view, fit.pose))
+            coverage, handle_seen = self._coverage(view, fit.pose)
+            fits[i] = replace(fit, coverage=coverage, handle_seen=handle_seen)
             best = max(best, fits[i].confidence)
         return fits
 
@@ -229,20 +238,25 @@ class CupPoseEstimator:
         gaps, _ = self.model.dense_tree.query(in_model, distance_upper_bound=c.inlier_distance)
         inliers = np.isfinite(gaps)
         rmse = float(np.sqrt(np.mean(gaps[inliers] ** 2))) if inliers.any() else float("nan")
-        coverage = self._coverage(view, pose) if with_coverage else 0.0
-        return _Fit(pose=pose, fitness=float(inliers.mean()), coverage=coverage, rmse=rmse)
+        coverage, handle_seen = self._coverage(view, pose) if with_coverage else (0.0, 0)
+        return _Fit(pose=pose, fitness=float(inliers.mean()), coverage=coverage, rmse=rmse, handle_seen=handle_seen)
 
-    def _coverage(self, view: _Observation, pose: np.ndarray) -> float:
+    def _coverage(self, view: _Observation, pose: np.ndarray) -> tuple[float, int]:
+        """(share of the model points visible from the camera at `pose` that have an observed
+        neighbour, how many of those matched points lie on the handle)."""
         model_points = np.asarray(self.model.coarse.points) @ pose[:3, :3].T + pose[:3, 3]
         normals = np.asarray(self.model.coarse.normals) @ pose[:3, :3].T
-        facing = model_points[np.einsum("ij,ij->i", normals, view.camera - model_points) > 0]
+        facing = np.flatnonzero(np.einsum("ij,ij->i", normals, view.camera - model_points) > 0)
         if len(facing) < 4:
-            return 0.0
-        _, visible = _cloud(facing).hidden_point_removal(view.camera, 100 * np.linalg.norm(view.camera - facing.mean(0)))
+            return 0.0, 0
+        front = model_points[facing]
+        _, visible = _cloud(front).hidden_point_removal(view.camera, 100 * np.linalg.norm(view.camera - front.mean(0)))
         if not visible:
-            return 0.0
-        gaps, _ = view.tree.query(facing[visible], distance_upper_bound=self.config.coverage_distance)
-        return float(np.isfinite(gaps).mean())
+            return 0.0, 0
+        gaps, _ = view.tree.query(front[visible], distance_upper_bound=self.config.coverage_distance)
+        matched = np.isfinite(gaps)
+        handle = self.model.coarse_handle[facing[visible]]
+        return float(matched.mean()), int((matched & handle).sum())
 
 
 @dataclass(frozen=True)

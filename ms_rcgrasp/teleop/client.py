@@ -25,11 +25,13 @@ from threadpoolctl import threadpool_limits
 
 from ..agents.rcgrasp_arm import FINGER_RANGE
 from ..objects.cup import nearest_equivalent_grasp
-from ..pointclouds import capture_point_cloud
+from ..perception.config import PerceptionConfig
+from ..pointclouds import CameraCloud, capture_camera_cloud, downsample
 from ..scripted import IKExpert
 from ..tasks import CHAINED_ENV_ID
 from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 from .protocol import ProtocolError, StateMessage, TargetMessage, decode_target, encode, state_key, target_key
+from .perception_feed import PerceptionFeed
 from .recording import EpisodeRecorder
 from .safety import RateLimitedLog, TargetFilter, TargetLimits
 
@@ -55,6 +57,12 @@ class TeleopConfig:
     """record the depth camera's point cloud every this many steps (0: never)"""
     pointcloud_voxel: float = 0.01
     """voxel size of the recorded clouds' downsampling, m"""
+    perception: PerceptionConfig | None = field(default_factory=PerceptionConfig)
+    """estimate the cup's pose from every capture and publish and record it (None: off)"""
+    state_cloud_voxel: float = 0.015
+    """voxel size of the cloud sent with each new estimate on the state topic, m"""
+    state_cloud_max_points: int = 2000
+    """at most this many points in that cloud (keeps a state message far below its 64 KiB cap)"""
     native_threads: int = 1
     """torch, BLAS and OpenMP threads in the client process: its arrays are tiny, and extra threads
     only spin against the Zenoh threads for the cores (measured on 2 cores: p99 latency 74 ms with
@@ -90,8 +98,11 @@ class TeleopClient:
         self.last_info: dict | None = None
         self.last_info = self.env.reset(seed=config.seed)[1]  # the idle scene the operator sees first
         self._tcp_position = self._tcp_in_base()
+        self.perception = None
+        if config.pointcloud_every > 0 and config.perception is not None:
+            self.perception = PerceptionFeed(config.perception, config.state_cloud_voxel, config.state_cloud_max_points)
         if config.pointcloud_every > 0:  # the first capture builds the renderer (seconds): not mid-episode
-            capture_point_cloud(self.env, config.pointcloud_voxel)
+            self._capture()  # ... and the operator sees the cup's estimate before the first episode
         self.latencies: list[float] = []
         """per target used: seconds from the operator's `stamp` to the action computed from it"""
         self._last_used_seq: int | None = None
@@ -136,6 +147,7 @@ class TeleopClient:
 
     # ---------------------------------------------------------------- episodes
     def _start_episode(self) -> None:
+        self._take_estimates(wait=True)  # estimates of the idle or a discarded scene: shown, never recorded
         seed = self.config.seed + self.episode
         _, self.last_info = self.env.reset(seed=seed)
         with self._lock:
@@ -151,6 +163,7 @@ class TeleopClient:
         log.info("episode %d started (seed %d) -> %s", self.episode, seed, path)
 
     def _end_episode(self, status: str) -> None:
+        self._take_estimates(wait=True)  # the last capture's estimate belongs in this file
         info = self.last_info
         success = bool(info["success"][0])
         path = self.recorder.close(success=success, status=status, length=self.step,
@@ -210,7 +223,23 @@ class TeleopClient:
                                  cup_pose=(cup.p[0].tolist(), cup.q[0].tolist()))
         every = self.config.pointcloud_every
         if every > 0 and self.step % every == 0:
-            self.recorder.write_pointcloud(self.step, capture_point_cloud(self.env, self.config.pointcloud_voxel))
+            self.recorder.write_pointcloud(self.step, downsample(self._capture().points, self.config.pointcloud_voxel))
+
+    def _capture(self) -> CameraCloud:
+        """Capture the depth camera (world frame) and queue a pose estimate from it."""
+        cloud = capture_camera_cloud(self.env)
+        if self.perception is not None:
+            base_inv = self.raw.agent.robot.pose.inv().to_transformation_matrix()[0].numpy()
+            self.perception.submit(self.step, self.episode, cloud, self.raw.cup._objs[0].per_scene_id, base_inv)
+        return cloud
+
+    def _take_estimates(self, wait: bool = False) -> None:
+        """Record the estimates finished since the last call that belong to the running episode."""
+        if self.perception is None:
+            return
+        for perceived in self.perception.finished(wait):
+            if self.recorder is not None and perceived.episode == self.episode:
+                self.recorder.write_estimate(perceived.step, perceived.message(with_cloud=False))
 
     def _tcp_in_base(self) -> np.ndarray:
         return self.expert.kinematics.tcp_pose(self.expert.qpos())[:3, 3].copy()
@@ -235,6 +264,7 @@ class TeleopClient:
             facing=bool(info["facing"][0]), on_axis=bool(info["on_axis"][0]),
             collided_target=bool(info["collided_target"][0]), collided_env=bool(info["collided_env"][0]),
             status=self.status,
+            perception=self.perception.state_field() if self.perception is not None else None,
         )
         self._state_pub.put(encode(message))
 
@@ -262,6 +292,7 @@ class TeleopClient:
         if command in ("start", "reset") and self.status != "running":
             self._start_episode()
         if self.status != "running":
+            self._take_estimates()
             self.publish_state()
             if self.config.lockstep and not self._wait_for_ack():
                 log.warning("no operator answer within %.1f s; stopping", self.config.operator_timeout)
@@ -279,6 +310,7 @@ class TeleopClient:
         with self._lock:
             self._tcp_position = self._tcp_in_base()
         self._record(action, float(reward[0]))
+        self._take_estimates()
         self.step += 1
         if bool(terminated[0]) or bool(truncated[0]):
             status = "success" if bool(self.last_info["success"][0]) else ("failed" if bool(terminated[0]) else "timeout")
@@ -289,7 +321,10 @@ class TeleopClient:
     def close(self) -> None:
         if self.recorder is not None:
             self._discard_episode()
-        for closer in (self._sub.undeclare, self._state_pub.undeclare, self.session.close, self.env.close):
+        closers = [self._sub.undeclare, self._state_pub.undeclare, self.session.close, self.env.close]
+        if self.perception is not None:
+            closers.insert(0, self.perception.close)
+        for closer in closers:
             try:
                 closer()
             except Exception:  # noqa: BLE001 - best effort on shutdown

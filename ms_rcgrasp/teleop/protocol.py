@@ -70,6 +70,8 @@ class StateMessage:
     status: str
     """'idle' (waiting for start), 'running', 'success', 'failed', 'timeout'"""
     v: int = PROTOCOL_VERSION
+    perception: dict | None = None
+    """the latest cup pose estimate from the depth camera (docs/teleop-protocol.md), None without one"""
     extra: dict = field(default_factory=dict)
 
 

@@ -8,6 +8,7 @@ Topics (docs/teleop-protocol.md lists the fields):
 | `/rcgrasp/joint_states` | `rcgrasp.JointState` | every step |
 | `/rcgrasp/tcp`, `/rcgrasp/cup`, `/rcgrasp/operator_target` | `foxglove.PoseInFrame` | every step |
 | `/rcgrasp/pointcloud` | `foxglove.PointCloud` (world frame, the fixed depth camera) | every `pointcloud_every` steps |
+| `/rcgrasp/cup_estimate` | `rcgrasp.CupEstimate` (the perceived cup pose, its confidence or why there is none) | one per capture, stamped with the capture's step |
 
 Metadata `episode_start` (seed, env, reward weights, operator) is written first so that even a
 truncated file says what it was; `episode_end` (success, length, status) closes a complete one. The
@@ -54,6 +55,11 @@ SCHEMAS = {
     "foxglove.PointCloud": {"type": "object", "properties": {
         "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE, "point_stride": {"type": "integer"},
         "fields": {"type": "array"}, "data": {"type": "string", "contentEncoding": "base64"}}},
+    "rcgrasp.CupEstimate": {"type": "object", "properties": {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "ok": {"type": "boolean"},
+        "pose": {"oneOf": [_POSE, {"type": "null"}]}, "fit": {"oneOf": [_POSE, {"type": "null"}]},
+        **{k: {"type": ["number", "null"]} for k in ("confidence", "fitness", "coverage", "rmse", "yaw_margin")},
+        "handle_points": {"type": "integer"}, "num_points": {"type": "integer"}, "reason": {"type": ["string", "null"]}}},
     "rcgrasp.JointState": {"type": "object", "properties": {
         "timestamp": _TIME, "name": {"type": "array"}, "position": {"type": "array"}, "velocity": {"type": "array"}}},
     "rcgrasp.Step": {"type": "object", "properties": {
@@ -68,8 +74,12 @@ TOPICS = {
     "/rcgrasp/cup": "foxglove.PoseInFrame",
     "/rcgrasp/operator_target": "foxglove.PoseInFrame",
     "/rcgrasp/pointcloud": "foxglove.PointCloud",
+    "/rcgrasp/cup_estimate": "rcgrasp.CupEstimate",
 }
 POINTCLOUD_TOPIC = "/rcgrasp/pointcloud"
+CUP_ESTIMATE_TOPIC = "/rcgrasp/cup_estimate"
+ESTIMATE_FIELDS = ("ok", "confidence", "fitness", "coverage", "rmse", "yaw_margin", "handle_points", "num_points",
+                   "reason")
 
 
 class RecordingError(ValueError):
@@ -153,6 +163,17 @@ class EpisodeRecorder:
             "pose": _pose((0, 0, 0), (1, 0, 0, 0)), "point_stride": 12, "fields": fields,
             "data": base64.b64encode(data.tobytes()).decode()})
 
+    def write_estimate(self, step: int, perception: dict) -> None:
+        """A cup pose estimate (the teleop state's `perception` field, base frame) made from the
+        capture at `step`."""
+        def pose(prefix: str):
+            position, orientation = perception.get(f"{prefix}position"), perception.get(f"{prefix}orientation")
+            return None if position is None else _pose(position, orientation)
+
+        self._put(CUP_ESTIMATE_TOPIC, step, {"timestamp": _stamp(step * self.control_period), "frame_id": FRAME,
+                                             "pose": pose(""), "fit": pose("fit_"),
+                                             **{k: perception[k] for k in ESTIMATE_FIELDS}})
+
     def close(self, **episode_end) -> Path:
         if not self._closed:
             self._writer.add_metadata("episode_end", {k: json.dumps(v) for k, v in {**episode_end, "steps": self.steps}.items()})
@@ -177,6 +198,8 @@ class Episode:
     truncated: bool = False
     pointclouds: dict[int, np.ndarray] = field(default_factory=dict)
     """step -> [N, 3] world points"""
+    estimates: dict[int, dict] = field(default_factory=dict)
+    """capture step -> the `rcgrasp.CupEstimate` message"""
 
     @property
     def success(self) -> bool:
@@ -194,7 +217,7 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise RecordingError(f"{path}: not an MCAP file (bad magic bytes)")
         f.seek(0)
-        start, end, steps, channels, pointclouds = None, None, [], {}, {}
+        start, end, steps, channels, pointclouds, estimates = None, None, [], {}, {}, {}
         truncated = False
         try:
             for record in StreamReader(f, validate_crcs=True).records:
@@ -205,6 +228,8 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                 elif isinstance(record, Message) and channels.get(record.channel_id) == POINTCLOUD_TOPIC:
                     cloud = json.loads(record.data)
                     pointclouds[record.sequence] = np.frombuffer(base64.b64decode(cloud["data"]), "<f4").reshape(-1, 3)
+                elif isinstance(record, Message) and channels.get(record.channel_id) == CUP_ESTIMATE_TOPIC:
+                    estimates[record.sequence] = json.loads(record.data)
                 elif isinstance(record, Metadata):
                     values = {k: json.loads(v) for k, v in record.metadata.items()}
                     if record.name == "episode_start":
@@ -224,4 +249,5 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                 f"{path}: truncated recording ({len(steps)} complete steps readable"
                 f"{'; ' + reason if truncated else ', no episode_end record'}); the client stopped mid-episode")
         truncated = True
-    return Episode(path=path, start=start, end=end, steps=steps, truncated=truncated, pointclouds=pointclouds)
+    return Episode(path=path, start=start, end=end, steps=steps, truncated=truncated, pointclouds=pointclouds,
+                   estimates=estimates)

@@ -30,6 +30,8 @@ class TestOperator:
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.answered = None
+        self.perception: list[dict] = []
+        """every distinct `perception` field the states carried"""
 
     def _target(self, state) -> TargetMessage:
         self.seq += 1
@@ -52,6 +54,8 @@ class TestOperator:
                 time.sleep(0.0005)
                 continue
             state = decode_state(sample.payload.to_bytes())
+            if state.perception is not None and (not self.perception or "cloud" in state.perception):
+                self.perception.append(state.perception)
             if state.status in ("success", "failed", "timeout") and state.episode != last_episode:
                 last_episode, self.ended = state.episode, self.ended + 1
                 if self.ended >= self.episodes:

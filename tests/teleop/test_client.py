@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import json
 
 import numpy as np
@@ -16,7 +17,7 @@ from .conftest import TestOperator
 
 def test_a_test_publisher_drives_one_episode_into_an_mcap_file(teleop):
     client, endpoint = teleop(episodes=1)
-    with TestOperator("test", endpoint):
+    with TestOperator("test", endpoint) as operator:
         finished = client.run()
     assert len(finished) == 1 and finished[0]["success"], finished
     episode = read_episode(finished[0]["path"])
@@ -30,8 +31,20 @@ def test_a_test_publisher_drives_one_episode_into_an_mcap_file(teleop):
     assert {c.topic for c in summary.channels.values()} == set(TOPICS)
     counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
     every = client.config.pointcloud_every
-    assert counts.pop("/rcgrasp/pointcloud") == len(range(0, len(episode.steps), every))
+    captures = len(range(0, len(episode.steps), every))
+    assert counts.pop("/rcgrasp/pointcloud") == counts.pop("/rcgrasp/cup_estimate") == captures
     assert all(n == len(episode.steps) for n in counts.values())
+    # each capture's pose estimate is recorded; the confident ones agree with the simulator's cup
+    assert sorted(episode.estimates) == sorted(episode.pointclouds)
+    first = episode.estimates[0]
+    assert first["ok"], first
+    position = [first["pose"]["position"][k] for k in "xyz"]
+    assert np.linalg.norm(np.subtract(position, episode.steps[0]["pose_state"][56:59])) < 0.01
+    # ... and went to the operator with the state, the downsampled cloud with each new one
+    clouds = [m for m in operator.perception if "cloud" in m]
+    assert clouds and all(m["ok"] == (m["position"] is not None) for m in operator.perception)
+    seen = np.frombuffer(base64.b64decode(clouds[0]["cloud"]), "<f4").reshape(-1, 3)
+    assert 0 < len(seen) <= client.config.state_cloud_max_points
     cloud = episode.pointclouds[0]
     cup = np.asarray(episode.steps[0]["pose_state"][56:59])  # the cup, in the robot base frame
     base = np.array([-0.615, 0.0, 0.0])
