@@ -100,7 +100,8 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sample-efficiency": "sample_efficiency"}
+BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sample-efficiency": "sample_efficiency",
+              "perception": "perception"}
 
 
 def _zenoh_args(p: argparse.ArgumentParser, default_role: str) -> None:

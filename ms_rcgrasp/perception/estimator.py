@@ -28,9 +28,9 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from ..objects.cup import load_cup_spec
 from ..pointclouds import CameraCloud
 from .config import EstimatorConfig
-from ..objects.cup import load_cup_spec
 from .cup_model import CupModel, fpfh, load_cup_model
 
 reg = o3d.pipelines.registration

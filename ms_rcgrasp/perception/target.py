@@ -22,6 +22,7 @@ from ..pointclouds import capture_camera_clouds
 from .config import PerceptionConfig
 from .estimator import CupPoseEstimator, PoseEstimate
 
+
 class PerceivedTarget:
     def __init__(self, config: PerceptionConfig, prior: np.ndarray, num_envs: int):
         self.config = config
