@@ -11,6 +11,8 @@ cloud travels once per estimate, in the robot base frame like every other state 
 from __future__ import annotations
 
 import base64
+import os
+import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -53,7 +55,8 @@ class PerceptionFeed:
         self.cloud_voxel = cloud_voxel
         self.max_cloud_points = max_cloud_points
         self.estimator = CupPoseEstimator(config.estimator)
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rcgrasp-perception")
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rcgrasp-perception",
+                                            initializer=_lower_priority)
         self._pending: list[Future] = []
         self.latest: PerceivedCup | None = None
         self._cloud_sent = True
@@ -91,6 +94,15 @@ class PerceptionFeed:
         in_base = points @ base_inv[:3, :3].T.astype(np.float32) + base_inv[:3, 3].astype(np.float32)
         return PerceivedCup(step=step, episode=episode, estimate=estimate, pose=_in_base(estimate.pose, base_inv),
                             fit=_in_base(estimate.fit, base_inv), cloud=in_base.astype(np.float32))
+
+
+def _lower_priority(niceness: int = 10) -> None:
+    """Make the estimator thread yield the cores to the control loop and Zenoh: on Linux a
+    thread's niceness is its own (setpriority on its thread id)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), niceness)
+    except (AttributeError, OSError):  # not Linux, or not allowed: it runs at normal priority
+        pass
 
 
 def _in_base(pose: np.ndarray | None, base_inv: np.ndarray) -> tuple[list[float], list[float]] | None:
