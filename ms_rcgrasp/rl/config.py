@@ -48,6 +48,9 @@ class PPOConfig:
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     max_grad_norm: float = 0.5
+    critic_warmup_updates: int = 0
+    """after a BC warm start, this many updates train only the value head (on the frozen
+    features): a fresh critic's advantages are noise that drags the BC policy away (0: off)"""
     normalize_values: bool = True
     """the value head predicts returns standardised by running statistics (kept in the policy's
     `value_norm`): it shares the LSTM with the action head, and raw targets far from zero
@@ -82,6 +85,18 @@ class BCConfig:
     lr: float = 1e-3
     sequence_steps: int = 32
     batch_sequences: int = 16
+    fit_log_std: bool = True
+    """after BC, set the policy's std per action to the RMS residual of the demos' actions about
+    the fitted mean (the Gaussian's maximum-likelihood std), within `std_range`: exploration then
+    matches the demos' own spread. Off: the std stays at `PolicyConfig.init_log_std` (std 0.61,
+    several times the residual: PPO's first rollouts after BC then drive the hand into the table
+    near the low pre-grasp pose)"""
+    std_range: tuple[float, float] = (0.05, 0.5)
+    demo_loss_weight: float = 0.0
+    """weight of the BC loss on the task's demos added to every PPO minibatch after the warm start,
+    decayed by `demo_loss_decay` per update (DAPG's demo term, Rajeswaran et al. 2018): PPO
+    fine-tuning otherwise forgets what BC learned before its own signal takes over (0: off)"""
+    demo_loss_decay: float = 0.97
 
 
 @dataclass

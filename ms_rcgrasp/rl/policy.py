@@ -70,7 +70,12 @@ class RecurrentPolicy(nn.Module):
         return torch.zeros(shape, device=device), torch.zeros(shape, device=device)
 
     def forward(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
-        """obs [T, B, D], episode_starts [T, B] -> (action mean [T, B, A], value [T, B], final state).
+        """obs [T, B, D], episode_starts [T, B] -> (action mean [T, B, A], value [T, B], final state)."""
+        features, state = self.features(obs, episode_starts, state)
+        return self.mean_head(features), self.value_head(features).squeeze(-1), state
+
+    def features(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
+        """The last LSTM layer's output [T, B, H] and the final state.
 
         The state is zeroed before every step whose observation starts an episode. The LSTM runs
         over the spans between such steps in one call each (not step by step): episodes are much
@@ -85,8 +90,7 @@ class RecurrentPolicy(nn.Module):
             keep = (1.0 - episode_starts[a].float()).view(1, -1, 1)
             out, (h, c) = self.lstm(x[a:b], (h * keep, c * keep))
             outputs.append(out)
-        features = torch.cat(outputs, dim=0)
-        return self.mean_head(features), self.value_head(features).squeeze(-1), (h, c)
+        return torch.cat(outputs, dim=0), (h, c)
 
     def denormalize_values(self, values: torch.Tensor) -> torch.Tensor:
         """Value-head outputs (standardised returns) -> returns."""

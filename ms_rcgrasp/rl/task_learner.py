@@ -15,7 +15,7 @@ import torch
 
 from ..messages import TrajectoryChunk, WeightsMessage
 from ..teleop.demos import TaskSegments
-from .bc import action_error, behaviour_cloning
+from .bc import action_error, behaviour_cloning, demo_loss, demo_windows
 from .config import RewardMix, TrainConfig
 from .gae import compute_gae
 from .gail import GAIL
@@ -70,6 +70,11 @@ class TaskLearner:
         self.gail = GAIL(demos, config.gail, self.device, seed=config.seed + task) if demos is not None else None
         self.mix = replace(config.mix)
         self.warm_started = False
+        self.warm_start_update: int | None = None
+        """`updates` when the BC warm start ran: the critic warm-up and the demo term count from it"""
+        self._critic_optimizer = torch.optim.Adam(self.policy.value_head.parameters(), lr=config.ppo.lr, eps=1e-5)
+        self._demo_windows = demo_windows(demos, config.bc.sequence_steps) if demos is not None else []
+        self._demo_rng = np.random.default_rng(config.seed + 7 * task)
         self.version = 0
         self.env_steps = 0
         self.updates = 0
@@ -89,7 +94,7 @@ class TaskLearner:
         """Behaviour cloning from the task's demos (config.bc.steps > 0); bumps the version."""
         if self.demos is None or self.config.bc.steps <= 0 or self.warm_started:
             return {}
-        self.warm_started = True
+        self.warm_started, self.warm_start_update = True, self.updates
         stats = behaviour_cloning(self.policy, self.demos, self.config.bc, self.device, self.config.seed + self.task)
         self.version += 1
         return stats
@@ -140,7 +145,15 @@ class TaskLearner:
         lr = self._learning_rate()
         for group in self.optimizer.param_groups:
             group["lr"] = lr
-        stats.update(self._ppo_epochs(batch, advantages, targets))
+        since_bc = None if self.warm_start_update is None else self.updates - self.warm_start_update
+        if since_bc is not None and since_bc < ppo.critic_warmup_updates:
+            stats.update(self._critic_epochs(batch, targets))
+        else:
+            demo_weight = 0.0
+            if since_bc is not None and self.demos is not None:
+                bc = self.config.bc
+                demo_weight = bc.demo_loss_weight * bc.demo_loss_decay ** max(0, since_bc - ppo.critic_warmup_updates)
+            stats.update(self._ppo_epochs(batch, advantages, targets, demo_weight))
         self.policy.obs_norm.update(batch.obs)  # for the next version: the batch was acted with the old one
         self.env_steps += batch.steps
         self.updates += 1
@@ -150,36 +163,63 @@ class TaskLearner:
             stats["policy/demo_action_error"] = action_error(self.policy, self.demos, self.device)
         return stats
 
-    def _ppo_epochs(self, batch: Batch, advantages: torch.Tensor, returns: torch.Tensor) -> dict[str, float]:
+    def _ppo_epochs(self, batch: Batch, advantages: torch.Tensor, returns: torch.Tensor,
+                    demo_weight: float = 0.0) -> dict[str, float]:
         ppo = self.config.ppo
         loss_config = PPOLossConfig(clip=ppo.clip, value_coef=ppo.value_coef, entropy_coef=ppo.entropy_coef)
-        n_envs = batch.obs.shape[1]
         totals: dict[str, float] = {}
-        count = 0
+        for envs in self._minibatches(batch):
+            mean, value, _ = self.policy(batch.obs[:, envs], batch.episode_starts[:, envs],
+                                         (batch.h0[:, envs], batch.c0[:, envs]))
+            dist = self.policy.distribution(mean)
+            loss = ppo_loss(dist.log_prob(batch.actions[:, envs]).sum(-1), batch.logprobs[:, envs],
+                            advantages[:, envs], value, returns[:, envs], dist.entropy().sum(-1), loss_config)
+            total, parts = loss.total, {"policy_loss": loss.policy, "value_loss": loss.value, "entropy": loss.entropy,
+                                        "clip_fraction": loss.clip_fraction, "approx_kl": loss.approx_kl}
+            if demo_weight > 0:
+                parts["demo_loss"] = demo_loss(self.policy, self.demos, self._demo_windows, self._demo_rng,
+                                               self.config.bc, self.device)
+                total = total + demo_weight * parts["demo_loss"]
+            parts["grad_norm"] = self._step(self.optimizer, total, self.policy.parameters())
+            _accumulate(totals, parts)
+        return {f"ppo/{name}": total / (ppo.epochs * ppo.minibatches) for name, total in totals.items()} | (
+            {"ppo/demo_weight": demo_weight} if demo_weight > 0 else {})
+
+    def _critic_epochs(self, batch: Batch, returns: torch.Tensor) -> dict[str, float]:
+        """Value-head-only epochs on the frozen features: the actor does not move."""
+        totals: dict[str, float] = {}
+        for envs in self._minibatches(batch):
+            with torch.no_grad():
+                features, _ = self.policy.features(batch.obs[:, envs], batch.episode_starts[:, envs],
+                                                   (batch.h0[:, envs], batch.c0[:, envs]))
+            value = self.policy.value_head(features).squeeze(-1)
+            loss = 0.5 * (returns[:, envs] - value).pow(2).mean()
+            self._step(self._critic_optimizer, loss, self.policy.value_head.parameters())
+            _accumulate(totals, {"value_loss": loss})
+        ppo = self.config.ppo
+        return {f"ppo/{name}": total / (ppo.epochs * ppo.minibatches) for name, total in totals.items()} | {
+            "ppo/critic_warmup": 1.0}
+
+    def _minibatches(self, batch: Batch):
+        """Env columns of each minibatch, `epochs` passes over the batch (chunks stay whole)."""
+        ppo = self.config.ppo
         for _ in range(ppo.epochs):
-            for envs in torch.randperm(n_envs).chunk(ppo.minibatches):
-                mean, value, _ = self.policy(batch.obs[:, envs], batch.episode_starts[:, envs],
-                                             (batch.h0[:, envs], batch.c0[:, envs]))
-                dist = self.policy.distribution(mean)
-                loss = ppo_loss(dist.log_prob(batch.actions[:, envs]).sum(-1), batch.logprobs[:, envs],
-                                advantages[:, envs], value, returns[:, envs], dist.entropy().sum(-1), loss_config)
-                self.optimizer.zero_grad()
-                loss.total.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), ppo.max_grad_norm)
-                self.optimizer.step()
-                for name, value_ in (("policy_loss", loss.policy), ("value_loss", loss.value), ("entropy", loss.entropy),
-                                     ("clip_fraction", loss.clip_fraction), ("approx_kl", loss.approx_kl),
-                                     ("grad_norm", grad_norm)):
-                    totals[f"ppo/{name}"] = totals.get(f"ppo/{name}", 0.0) + float(value_.detach())
-                count += 1
-        return {name: total / count for name, total in totals.items()}
+            yield from torch.randperm(batch.obs.shape[1]).chunk(ppo.minibatches)
+
+    def _step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, parameters) -> torch.Tensor:
+        optimizer.zero_grad()
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(list(parameters), self.config.ppo.max_grad_norm)
+        optimizer.step()
+        return grad_norm
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "gail": self.gail.state_dict() if self.gail else None, "mix": asdict(self.mix),
-                "warm_started": self.warm_started, "version": self.version, "env_steps": self.env_steps,
-                "updates": self.updates}
+                "warm_started": self.warm_started, "warm_start_update": self.warm_start_update,
+                "critic_optimizer": self._critic_optimizer.state_dict(), "version": self.version,
+                "env_steps": self.env_steps, "updates": self.updates}
 
     def load_state_dict(self, state: dict) -> None:
         self.policy.load_state_dict(state["policy"])
@@ -189,6 +229,14 @@ class TaskLearner:
         self.mix = RewardMix(**state["mix"])
         self.version, self.warm_started = state["version"], state["warm_started"]
         self.env_steps, self.updates = state["env_steps"], state["updates"]
+        self.warm_start_update = state.get("warm_start_update")  # absent in checkpoints before it existed
+        if "critic_optimizer" in state:
+            self._critic_optimizer.load_state_dict(state["critic_optimizer"])
+
+
+def _accumulate(totals: dict[str, float], parts: dict[str, torch.Tensor]) -> None:
+    for name, value in parts.items():
+        totals[name] = totals.get(name, 0.0) + float(value.detach())
 
 
 def _explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:

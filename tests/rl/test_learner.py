@@ -87,3 +87,37 @@ def test_config_round_trips_through_json_and_rejects_typos():
 def test_gail_without_demos_is_a_config_error():
     with pytest.raises(ValueError, match="need demo segments"):
         TaskLearner(1, TrainConfig.from_dict({"mix": {"gail": 1.0}}))
+
+
+def _warm_started(**bc) -> tuple[TaskLearner, RolloutCollector]:
+    from ms_rcgrasp.rl.config import BCConfig
+    from ms_rcgrasp.teleop.demos import TaskSegments
+
+    rng = np.random.default_rng(0)
+    demos = TaskSegments(0, rng.normal(size=(40, 3)).astype(np.float32), rng.uniform(-1, 1, (40, 2)).astype(np.float32),
+                         np.arange(40) % 20 == 0, [20, 20])
+    config = TrainConfig(policy=SMALL, ppo=PPOConfig(minibatches=1, critic_warmup_updates=2), chunk_steps=4,
+                         batch_chunks=2, bc=BCConfig(steps=5, sequence_steps=8, batch_sequences=2, **bc))
+    learner = TaskLearner(1, config, demos)
+    learner.warm_start()
+    _, _, collector = _setup()
+    return learner, collector
+
+
+def test_after_bc_the_critic_warms_up_alone_then_ppo_moves_the_actor():
+    learner, collector = _warm_started()
+    actor = lambda: {n: p.detach().clone() for n, p in learner.policy.named_parameters() if not n.startswith("value_head")}  # noqa: E731
+    head = lambda: learner.policy.value_head.weight.detach().clone()  # noqa: E731
+    for update in range(3):
+        before, head_before = actor(), head()
+        stats = learner.update(collector.collect(8)[:2])
+        moved = any(not torch.equal(before[n], p) for n, p in actor().items())
+        assert not torch.equal(head_before, head())
+        assert moved == (update >= 2), (update, stats)
+        assert ("ppo/critic_warmup" in stats) == (update < 2)
+
+
+def test_the_demo_term_joins_ppo_after_the_warm_up_and_decays():
+    learner, collector = _warm_started(demo_loss_weight=1.0, demo_loss_decay=0.5)
+    weights = [learner.update(collector.collect(8)[:2]).get("ppo/demo_weight") for _ in range(4)]
+    assert weights == [None, None, 1.0, 0.5]
