@@ -48,6 +48,11 @@ class PPOConfig:
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     max_grad_norm: float = 0.5
+    target_kl: float | None = 0.02
+    """stop an update's epochs once a minibatch's approximate KL(old || new) exceeds 1.5x this
+    (as SB3 and CleanRL do; None: never). With the std fitted to the demos (about 0.1) the same
+    learning rate moved the policy by several stds per update: KL 0.3-2.3, 50-80% of samples
+    clipped, and the cloned policy fell apart within 20 updates"""
     critic_warmup_updates: int = 0
     """after a BC warm start, this many updates train only the value head (on the frozen
     features): a fresh critic's advantages are noise that drags the BC policy away (0: off)"""
@@ -92,6 +97,11 @@ class BCConfig:
     several times the residual: PPO's first rollouts after BC then drive the hand into the table
     near the low pre-grasp pose)"""
     std_range: tuple[float, float] = (0.05, 0.5)
+    freeze_obs_norm: bool = True
+    """keep the observation normaliser BC fitted to the demos fixed afterwards: the cloned policy's
+    input scaling is part of what it learned, and once rollout statistics outweighed the demos'
+    (about 20 updates on Task 1) the policy's inputs drifted and its return fell without any
+    gradient step causing it"""
     demo_loss_weight: float = 0.0
     """weight of the BC loss on the task's demos added to every PPO minibatch after the warm start,
     decayed by `demo_loss_decay` per update (DAPG's demo term, Rajeswaran et al. 2018): PPO

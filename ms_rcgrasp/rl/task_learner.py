@@ -154,7 +154,8 @@ class TaskLearner:
                 bc = self.config.bc
                 demo_weight = bc.demo_loss_weight * bc.demo_loss_decay ** max(0, since_bc - ppo.critic_warmup_updates)
             stats.update(self._ppo_epochs(batch, advantages, targets, demo_weight))
-        self.policy.obs_norm.update(batch.obs)  # for the next version: the batch was acted with the old one
+        if not (self.warm_started and self.config.bc.freeze_obs_norm):
+            self.policy.obs_norm.update(batch.obs)  # for the next version: the batch was acted with the old one
         self.env_steps += batch.steps
         self.updates += 1
         self.version += 1
@@ -168,12 +169,16 @@ class TaskLearner:
         ppo = self.config.ppo
         loss_config = PPOLossConfig(clip=ppo.clip, value_coef=ppo.value_coef, entropy_coef=ppo.entropy_coef)
         totals: dict[str, float] = {}
+        steps, stopped = 0, False
         for envs in self._minibatches(batch):
             mean, value, _ = self.policy(batch.obs[:, envs], batch.episode_starts[:, envs],
                                          (batch.h0[:, envs], batch.c0[:, envs]))
             dist = self.policy.distribution(mean)
             loss = ppo_loss(dist.log_prob(batch.actions[:, envs]).sum(-1), batch.logprobs[:, envs],
                             advantages[:, envs], value, returns[:, envs], dist.entropy().sum(-1), loss_config)
+            if ppo.target_kl is not None and float(loss.approx_kl) > 1.5 * ppo.target_kl:
+                stopped = True  # this minibatch already strays too far from the acting policy: stop before stepping
+                break
             total, parts = loss.total, {"policy_loss": loss.policy, "value_loss": loss.value, "entropy": loss.entropy,
                                         "clip_fraction": loss.clip_fraction, "approx_kl": loss.approx_kl}
             if demo_weight > 0:
@@ -182,8 +187,10 @@ class TaskLearner:
                 total = total + demo_weight * parts["demo_loss"]
             parts["grad_norm"] = self._step(self.optimizer, total, self.policy.parameters())
             _accumulate(totals, parts)
-        return {f"ppo/{name}": total / (ppo.epochs * ppo.minibatches) for name, total in totals.items()} | (
-            {"ppo/demo_weight": demo_weight} if demo_weight > 0 else {})
+            steps += 1
+        stats = {f"ppo/{name}": total / max(steps, 1) for name, total in totals.items()}
+        stats.update({"ppo/minibatch_steps": float(steps), "ppo/kl_stopped": float(stopped)})
+        return stats | ({"ppo/demo_weight": demo_weight} if demo_weight > 0 else {})
 
     def _critic_epochs(self, batch: Batch, returns: torch.Tensor) -> dict[str, float]:
         """Value-head-only epochs on the frozen features: the actor does not move."""

@@ -121,3 +121,29 @@ def test_the_demo_term_joins_ppo_after_the_warm_up_and_decays():
     learner, collector = _warm_started(demo_loss_weight=1.0, demo_loss_decay=0.5)
     weights = [learner.update(collector.collect(8)[:2]).get("ppo/demo_weight") for _ in range(4)]
     assert weights == [None, None, 1.0, 0.5]
+
+
+def test_an_update_stops_its_epochs_once_the_policy_strays_past_the_kl_target():
+    _, _, collector = _setup()
+    chunks = collector.collect(8)[:2]
+    results = {}
+    for target in (None, 1e-7):
+        config = TrainConfig(policy=SMALL, ppo=PPOConfig(minibatches=1, epochs=4, target_kl=target), chunk_steps=4,
+                             batch_chunks=2)
+        learner = TaskLearner(1, config)
+        learner.policy.load_arrays(collector.policies[1].arrays())  # the policy that acted: KL 0 at the start
+        results[target] = learner.update(chunks)
+    assert results[None]["ppo/minibatch_steps"] == 4 and results[None]["ppo/kl_stopped"] == 0.0
+    assert results[1e-7]["ppo/minibatch_steps"] == 1 and results[1e-7]["ppo/kl_stopped"] == 1.0  # epoch 1 only
+
+
+def test_the_observation_normaliser_bc_fitted_stays_fixed_while_ppo_fine_tunes():
+    learner, collector = _warm_started()
+    fitted = learner.policy.obs_norm.mean.clone()
+    for _ in range(3):
+        learner.update(collector.collect(8)[:2])
+    torch.testing.assert_close(learner.policy.obs_norm.mean, fitted)
+    plain = TaskLearner(1, TrainConfig(policy=SMALL, ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2))
+    before = plain.policy.obs_norm.mean.clone()
+    plain.update(collector.collect(8)[:2])
+    assert not torch.equal(plain.policy.obs_norm.mean, before)  # without BC it follows the rollouts
