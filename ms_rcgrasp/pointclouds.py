@@ -28,6 +28,17 @@ class CameraCloud:
     camera_position: np.ndarray
     """[3] the camera's optical centre: what is visible is judged from here"""
 
+    @classmethod
+    def from_observation(cls, obs: dict, camera: str = CAMERA, env_index: int = 0) -> CameraCloud:
+        """The cloud of a ManiSkill `pointcloud` observation (`obs_mode="pointcloud"`; the RCGrasp
+        envs fuse one camera, `camera`, whose pose gives the viewpoint)."""
+        cloud = obs["pointcloud"]
+        xyzw = _numpy(cloud["xyzw"][env_index])
+        segmentation = _numpy(cloud["segmentation"][env_index]).reshape(-1).astype(np.int64)
+        eye = _numpy(obs["sensor_param"][camera]["cam2world_gl"][env_index])[:3, 3].astype(np.float64)
+        seen = xyzw[:, 3] > 0
+        return cls(xyzw[seen, :3].astype(np.float64), segmentation[seen], eye)
+
     def without(self, ids) -> CameraCloud:
         """The cloud minus the points of the given segmentation ids (e.g. to hide an object)."""
         keep = ~np.isin(self.segmentation, list(ids))
@@ -65,6 +76,10 @@ def capture_camera_clouds(env, camera: str = CAMERA) -> list[CameraCloud]:
 def capture_camera_cloud(env, camera: str = CAMERA, env_index: int = 0) -> CameraCloud:
     """Env `env_index`'s cloud (see `capture_camera_clouds`)."""
     return capture_camera_clouds(env, camera)[env_index]
+
+
+def _numpy(x) -> np.ndarray:
+    return x.cpu().numpy() if hasattr(x, "cpu") else np.asarray(x)
 
 
 def downsample(points: np.ndarray, voxel_size: float) -> np.ndarray:

@@ -89,3 +89,12 @@ def test_a_config_that_can_never_be_confident_says_why(scenes):
     estimate = CupPoseEstimator(EstimatorConfig(min_confidence=1.01)).estimate(scene.cloud, scene.cup_id)
     assert not estimate.ok and "below 1.01" in estimate.reason
     assert estimate.fit is not None and pose_error(estimate.fit, scene.truth)[0] < TRANSLATION  # kept for display
+
+
+def test_a_maniskill_pointcloud_observation_is_estimated_from_directly(make_env, estimator):
+    env = make_env("RCGrasp-FaceGraspDirection-v1", obs_mode="pointcloud")
+    obs, _ = env.reset(seed=1)
+    raw = env.unwrapped
+    estimate = estimator.estimate(CameraCloud.from_observation(obs), raw.cup._objs[0].per_scene_id)
+    truth = raw.cup.pose.to_transformation_matrix()[0].numpy().astype(np.float64)
+    assert estimate.ok and _close(estimate, truth), estimate.reason
