@@ -28,7 +28,7 @@ from ms_rcgrasp.messages import Control, Heartbeat, MessageError, WeightsMessage
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.rollout import RolloutCollector, env_tasks, make_env
-from ms_rcgrasp.teleop.safety import RateLimitedLog
+from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 
 from .topics import RUN_NAME, config_key, control_key, heartbeat_key, trajectory_key, weights_key

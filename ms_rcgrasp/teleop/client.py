@@ -33,7 +33,8 @@ from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 from .protocol import ProtocolError, StateMessage, TargetMessage, decode_target, encode, state_key, target_key
 from .perception_feed import PerceptionFeed
 from .recording import EpisodeRecorder
-from .safety import RateLimitedLog, TargetFilter, TargetLimits
+from ..logs import RateLimitedLog
+from .safety import TargetFilter, TargetLimits
 
 log = logging.getLogger("rcgrasp.teleop")
 REPUBLISH_S = 0.25

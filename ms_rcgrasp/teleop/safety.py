@@ -9,11 +9,11 @@ dq and the joint velocity limits, so nothing an operator sends moves the arm fas
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..logs import RateLimitedLog
 from .protocol import ProtocolError, TargetMessage
 
 
@@ -43,25 +43,3 @@ class TargetFilter:
             raise ProtocolError(f"target {jump:.3f} m from the hand (limit {self.limits.max_jump} m); "
                                 "holding the previous target")
         return clamped
-
-
-class RateLimitedLog:
-    """One log line per reason at most every `interval` seconds, with a count of what was held back."""
-
-    def __init__(self, logger: logging.Logger, interval: float = 2.0):
-        self.logger = logger
-        self.interval = interval
-        self._last: dict[str, float] = {}
-        self._held: dict[str, int] = {}
-        self.counts: dict[str, int] = {}
-
-    def warning(self, reason: str, message: str, *args) -> None:
-        self.counts[reason] = self.counts.get(reason, 0) + 1
-        now = time.monotonic()
-        if now - self._last.get(reason, -np.inf) < self.interval:
-            self._held[reason] = self._held.get(reason, 0) + 1
-            return
-        held = self._held.pop(reason, 0)
-        suffix = f" (+{held} more since last report)" if held else ""
-        self.logger.warning(message + suffix, *args)
-        self._last[reason] = now

@@ -16,7 +16,8 @@ from ms_rcgrasp.teleop.protocol import (
     decode_target,
     encode,
 )
-from ms_rcgrasp.teleop.safety import RateLimitedLog, TargetFilter, TargetLimits
+from ms_rcgrasp.logs import RateLimitedLog
+from ms_rcgrasp.teleop.safety import TargetFilter, TargetLimits
 
 GOOD = dict(v=PROTOCOL_VERSION, seq=3, stamp=1.5, position=[0.4, 0.0, 0.2], orientation=[1.0, 0.0, 0.0, 0.0],
             gripper=0.5, command="none", ack_step=7, operator="test")
@@ -78,11 +79,3 @@ def test_filter_clamps_to_the_workspace_and_rejects_jumps_from_the_hand():
     with pytest.raises(ProtocolError, match="from the hand"):
         f.apply(decode_target(_payload(position=[0.2, 0.0, 0.2])), hand)
     np.testing.assert_allclose(f.apply(decode_target(_payload(position=[0.5, 0.0, 0.2])), hand), [0.5, 0.0, 0.2])
-
-
-def test_rate_limited_log_reports_once_per_interval(caplog):
-    log = RateLimitedLog(__import__("logging").getLogger("rl"), interval=60.0)
-    with caplog.at_level("WARNING"):
-        for _ in range(5):
-            log.warning("r", "bad %s", 1)
-    assert len(caplog.records) == 1 and log.counts["r"] == 5
