@@ -106,9 +106,8 @@ class CupPoseEstimator:
         candidates = [c for c in candidates if len(c)]
         if not candidates:
             return no_estimate("no cup points in the cloud" if cup_id is not None else "no cup-sized cluster in the cloud")
-        best = max((self._estimate_one(points, cloud.camera_position) for points in candidates),
+        return max((self._estimate_one(points, cloud.camera_position) for points in candidates),
                    key=lambda e: e.confidence)
-        return best
 
     # ---------------------------------------------------------------- isolation without segmentation
     def clusters(self, points: np.ndarray) -> list[np.ndarray]:
@@ -206,7 +205,7 @@ class CupPoseEstimator:
         """
         pose = start
         for distance in distances:
-            target = _facing(model, pose, view.camera)
+            target = model.select_by_index(_facing_indices(model, pose, view.camera))
             world_to_model = reg.registration_icp(
                 source, target, distance, np.linalg.inv(pose), reg.TransformationEstimationPointToPlane(),
                 reg.ICPConvergenceCriteria(max_iteration=self.config.icp_iterations)).transformation
@@ -244,12 +243,10 @@ class CupPoseEstimator:
     def _coverage(self, view: _Observation, pose: np.ndarray) -> tuple[float, int]:
         """(share of the model points visible from the camera at `pose` that have an observed
         neighbour, how many of those matched points lie on the handle)."""
-        model_points = np.asarray(self.model.coarse.points) @ pose[:3, :3].T + pose[:3, 3]
-        normals = np.asarray(self.model.coarse.normals) @ pose[:3, :3].T
-        facing = np.flatnonzero(np.einsum("ij,ij->i", normals, view.camera - model_points) > 0)
+        facing = _facing_indices(self.model.coarse, pose, view.camera)
         if len(facing) < 4:
             return 0.0, 0
-        front = model_points[facing]
+        front = np.asarray(self.model.coarse.points)[facing] @ pose[:3, :3].T + pose[:3, 3]
         _, visible = _cloud(front).hidden_point_removal(view.camera, 100 * np.linalg.norm(view.camera - front.mean(0)))
         if not visible:
             return 0.0, 0
@@ -281,11 +278,11 @@ class _Observation:
                    tree=cKDTree(down) if len(down) else None, camera=np.asarray(camera, dtype=np.float64))
 
 
-def _facing(model: o3d.geometry.PointCloud, pose: np.ndarray, camera: np.ndarray) -> o3d.geometry.PointCloud:
-    """The model points (in the model frame) whose normals face `camera` when the model is at `pose`."""
+def _facing_indices(model: o3d.geometry.PointCloud, pose: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """Indices of the model points whose normals face `camera` when the model is at `pose`."""
     points, normals = np.asarray(model.points), np.asarray(model.normals)
     camera_in_model = (camera - pose[:3, 3]) @ pose[:3, :3]
-    return model.select_by_index(np.flatnonzero(np.einsum("ij,ij->i", normals, camera_in_model - points) > 0))
+    return np.flatnonzero(np.einsum("ij,ij->i", normals, camera_in_model - points) > 0)
 
 
 def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:

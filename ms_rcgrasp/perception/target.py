@@ -14,13 +14,14 @@ prior, the centre of the cup's spawn region with the handle toward the robot, an
 from __future__ import annotations
 
 import numpy as np
+import sapien
 import torch
 from mani_skill.utils.structs.pose import Pose
 from scipy.spatial.transform import Rotation
 
 from ..pointclouds import capture_camera_clouds
 from .config import PerceptionConfig
-from .estimator import CupPoseEstimator, PoseEstimate
+from .estimator import CupPoseEstimator
 
 
 class PerceivedTarget:
@@ -32,16 +33,15 @@ class PerceivedTarget:
         """[B, 4, 4] world pose each env's target entry shows"""
         self.estimated = np.zeros(num_envs, dtype=bool)
         self.confidence = np.zeros(num_envs)
-        self.latest: list[PoseEstimate | None] = [None] * num_envs
-        """the last estimate of each env, confident or not (for display and logs)"""
+        """confidence of each env's latest estimate, confident or not"""
+        self._as_pose: Pose | None = None
 
     def reset(self, env_idx: torch.Tensor) -> None:
         idx = env_idx.cpu().numpy()
         self.pose[idx] = self.prior
         self.estimated[idx] = False
         self.confidence[idx] = 0.0
-        for i in idx:
-            self.latest[i] = None
+        self._as_pose = None
 
     def update(self, env, env_idx: torch.Tensor) -> None:
         """Capture the camera and estimate the cup's pose in the envs `env_idx`."""
@@ -49,18 +49,17 @@ class PerceivedTarget:
         for i in env_idx.cpu().numpy().tolist():
             cup_id = env.cup._objs[i].per_scene_id if self.config.use_segmentation else None
             estimate = self.estimator.estimate(clouds[i], cup_id)
-            self.latest[i] = estimate
             self.confidence[i] = estimate.confidence
             if estimate.ok:
                 self.pose[i] = estimate.pose
                 self.estimated[i] = True
+        self._as_pose = None
 
     def as_pose(self, device) -> Pose:
-        """The target poses as a batched ManiSkill `Pose` (quaternions wxyz)."""
-        xyzw = Rotation.from_matrix(self.pose[:, :3, :3]).as_quat()
-        q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
-        return Pose.create_from_pq(torch.as_tensor(self.pose[:, :3, 3], dtype=torch.float32, device=device),
-                                   torch.as_tensor(q, dtype=torch.float32, device=device))
+        """The target poses as a batched ManiSkill `Pose`: built once per change, read every step."""
+        if self._as_pose is None:
+            self._as_pose = Pose.create([sapien.Pose(matrix.astype(np.float32)) for matrix in self.pose], device=device)
+        return self._as_pose
 
 
 def workspace_prior(cup_center: tuple[float, float], yaw: float) -> np.ndarray:

@@ -19,6 +19,7 @@ from mani_skill.utils.structs.pose import Pose
 
 from ..ik import ArmKinematics
 from ..objects.cup import grasp_frame_world
+from ..perception.config import TARGET_SOURCES, perception_config
 from ..rotations import rotate_vectors
 from .base_env import RCGraspBaseEnv
 from .contacts import ContactMonitor
@@ -31,8 +32,6 @@ from .geometry import (
     grasp_geometry,
     keeps_facing,
 )
-from ..perception.config import TARGET_SOURCES
-from ..perception.config import perception_config as _perception_config
 from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
 from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
 from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms, updated_weights, weighted
@@ -57,7 +56,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         if target_source not in TARGET_SOURCES:
             raise ValueError(f"target_source must be one of {TARGET_SOURCES}, got {target_source!r}")
         self.target_source = target_source
-        self.perception_config = _perception_config(perception)
+        self.perception_config = perception_config(perception)
         self.thresholds = thresholds or GraspThresholds()
         self.reward_weights: dict[int, TaskRewards] = {t: TASK_REWARDS[t]() for t in self.task_sequence}
         for task, weights in (reward_weights or {}).items():

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
 from ..agents.rcgrasp_arm import FINGER_RANGE
+from ..logs import RateLimitedLog
 from ..objects.cup import nearest_equivalent_grasp
 from ..perception.config import PerceptionConfig
 from ..pointclouds import CameraCloud, capture_camera_cloud, downsample
@@ -33,7 +34,6 @@ from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 from .protocol import ProtocolError, StateMessage, TargetMessage, decode_target, encode, state_key, target_key
 from .perception_feed import PerceptionFeed
 from .recording import EpisodeRecorder
-from ..logs import RateLimitedLog
 from .safety import TargetFilter, TargetLimits
 
 log = logging.getLogger("rcgrasp.teleop")

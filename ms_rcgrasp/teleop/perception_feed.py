@@ -17,7 +17,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+import sapien
 
 from ..perception.config import PerceptionConfig
 from ..perception.estimator import CupPoseEstimator, PoseEstimate
@@ -108,6 +108,5 @@ def _lower_priority(niceness: int = 10) -> None:
 def _in_base(pose: np.ndarray | None, base_inv: np.ndarray) -> tuple[list[float], list[float]] | None:
     if pose is None:
         return None
-    local = base_inv @ pose
-    x, y, z, w = Rotation.from_matrix(local[:3, :3]).as_quat()
-    return local[:3, 3].tolist(), [float(w), float(x), float(y), float(z)]
+    local = sapien.Pose((base_inv @ pose).astype(np.float32))
+    return local.p.tolist(), local.q.tolist()  # q is (w, x, y, z)
