@@ -9,7 +9,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ms_rcgrasp.rl.config import TrainConfig, strict_from_dict
+from ms_rcgrasp.config_dicts import strict_from_dict
+from ms_rcgrasp.rl.config import TrainConfig
 
 PRESETS = Path(__file__).resolve().parent / "presets"
 EXPERIMENTS = ("fused", "gail-only", "rl-only")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import dacite
+from ..config_dicts import config_argument
 
 CAMERA = "depth_camera"
 TARGET_SOURCES = ("sim", "perceived")
@@ -75,12 +75,5 @@ class PerceptionConfig:
 
 
 def perception_config(value: PerceptionConfig | dict | None) -> PerceptionConfig:
-    """The env's `perception=` argument as a config: a `PerceptionConfig`, a dict of its fields
-    (unknown keys rejected by name) or None for the defaults."""
-    if value is None:
-        return PerceptionConfig()
-    if isinstance(value, PerceptionConfig):
-        return value
-    if isinstance(value, dict):
-        return dacite.from_dict(PerceptionConfig, value, config=dacite.Config(strict=True, cast=[tuple]))
-    raise TypeError(f"perception must be a PerceptionConfig or a dict, got {type(value).__name__}")
+    """The env's `perception=` argument as a config (see `config_argument`)."""
+    return config_argument(PerceptionConfig, value, "perception config")

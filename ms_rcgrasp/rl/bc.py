@@ -87,4 +87,4 @@ def behaviour_cloning(policy: RecurrentPolicy, segments: TaskSegments, config: B
         with torch.no_grad():
             policy.log_std.copy_(residuals.sqrt().clamp(*config.std_range).log())
     return {"bc/action_error_before": before, "bc/action_error_after": float(residuals.mean()),
-            "bc/std": float(policy.log_std.exp().mean())}
+            "bc/std": float(policy.log_std.detach().exp().mean())}

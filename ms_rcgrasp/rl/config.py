@@ -11,17 +11,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import dacite
-
+from ..config_dicts import strict_from_dict
 from .policy import PolicyConfig
-
-
-def strict_from_dict(cls, data: dict, what: str):
-    """`cls` from a JSON-like dict; unknown or mistyped keys raise a ValueError naming them."""
-    try:
-        return dacite.from_dict(cls, data, config=dacite.Config(strict=True, cast=[tuple]))
-    except (dacite.DaciteError, TypeError) as exc:
-        raise ValueError(f"invalid {what}: {exc}") from None
 
 
 @dataclass
@@ -56,6 +47,10 @@ class PPOConfig:
     critic_warmup_updates: int = 0
     """after a BC warm start, this many updates train only the value head (on the frozen
     features): a fresh critic's advantages are noise that drags the BC policy away (0: off)"""
+    value_through_lstm: bool = True
+    """let the value loss's gradient into the LSTM the actor shares (the paper's network, trained
+    from scratch). Off after a BC warm start, the critic learns on the cloned features without
+    reshaping them: its early, large errors otherwise rewrite what the actor reads"""
     normalize_values: bool = True
     """the value head predicts returns standardised by running statistics (kept in the policy's
     `value_norm`): it shares the LSTM with the action head, and raw targets far from zero

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..config_dicts import config_argument
+
 
 @dataclass(frozen=True)
 class GraspThresholds:
@@ -50,6 +52,11 @@ class GraspGeometry:
     pregrasp_distance: torch.Tensor  # distance of the TCP from the pre-grasp segment of the axis
     grasp_distance: torch.Tensor  # distance of the TCP from the grasp point
     opening: torch.Tensor  # distance between the finger pads
+
+
+def grasp_thresholds(value: GraspThresholds | dict | None) -> GraspThresholds:
+    """The env's `thresholds=` argument as a config (see `config_argument`)."""
+    return config_argument(GraspThresholds, value, "grasp thresholds")
 
 
 def _angle(cos: torch.Tensor) -> torch.Tensor:

@@ -30,6 +30,7 @@ from .geometry import (
     at_pregrasp,
     faces_grasp_direction,
     grasp_geometry,
+    grasp_thresholds,
     keeps_facing,
 )
 from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
@@ -48,7 +49,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
     task_sequence: tuple[int, ...] = (1, 2, 3)
     default_step_limit: int = 400
 
-    def __init__(self, *args, thresholds: GraspThresholds | None = None,
+    def __init__(self, *args, thresholds: GraspThresholds | dict | None = None,
                  reward_weights: dict[int, TaskRewards | dict] | None = None,
                  initial_state_pool=None, start_noise: ScriptedStartNoise | None = None,
                  terminate_on_failure: bool = True, step_limit: int | None = None,
@@ -57,7 +58,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             raise ValueError(f"target_source must be one of {TARGET_SOURCES}, got {target_source!r}")
         self.target_source = target_source
         self.perception_config = perception_config(perception)
-        self.thresholds = thresholds or GraspThresholds()
+        self.thresholds = grasp_thresholds(thresholds)
         self.reward_weights: dict[int, TaskRewards] = {t: TASK_REWARDS[t]() for t in self.task_sequence}
         for task, weights in (reward_weights or {}).items():
             self.set_reward_weights(task, **(as_dict(weights) if not isinstance(weights, dict) else weights))

@@ -3,7 +3,6 @@ camera, and nothing else changes."""
 
 from __future__ import annotations
 
-import dacite
 import numpy as np
 import pytest
 import sapien
@@ -72,5 +71,5 @@ def test_re_estimation_every_step_follows_a_moved_cup(make_env):
 def test_bad_perception_options_are_refused_by_name(make_env):
     with pytest.raises(ValueError, match="target_source"):
         make_env("RCGrasp-FaceGraspDirection-v1", target_source="camera")
-    with pytest.raises(dacite.UnexpectedDataError, match="bogus"):
+    with pytest.raises(ValueError, match="bogus"):
         make_env("RCGrasp-FaceGraspDirection-v1", target_source="perceived", perception={"bogus": 1})

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from ms_rcgrasp.tasks.geometry import GraspThresholds, at_pregrasp, faces_grasp_direction, grasp_geometry
+from ms_rcgrasp.tasks.geometry import GraspThresholds, at_pregrasp, faces_grasp_direction, grasp_geometry, grasp_thresholds
 
 T = GraspThresholds()
 GRASP = torch.tensor([[0.0, 0.0, 0.05]])
@@ -48,3 +48,11 @@ def test_direction_error_is_the_angle_to_the_approach():
     g = geometry((-0.1, 0, 0.05), hand_z=(np.cos(0.3), np.sin(0.3), 0.0), hand_y=(-np.sin(0.3), np.cos(0.3), 0))
     assert g.direction_error.item() == pytest.approx(0.3, abs=1e-5)
     assert not faces_grasp_direction(g, T).item()
+
+
+def test_thresholds_from_a_json_dict_and_typos_rejected():
+    t = grasp_thresholds({"axis_distance": 0.03, "pregrasp_range": [0.04, 0.2]})
+    assert t.axis_distance == 0.03 and t.pregrasp_range == (0.04, 0.2) and t.facing_angle == T.facing_angle
+    assert grasp_thresholds(None) == T and grasp_thresholds(t) is t
+    with pytest.raises(ValueError, match="axis_distanse"):
+        grasp_thresholds({"axis_distanse": 0.03})

@@ -1,0 +1,31 @@
+"""Config dataclasses from JSON-like dicts, strictly: a typo in a preset or an env kwarg is an
+error naming the key, never a silently ignored setting. Training configs, presets and the envs'
+`thresholds=` / `perception=` arguments all come through here."""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+import dacite
+
+T = TypeVar("T")
+
+
+def strict_from_dict(cls: type[T], data: dict, what: str) -> T:
+    """`cls` from a dict; unknown or mistyped keys raise a ValueError naming them and `what`."""
+    try:
+        return dacite.from_dict(cls, data, config=dacite.Config(strict=True, cast=[tuple]))
+    except (dacite.DaciteError, TypeError) as exc:
+        raise ValueError(f"invalid {what}: {exc}") from None
+
+
+def config_argument(cls: type[T], value: T | dict | None, what: str) -> T:
+    """An env keyword argument that takes the config itself, a dict of its fields (what a JSON
+    training config carries to remote workers) or None for the defaults."""
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, dict):
+        return strict_from_dict(cls, value, what)
+    raise TypeError(f"{what} must be a {cls.__name__} or a dict, got {type(value).__name__}")
