@@ -96,7 +96,9 @@ def _warm_started(**bc) -> tuple[TaskLearner, RolloutCollector]:
     rng = np.random.default_rng(0)
     demos = TaskSegments(0, rng.normal(size=(40, 3)).astype(np.float32), rng.uniform(-1, 1, (40, 2)).astype(np.float32),
                          np.arange(40) % 20 == 0, [20, 20])
-    config = TrainConfig(policy=SMALL, ppo=PPOConfig(minibatches=1, critic_warmup_updates=2), chunk_steps=4,
+    # no KL target: the collector's chunks were acted by another policy, and a KL stop before the first
+    # step would leave the actor where it is for reasons these tests are not about
+    config = TrainConfig(policy=SMALL, ppo=PPOConfig(minibatches=1, critic_warmup_updates=2, target_kl=None), chunk_steps=4,
                          batch_chunks=2, bc=BCConfig(steps=5, sequence_steps=8, batch_sequences=2, **bc))
     learner = TaskLearner(1, config, demos)
     learner.warm_start()
