@@ -31,7 +31,7 @@ from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
-from ms_rcgrasp.teleop.demos import DemoSet, record_demos
+from ms_rcgrasp.teleop.demos import DemoSet, record_demos, set_aside_unreadable
 from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
 from workers.launcher import start_worker, stop_processes
 from workers.learner import LearnerNode, LearnerNodeConfig
@@ -151,9 +151,16 @@ class Orchestrator:
     def _demos(self) -> None:
         if self.state["demos"] is None:
             folder = self.run_dir / "demos"
-            log.info("recording %d demonstrations with the scripted operator -> %s", self.config.demo_episodes, folder)
-            record_demos(folder, episodes=self.config.demo_episodes, seed=self.config.demo_seed,
-                         endpoint=free_loopback_endpoint())
+            # a run killed while recording resumes after its last complete episode (env seeds go on
+            # from there; the operator's noise stream starts anew, so those episodes differ from an
+            # uninterrupted run's)
+            have = set_aside_unreadable(folder) if folder.is_dir() else 0
+            missing = self.config.demo_episodes - have
+            if missing > 0:
+                log.info("recording %d demonstrations with the scripted operator -> %s%s", missing, folder,
+                         f" ({have} recorded before the restart)" if have else "")
+                record_demos(folder, episodes=missing, seed=self.config.demo_seed + have,
+                             endpoint=free_loopback_endpoint())
             self.state["demos"] = str(folder)
         summary = DemoSet(self.state["demos"]).summary()
         self.state["demo_mean_steps"] = summary["mean_episode_steps"]

@@ -99,6 +99,24 @@ class DemoSet:
         )
 
 
+def set_aside_unreadable(folder: str | Path) -> int:
+    """Move the recordings in `folder` that cannot be read (one cut off by a kill mid-episode) into
+    `folder/unreadable/`, kept for inspection and out of the numbering; returns how many readable
+    recordings remain. A resumed recording then continues after the last complete episode."""
+    folder = Path(folder)
+    readable = 0
+    for path in sorted(folder.glob("episode_*.mcap")):
+        try:
+            read_episode(path)
+            readable += 1
+        except RecordingError as exc:
+            aside = folder / "unreadable"
+            aside.mkdir(exist_ok=True)
+            path.rename(aside / path.name)
+            log.warning("set aside %s", exc)
+    return readable
+
+
 def format_summary(summary: dict) -> str:
     lines = [f"{summary['folder']}: {summary['episodes']} episodes, {summary['successful']} successful, "
              f"{summary['failed']} failed, {len(summary['skipped'])} unreadable",

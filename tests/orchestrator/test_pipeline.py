@@ -104,3 +104,25 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     assert [s["target"] for s in switches if s["task"] == 1] == ["gail+rl", "rl+step", "done"]  # not redone
     assert [s["target"] for s in switches if s["task"] == 3][-1] == "done"
     assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]["phase"] == "done"
+
+
+def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_path, recorded_demos, monkeypatch):
+    import orchestrator.run as run_module
+    from orchestrator.config import OrchestratorConfig
+
+    demos = tmp_path / "run" / "demos"
+    demos.mkdir(parents=True)
+    files = sorted(recorded_demos[0].glob("episode_*.mcap"))
+    for path in files:
+        (demos / path.name).write_bytes(path.read_bytes())
+    cut = demos / files[-1].name  # the episode the kill cut off
+    cut.write_bytes(cut.read_bytes()[:1000])
+    calls = []
+    monkeypatch.setattr(run_module, "record_demos", lambda folder, **kwargs: calls.append(kwargs))
+    config = OrchestratorConfig.from_dict({**json.loads(OrchestratorConfig.preset_config("smoke").to_json()),
+                                           "demo_episodes": 5, "demo_seed": 100})
+    orchestrator = Orchestrator(config, tmp_path / "run")
+    orchestrator._demos()
+    assert [(c["episodes"], c["seed"]) for c in calls] == [(3, 102)]  # 2 complete of 5: 3 more, seeds from 102 on
+    assert (demos / "unreadable" / cut.name).is_file() and not cut.exists()  # kept, out of the numbering
+    assert orchestrator.state["demos"] == str(demos)
