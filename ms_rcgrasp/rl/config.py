@@ -47,10 +47,6 @@ class PPOConfig:
     critic_warmup_updates: int = 0
     """after a BC warm start, this many updates train only the value head (on the frozen
     features): a fresh critic's advantages are noise that drags the BC policy away (0: off)"""
-    value_through_lstm: bool = True
-    """let the value loss's gradient into the LSTM the actor shares (the paper's network, trained
-    from scratch). Off after a BC warm start, the critic learns on the cloned features without
-    reshaping them: its early, large errors otherwise rewrite what the actor reads"""
     normalize_values: bool = True
     """the value head predicts returns standardised by running statistics (kept in the policy's
     `value_norm`): it shares the LSTM with the action head, and raw targets far from zero

@@ -23,10 +23,6 @@ class PolicyConfig:
     layers: int = 3
     init_log_std: float = -0.5
     obs_clip: float = 10.0
-    value_hidden: int = 0
-    """width of a 2-layer tanh MLP value head on the LSTM features (0: one linear layer). With the
-    critic kept off the shared LSTM (`PPOConfig.value_through_lstm` off), a linear head on
-    features BC shaped for actions explains too little of the return for useful advantages"""
 
 
 class RunningNorm(nn.Module):
@@ -52,20 +48,6 @@ class RunningNorm(nn.Module):
         return torch.clamp((x - self.mean) / torch.sqrt(self.var + 1e-8), -self.clip, self.clip)
 
 
-def _value_head(features: int, hidden: int) -> nn.Module:
-    if hidden <= 0:
-        return nn.Linear(features, 1)
-    return nn.Sequential(nn.Linear(features, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 1))
-
-
-def _init_value_head(head: nn.Module) -> None:
-    """Orthogonal init, gain sqrt(2) for hidden layers and 1 for the output (CleanRL's choice)."""
-    linears = [head] if isinstance(head, nn.Linear) else [m for m in head if isinstance(m, nn.Linear)]
-    for layer in linears:
-        nn.init.orthogonal_(layer.weight, 1.0 if layer is linears[-1] else float(np.sqrt(2)))
-        nn.init.zeros_(layer.bias)
-
-
 class RecurrentPolicy(nn.Module):
     def __init__(self, config: PolicyConfig = PolicyConfig()):
         super().__init__()
@@ -75,11 +57,12 @@ class RecurrentPolicy(nn.Module):
         """statistics of the returns the value head learns (standardised); see `value_scale`"""
         self.lstm = nn.LSTM(config.obs_dim, config.hidden, num_layers=config.layers)
         self.mean_head = nn.Linear(config.hidden, config.action_dim)
-        self.value_head = _value_head(config.hidden, config.value_hidden)
+        self.value_head = nn.Linear(config.hidden, 1)
         self.log_std = nn.Parameter(torch.full((config.action_dim,), config.init_log_std))
         nn.init.orthogonal_(self.mean_head.weight, 0.01)
         nn.init.zeros_(self.mean_head.bias)
-        _init_value_head(self.value_head)
+        nn.init.orthogonal_(self.value_head.weight, 1.0)
+        nn.init.zeros_(self.value_head.bias)
 
     def initial_state(self, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
         shape = (self.config.layers, batch, self.config.hidden)
@@ -89,12 +72,7 @@ class RecurrentPolicy(nn.Module):
     def forward(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
         """obs [T, B, D], episode_starts [T, B] -> (action mean [T, B, A], value [T, B], final state)."""
         features, state = self.features(obs, episode_starts, state)
-        return self.mean_head(features), self.value(features), state
-
-    def value(self, features: torch.Tensor, through_lstm: bool = True) -> torch.Tensor:
-        """Value [T, B] from LSTM features; `through_lstm=False` keeps the value loss's gradient
-        out of the shared LSTM (the actor's features)."""
-        return self.value_head(features if through_lstm else features.detach()).squeeze(-1)
+        return self.mean_head(features), self.value_head(features).squeeze(-1), state
 
     def features(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
         """The last LSTM layer's output [T, B, H] and the final state.

@@ -171,10 +171,9 @@ class TaskLearner:
         totals: dict[str, float] = {}
         steps, stopped = 0, False
         for envs in self._minibatches(batch):
-            features, _ = self.policy.features(batch.obs[:, envs], batch.episode_starts[:, envs],
-                                               (batch.h0[:, envs], batch.c0[:, envs]))
-            value = self.policy.value(features, through_lstm=ppo.value_through_lstm)
-            dist = self.policy.distribution(self.policy.mean_head(features))
+            mean, value, _ = self.policy(batch.obs[:, envs], batch.episode_starts[:, envs],
+                                         (batch.h0[:, envs], batch.c0[:, envs]))
+            dist = self.policy.distribution(mean)
             loss = ppo_loss(dist.log_prob(batch.actions[:, envs]).sum(-1), batch.logprobs[:, envs],
                             advantages[:, envs], value, returns[:, envs], dist.entropy().sum(-1), loss_config)
             if ppo.target_kl is not None and float(loss.approx_kl) > 1.5 * ppo.target_kl:
@@ -200,7 +199,7 @@ class TaskLearner:
             with torch.no_grad():
                 features, _ = self.policy.features(batch.obs[:, envs], batch.episode_starts[:, envs],
                                                    (batch.h0[:, envs], batch.c0[:, envs]))
-            value = self.policy.value(features)
+            value = self.policy.value_head(features).squeeze(-1)
             loss = 0.5 * (returns[:, envs] - value).pow(2).mean()
             self._step(self._critic_optimizer, loss, self.policy.value_head.parameters())
             _accumulate(totals, {"value_loss": loss})

@@ -69,17 +69,3 @@ def test_weight_arrays_round_trip_and_reject_a_foreign_network():
         RecurrentPolicy(PolicyConfig(hidden=32)).load_arrays(a.arrays())
     with pytest.raises(ValueError, match="missing"):
         b.load_arrays({k: v for k, v in a.arrays().items() if k != "log_std"})
-
-
-def test_a_value_head_kept_off_the_lstm_leaves_the_actors_features_alone():
-    policy = RecurrentPolicy(PolicyConfig(obs_dim=5, action_dim=2, hidden=16, layers=1, value_hidden=8))
-    assert isinstance(policy.value_head, torch.nn.Sequential)
-    features, _ = policy.features(torch.randn(4, 3, 5), torch.zeros(4, 3, dtype=torch.bool), policy.initial_state(3))
-    policy.value(features, through_lstm=False).pow(2).sum().backward(retain_graph=True)
-    assert all(p.grad is None for p in policy.lstm.parameters())
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.value_head.parameters())
-    policy.value(features).pow(2).sum().backward()
-    assert all(p.grad is not None for p in policy.lstm.parameters())
-    twin = RecurrentPolicy(policy.config)
-    twin.load_arrays(policy.arrays())
-    assert torch.equal(twin.value(features), policy.value(features))
