@@ -21,6 +21,7 @@ import logging
 import os
 import random
 from dataclasses import replace
+from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,8 @@ class Orchestrator:
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
         self.node: LearnerNode | None = None
+        self.workers: list[BaseProcess] = []
+        """the rollout worker processes this run spawned (`--workers`)"""
         (self.run_dir / "config.json").write_text(config.to_json())
 
     # ------------------------------------------------------------------ checkpoints
@@ -117,15 +120,15 @@ class Orchestrator:
         self.metrics.truncate(self.state["total_steps"])  # rows and switches after the checkpoint are redone
         (self.run_dir / "switches.jsonl").write_text("".join(json.dumps(row) + "\n" for row in self.state["switches"]))
         session = open_session(ZenohConfig(listen=[self.listen]))
-        workers = []
+        self.workers = []
         try:
             for phase in self.phases[self.phases.index(self.state["phase"]):]:
                 self.state["phase"] = phase
-                if phase in ("task1", "task2", "task3", "whole", "baseline") and not workers:
-                    workers = [start_worker(RUN_NAME, self.listen, f"worker-{i}") for i in range(self.n_workers)]
+                if phase in ("task1", "task2", "task3", "whole", "baseline") and not self.workers:
+                    self.workers = [start_worker(RUN_NAME, self.listen, f"worker-{i}") for i in range(self.n_workers)]
                 self._dispatch(phase, session)
         finally:
-            stop_processes(workers)
+            stop_processes(self.workers)
             session.close()
             self.metrics.close()
         return self.run_dir / "report.md"
@@ -226,7 +229,8 @@ class Orchestrator:
             self._bar = bar
             try:
                 more = any(p.startswith(("task", "whole")) for p in self.phases[self.phases.index(phase) + 1:])
-                self.node.run(on_update=lambda task, stats: self._on_update(phase, task, stats), restart_workers=more)
+                self.node.run(on_update=lambda task, stats: self._on_update(phase, task, stats), restart_workers=more,
+                              local_workers=self.workers)
             finally:
                 self.node.close()
                 self.node = None

@@ -72,7 +72,7 @@ def train_distributed(config: TrainConfig, workers: int = 2, out: str | Path | N
     connect = listen.replace("0.0.0.0", "127.0.0.1")
     processes = [start_worker(run, connect, f"worker-{i}") for i in range(workers)]
     try:
-        summary = node.run(on_update=on_update, timeout_s=timeout_s)
+        summary = node.run(on_update=on_update, timeout_s=timeout_s, local_workers=processes)
         if out is not None:
             torch.save({task: t.state_dict() for task, t in node.learner.task_learners.items()}, Path(out) / "learner.pt")
     finally:

@@ -19,7 +19,8 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from multiprocessing.process import BaseProcess
+from typing import Callable, Sequence
 
 import zenoh
 
@@ -131,9 +132,13 @@ class LearnerNode:
 
     # ------------------------------------------------------------------ main loop
     def run(self, on_update: Callable[[int, dict], None] | None = None, timeout_s: float | None = None,
-            restart_workers: bool = False) -> dict:
+            restart_workers: bool = False, local_workers: Sequence[BaseProcess] = ()) -> dict:
         """Learn until the budget is used (or `stop()`, or `timeout_s`); returns the summary.
-        `restart_workers`: the final `stop` tells workers to fetch the next phase's config."""
+        `restart_workers`: the final `stop` tells workers to fetch the next phase's config.
+        `local_workers`: the worker processes this machine started; if every one of them has
+        exited and no other worker is alive, nothing can feed the learner any more and `run`
+        raises instead of waiting for ever (a worker that cannot build its env or parse the run
+        config exits at start)."""
         for task, task_learner in self.learner.task_learners.items():
             stats = task_learner.warm_start()
             if stats:
@@ -147,6 +152,7 @@ class LearnerNode:
                 kind, payload = self.inbox.get(timeout=0.2)
             except queue.Empty:
                 self._check_workers()
+                self._check_local_workers(local_workers)
                 continue
             self._handle(kind, payload)
             for task, stats in self.learner.step().items():
@@ -187,6 +193,16 @@ class LearnerNode:
             self.workers[worker_id] = record
         record.last_seen = now
         return record
+
+    def _check_local_workers(self, processes: Sequence[BaseProcess]) -> None:
+        if not processes or any(p.exitcode is None for p in processes):
+            return
+        if any(record.alive for record in self.workers.values()):
+            return  # remote workers (or local ones not yet counted gone) still feed the learner
+        codes = [p.exitcode for p in processes]
+        raise RuntimeError(f"all {len(processes)} local rollout workers exited (exit codes {codes}) and no other "
+                           f"worker is alive, with {self.learner.config.total_env_steps - self.learner.env_steps} env steps still to learn: "
+                           "see the workers' errors above")
 
     def _check_workers(self) -> None:
         now = time.monotonic()
