@@ -157,7 +157,8 @@ class LearnerNode:
             self._handle(kind, payload)
             for task, stats in self.learner.step().items():
                 self._after_update(task, stats, on_update)
-            self._check_workers()
+            if self.inbox.empty():  # after a long update, read the backlog first: the "silent" worker's messages may be in it
+                self._check_workers()
         self.send_control("stop", reason="budget learned" if self.learner.done else "learner stopped",
                           restart=restart_workers)
         return self._summary()
