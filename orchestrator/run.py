@@ -157,7 +157,7 @@ class Orchestrator:
             # a run killed while recording resumes after its last complete episode (env seeds go on
             # from there; the operator's noise stream starts anew, so those episodes differ from an
             # uninterrupted run's)
-            have = set_aside_unreadable(folder) if folder.is_dir() else 0
+            have = set_aside_unreadable(folder)
             missing = self.config.demo_episodes - have
             if missing > 0:
                 log.info("recording %d demonstrations with the scripted operator -> %s%s", missing, folder,

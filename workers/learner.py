@@ -18,16 +18,16 @@ import queue
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 from multiprocessing.process import BaseProcess
+from pathlib import Path
 from typing import Callable, Sequence
 
 import zenoh
 
+from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.messages import Control, Heartbeat, MessageError, Stats, TrajectoryChunk, decode, encode
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
-from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 
 from .topics import config_key, control_key, heartbeat_key, stats_key, trajectory_key, weights_key

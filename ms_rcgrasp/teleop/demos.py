@@ -104,17 +104,14 @@ def set_aside_unreadable(folder: str | Path) -> int:
     `folder/unreadable/`, kept for inspection and out of the numbering; returns how many readable
     recordings remain. A resumed recording then continues after the last complete episode."""
     folder = Path(folder)
-    readable = 0
-    for path in sorted(folder.glob("episode_*.mcap")):
-        try:
-            read_episode(path)
-            readable += 1
-        except RecordingError as exc:
-            aside = folder / "unreadable"
-            aside.mkdir(exist_ok=True)
-            path.rename(aside / path.name)
-            log.warning("set aside %s", exc)
-    return readable
+    if not any(folder.glob("episode_*.mcap")):
+        return 0
+    demos = DemoSet(folder)  # reads every file; the unreadable ones land in `skipped`
+    if demos.skipped:
+        (folder / "unreadable").mkdir(exist_ok=True)
+    for name in demos.skipped:
+        (folder / name).rename(folder / "unreadable" / name)
+    return len(demos.episodes)
 
 
 def format_summary(summary: dict) -> str:
