@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from ms_rcgrasp.objects.cup import load_cup_spec
 from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
@@ -165,7 +166,9 @@ class Orchestrator:
                 record_demos(folder, episodes=missing, seed=self.config.demo_seed + have,
                              endpoint=free_loopback_endpoint())
             self.state["demos"] = str(folder)
-        summary = DemoSet(self.state["demos"]).summary()
+        demos = DemoSet(self.state["demos"])
+        demos.require_grasp(load_cup_spec().grasp_record())  # a set given for another grasp fails here, not in phase 1
+        summary = demos.summary()
         self.state["demo_mean_steps"] = summary["mean_episode_steps"]
         self._note(f"demos: {summary['successful']} successful of {summary['episodes']} in {self.state['demos']}, "
                    f"{summary['mean_episode_steps']:.0f} steps per successful episode")

@@ -34,6 +34,13 @@ BOTTOM = 0.006
 HANDLE_RADIUS = 0.006  # tube radius of the handle
 HANDLE_BAR_X = 0.068  # axis of the outer vertical bar, from the cup axis
 HANDLE_Z = (0.024, 0.076)  # heights of the handle's lower and upper arms
+GRASP_Z = 0.055  # the grasp point on the bar, in its upper half
+GRASP_TILT = np.deg2rad(30.0)
+"""the approach points this far below horizontal (the hand comes from above and outside): at a
+horizontal approach to the bar's middle the wrist (link6, radius 3.2 cm) and the gripper base
+(2.5 cm below the TCP) passed the pre-grasp pose 1-2 cm above the table, and 70% of the
+BC-cloned Task 1 rollouts ended touching it; tilted, the pre-grasp is 10.5 cm high and the wrist
+8.5 cm above the TCP (docs/tasks.md, "The grasp")"""
 SECTIONS = 48
 FOOT = 0.002  # the wall stops this far above the table: only the bottom disc stands on it
 WALL_SECTORS = 16  # convex hulls in the wall ring
@@ -110,7 +117,6 @@ def write_obj(parts: list[trimesh.Trimesh], path: Path) -> None:
 
 def metadata(hulls: list[trimesh.Trimesh]) -> dict:
     volume = float(sum(h.volume for h in hulls))
-    grasp_z = float(np.mean(HANDLE_Z))
     return {
         "frame": "cup frame: origin at the centre of the bottom face, z up, handle toward +x",
         "mass": MASS,
@@ -124,8 +130,8 @@ def metadata(hulls: list[trimesh.Trimesh]) -> dict:
         "height": HEIGHT,
         "handle": {"bar_x": HANDLE_BAR_X, "tube_radius": HANDLE_RADIUS, "z": list(HANDLE_Z)},
         "grasp": {
-            "point": [HANDLE_BAR_X, 0.0, grasp_z],
-            "approach_direction": [-1.0, 0.0, 0.0],
+            "point": [HANDLE_BAR_X, 0.0, GRASP_Z],
+            "approach_direction": [-float(np.cos(GRASP_TILT)), 0.0, -float(np.sin(GRASP_TILT))],
             "closing_axis": [0.0, 1.0, 0.0],
             "pregrasp_distance": 0.10,
             "grasp_width": 2 * HANDLE_RADIUS,

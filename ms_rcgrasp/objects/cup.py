@@ -50,6 +50,12 @@ class CupSpec:
         y = self.closing_axis
         return np.stack([np.cross(y, z), y, z], axis=1)
 
+    def grasp_record(self) -> dict[str, list[float]]:
+        """The grasp frame as plain lists: stored with every demo so that a set recorded for
+        another grasp (`DemoSet.require_grasp`) is refused rather than cloned into the wrong task."""
+        return {"point": self.grasp_point.tolist(), "approach_direction": self.approach_direction.tolist(),
+                "closing_axis": self.closing_axis.tolist()}
+
 
 @lru_cache(maxsize=1)
 def load_cup_spec() -> CupSpec:

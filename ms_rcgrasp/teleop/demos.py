@@ -49,6 +49,16 @@ class DemoSet:
                 self.skipped[path.name] = str(exc)
                 log.warning("skipping %s", exc)
 
+    def require_grasp(self, grasp: dict[str, list[float]], atol: float = 1e-6) -> None:
+        """Raise unless every episode was recorded for `grasp` (`CupSpec.grasp_record`): the pose
+        state holds the cup's pose, not the grasp frame, so demos of another grasp would train
+        without complaint toward the wrong hand pose."""
+        wrong = [e.path.name for e in self.episodes if not _same_grasp(e.start.get("grasp"), grasp, atol)]
+        if wrong:
+            raise ValueError(f"{self.folder}: {len(wrong)} of {len(self.episodes)} episodes were recorded for another "
+                             f"grasp than the cup's current one, or before recordings stored it (e.g. {wrong[0]}); "
+                             f"record the set again with `rcgrasp demos record`")
+
     def successful(self) -> list[Episode]:
         return [e for e in self.episodes if e.success]
 
@@ -97,6 +107,15 @@ class DemoSet:
             per_task=per_task,
             operators=sorted({str(e.start.get("operator")) for e in self.episodes}),
         )
+
+
+def _same_grasp(recorded: dict | None, grasp: dict[str, list[float]], atol: float) -> bool:
+    if not isinstance(recorded, dict) or set(recorded) != set(grasp):
+        return False
+    try:
+        return all(np.allclose(np.asarray(recorded[k], float), grasp[k], atol=atol) for k in grasp)
+    except (TypeError, ValueError):  # malformed metadata: not this grasp
+        return False
 
 
 def set_aside_unreadable(folder: str | Path) -> int:

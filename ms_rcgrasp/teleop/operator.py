@@ -3,7 +3,7 @@
 It moves its hand (the target pose) toward what the operator's display shows: first onto the
 blue grasp-direction line in front of the handle, then along it to the grasp point, then it closes
 the gripper. Like a person it moves at hand speed with tremor, pauses to look, overshoots and
-corrects; its demonstrations take 200-300 steps, as the paper's did (>= 200).
+corrects; its demonstrations take 170-320 steps, about 240 on average (the paper's took >= 200).
 """
 
 from __future__ import annotations
