@@ -71,7 +71,7 @@ def demo_loss(policy: RecurrentPolicy, segments: TaskSegments, windows: list[tup
 def behaviour_cloning(policy: RecurrentPolicy, segments: TaskSegments, config: BCConfig, device: str = "cpu",
                       seed: int = 0) -> dict[str, float]:
     """Fit the policy's action mean to the demos; also fits the observation normaliser to them."""
-    policy.obs_norm.update(torch.as_tensor(segments.obs, device=device))
+    policy.update_obs_norm(torch.as_tensor(segments.obs, device=device))
     windows = demo_windows(segments, config.sequence_steps)
     rng = np.random.default_rng(seed)
     optimizer = torch.optim.Adam([p for n, p in policy.named_parameters() if n != "log_std"], lr=config.lr)

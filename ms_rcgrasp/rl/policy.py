@@ -1,6 +1,7 @@
 """The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
 
-Observations are normalised by running statistics that travel with the weights. Hidden states are
+Observations (the pose state, with grasp-relative features appended by default: see
+`grasp_features.py`) are normalised by running statistics that travel with the weights. Hidden states are
 reset where an observation starts an episode (`episode_starts`), inside a sequence too, so BPTT
 over stored chunks matches what the acting policy saw; CleanRL's `ppo_atari_lstm` does the same.
 """
@@ -14,6 +15,10 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
+from ..objects.cup import load_cup_spec
+from ..tasks.pose_state import POSE_STATE_DIM
+from .grasp_features import GRASP_FEATURE_DIM, GraspFeatures
+
 
 @dataclass(frozen=True)
 class PolicyConfig:
@@ -23,6 +28,9 @@ class PolicyConfig:
     layers: int = 3
     init_log_std: float = -0.5
     obs_clip: float = 10.0
+    grasp_features: bool = True
+    """append the grasp-relative features (`GraspFeatures`) to the 63-dim pose state before the
+    LSTM; off for other observations (the toy envs of the tests)"""
 
 
 class RunningNorm(nn.Module):
@@ -52,10 +60,15 @@ class RecurrentPolicy(nn.Module):
     def __init__(self, config: PolicyConfig = PolicyConfig()):
         super().__init__()
         self.config = config
-        self.obs_norm = RunningNorm(config.obs_dim, config.obs_clip)
+        if config.grasp_features and config.obs_dim != POSE_STATE_DIM:
+            raise ValueError(f"grasp_features need obs_dim {POSE_STATE_DIM} (the pose state), got {config.obs_dim}; "
+                             "set policy.grasp_features to false for other observations")
+        self.inputs = GraspFeatures(load_cup_spec()) if config.grasp_features else nn.Identity()
+        input_dim = config.obs_dim + (GRASP_FEATURE_DIM if config.grasp_features else 0)
+        self.obs_norm = RunningNorm(input_dim, config.obs_clip)
         self.value_norm = RunningNorm(1, clip=float("inf"))
         """statistics of the returns the value head learns (standardised); see `value_scale`"""
-        self.lstm = nn.LSTM(config.obs_dim, config.hidden, num_layers=config.layers)
+        self.lstm = nn.LSTM(input_dim, config.hidden, num_layers=config.layers)
         self.mean_head = nn.Linear(config.hidden, config.action_dim)
         self.value_head = nn.Linear(config.hidden, 1)
         self.log_std = nn.Parameter(torch.full((config.action_dim,), config.init_log_std))
@@ -80,7 +93,7 @@ class RecurrentPolicy(nn.Module):
         The state is zeroed before every step whose observation starts an episode. The LSTM runs
         over the spans between such steps in one call each (not step by step): episodes are much
         longer than chunks, so a BPTT minibatch is a handful of native LSTM calls."""
-        x = self.obs_norm(obs)
+        x = self.obs_norm(self.inputs(obs))
         h, c = state
         any_start = episode_starts.any(dim=1)
         any_start[0] = True
@@ -91,6 +104,10 @@ class RecurrentPolicy(nn.Module):
             out, (h, c) = self.lstm(x[a:b], (h * keep, c * keep))
             outputs.append(out)
         return torch.cat(outputs, dim=0), (h, c)
+
+    def update_obs_norm(self, obs: torch.Tensor) -> None:
+        """Fold observations [..., obs_dim] into the input normaliser's statistics."""
+        self.obs_norm.update(self.inputs(obs))
 
     def denormalize_values(self, values: torch.Tensor) -> torch.Tensor:
         """Value-head outputs (standardised returns) -> returns."""

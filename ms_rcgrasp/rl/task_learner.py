@@ -155,7 +155,7 @@ class TaskLearner:
                 demo_weight = bc.demo_loss_weight * bc.demo_loss_decay ** max(0, since_bc - ppo.critic_warmup_updates)
             stats.update(self._ppo_epochs(batch, advantages, targets, demo_weight))
         if not (self.warm_started and self.config.bc.freeze_obs_norm):
-            self.policy.obs_norm.update(batch.obs)  # for the next version: the batch was acted with the old one
+            self.policy.update_obs_norm(batch.obs)  # for the next version: the batch was acted with the old one
         self.env_steps += batch.steps
         self.updates += 1
         self.version += 1

@@ -17,7 +17,7 @@ from ms_rcgrasp.rl.task_learner import TaskLearner
 
 from .chain_env import ChainEnv
 
-SMALL = PolicyConfig(obs_dim=3, action_dim=2, hidden=8, layers=2)
+SMALL = PolicyConfig(obs_dim=3, action_dim=2, hidden=8, layers=2, grasp_features=False)
 
 
 def _setup(max_lag: int = 1, batch_chunks: int = 2):

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import torch
 
+from ms_rcgrasp.rl.grasp_features import GRASP_FEATURE_DIM
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy, RunningNorm
 
 
 def test_shapes_and_the_papers_architecture():
     policy = RecurrentPolicy()
-    assert policy.lstm.num_layers == 3 and policy.lstm.hidden_size == 256 and policy.lstm.input_size == 63
+    assert policy.lstm.num_layers == 3 and policy.lstm.hidden_size == 256 and policy.lstm.input_size == 63 + GRASP_FEATURE_DIM
     obs, starts = torch.randn(5, 4, 63), torch.zeros(5, 4, dtype=torch.bool)
     mean, value, (h, c) = policy(obs, starts, policy.initial_state(4))
     assert mean.shape == (5, 4, 7) and value.shape == (5, 4) and h.shape == (3, 4, 256)
@@ -59,7 +60,7 @@ def test_span_wise_lstm_equals_the_step_by_step_recurrence():
 
 def test_weight_arrays_round_trip_and_reject_a_foreign_network():
     a, b = RecurrentPolicy(PolicyConfig(hidden=16)), RecurrentPolicy(PolicyConfig(hidden=16))
-    a.obs_norm.update(torch.randn(50, 63))
+    a.update_obs_norm(torch.randn(50, 63))
     b.load_arrays(a.arrays())
     for name, value in a.state_dict().items():
         torch.testing.assert_close(b.state_dict()[name], value)

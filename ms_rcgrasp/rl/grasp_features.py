@@ -1,0 +1,56 @@
+"""Grasp-relative inputs computed from the 63-dim pose state inside the policy network.
+
+The pose state holds the TCP's and the cup's poses in the robot base frame. What an action has to
+depend on is where the hand is relative to the grasp, and that is the cup's pose composed with
+the predetermined grasp, a fixed transform. A network can learn the composition, but not from 50
+demonstrations: a Task 1 policy cloned from them (1000 BC steps, same seed and demos) reached the
+pre-grasp pose in 5 of 50 seeded episodes on the bare state and in 14 of 50 with these inputs
+appended (docs/learning.md, "Grasp-relative inputs"). They add no information the paper's
+network lacks, only a better-conditioned form of it, and being computed in the network, every
+actor, BC, PPO and checkpoint agrees on them by construction.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ..objects.cup import CupSpec
+from ..rotations import conjugate, rotate
+from ..tasks.pose_state import POSE_STATE_DIM, frame_slice
+
+GRASP_FEATURE_DIM = 15
+"""pre-grasp point - TCP and grasp point - TCP (base frame), approach direction - hand z, closing
+axis - hand y (sign-matched: the gripper is symmetric), pre-grasp point - TCP in the TCP frame"""
+
+_TCP, _TARGET = frame_slice("tcp"), frame_slice("target")
+
+
+class GraspFeatures(nn.Module):
+    """[..., 63] pose state -> [..., 78]: the state followed by the grasp-relative features."""
+
+    def __init__(self, spec: CupSpec):
+        super().__init__()
+        as_buffer = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
+        # not persistent: the grasp is the cup's (assets), not something a policy learns or ships
+        self.register_buffer("grasp_point", as_buffer(spec.grasp_point), persistent=False)
+        self.register_buffer("approach", as_buffer(spec.approach_direction), persistent=False)
+        self.register_buffer("closing", as_buffer(spec.closing_axis), persistent=False)
+        self.register_buffer("hand_y", as_buffer([0.0, 1.0, 0.0]), persistent=False)
+        self.register_buffer("hand_z", as_buffer([0.0, 0.0, 1.0]), persistent=False)
+        self.pregrasp_distance = float(spec.pregrasp_distance)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if obs.shape[-1] != POSE_STATE_DIM:
+            raise ValueError(f"grasp features need the {POSE_STATE_DIM}-dim pose state, got {obs.shape[-1]} dims")
+        tcp, target = obs[..., _TCP], obs[..., _TARGET]
+        tcp_p, tcp_q, cup_p, cup_q = tcp[..., :3], tcp[..., 3:], target[..., :3], target[..., 3:]
+        local = lambda v: v.expand(*obs.shape[:-1], 3)  # noqa: E731
+        grasp = cup_p + rotate(cup_q, local(self.grasp_point))
+        approach, closing = rotate(cup_q, local(self.approach)), rotate(cup_q, local(self.closing))
+        pregrasp = grasp - self.pregrasp_distance * approach
+        hand_y, hand_z = rotate(tcp_q, local(self.hand_y)), rotate(tcp_q, local(self.hand_z))
+        sign = torch.where((closing * hand_y).sum(-1, keepdim=True) >= 0, 1.0, -1.0)
+        to_pregrasp = pregrasp - tcp_p
+        return torch.cat([obs, to_pregrasp, grasp - tcp_p, approach - hand_z, sign * closing - hand_y,
+                          rotate(conjugate(tcp_q), to_pregrasp)], dim=-1)

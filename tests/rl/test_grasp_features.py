@@ -1,0 +1,39 @@
+"""The policy's grasp-relative inputs agree with the env's own grasp geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from ms_rcgrasp.objects.cup import load_cup_spec
+from ms_rcgrasp.rl.grasp_features import GRASP_FEATURE_DIM, GraspFeatures
+from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
+
+
+def test_features_match_the_envs_distances_and_angles(make_env):
+    env = make_env("RCGrasp-FaceGraspDirection-v1", obs_mode="state", control_mode="pd_joint_vel")
+    features = GraspFeatures(load_cup_spec())
+    obs, _ = env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs, _, _, _, info = env.step(torch.as_tensor(rng.uniform(-0.5, 0.5, (1, 7)), dtype=torch.float32))
+        f = features(obs)[0, 63:]
+        assert f.shape == (GRASP_FEATURE_DIM,)
+        to_pregrasp, to_grasp, facing, closing, to_pregrasp_tcp = f.split(3)
+        g = info["geometry"]
+        assert float(torch.linalg.norm(to_grasp)) == pytest.approx(float(g["grasp_distance"][0]), abs=1e-4)
+        # |a - z| = 2 sin(angle / 2) for unit vectors
+        assert float(torch.linalg.norm(facing)) == pytest.approx(2 * np.sin(float(g["direction_error"][0]) / 2), abs=1e-4)
+        assert float(torch.linalg.norm(closing)) == pytest.approx(2 * np.sin(float(g["roll_error"][0]) / 2), abs=1e-4)
+        assert float(torch.linalg.norm(to_pregrasp_tcp)) == pytest.approx(float(torch.linalg.norm(to_pregrasp)), abs=1e-5)
+        # the pre-grasp point lies on the grasp axis, pregrasp_distance in front of the grasp point
+        assert float(torch.linalg.norm(to_grasp - to_pregrasp)) == pytest.approx(load_cup_spec().pregrasp_distance, abs=1e-5)
+
+
+def test_features_need_the_pose_state():
+    with pytest.raises(ValueError, match="obs_dim 63"):
+        RecurrentPolicy(PolicyConfig(obs_dim=10))
+    with pytest.raises(ValueError, match="63-dim pose state"):
+        GraspFeatures(load_cup_spec())(torch.zeros(2, 10))
+    assert RecurrentPolicy(PolicyConfig(obs_dim=10, grasp_features=False)).lstm.input_size == 10
