@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -63,7 +64,29 @@ def _learn(args: argparse.Namespace) -> int:
     config = TrainConfig.from_dict(config.to_dict())  # validate the combination
     summary = train_distributed(config, workers=args.workers, out=args.out, run=args.run, listen=args.listen)
     print(json.dumps({k: v for k, v in summary.items() if not isinstance(v, dict)}, indent=1))
+    if args.eval_episodes > 0:
+        _evaluate_learned(config, Path(args.out), args.eval_episodes)
     return 0 if summary["env_steps"] >= config.total_env_steps else 1
+
+
+def _evaluate_learned(config, out: Path, episodes: int) -> None:
+    """Seeded deterministic episodes of the policies `rcgrasp learn` saved, on its own env."""
+    import json
+
+    import torch
+
+    from .rl.evaluation import evaluate
+    from .rl.policy import RecurrentPolicy
+
+    policies = {}
+    for task, state in torch.load(out / "learner.pt", weights_only=False).items():
+        policies[task] = RecurrentPolicy(config.policy)
+        policies[task].load_state_dict(state["policy"])
+    print(f"evaluating on {episodes} seeded episodes of {config.env.env_id} ...", flush=True)
+    result = evaluate(policies, episodes, single_policy=config.single_policy, env_id=config.env.env_id,
+                      env_kwargs=config.env.kwargs)
+    (out / "evaluation.json").write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result, indent=1))
 
 
 def _add_learn(sub: argparse._SubParsersAction) -> None:
@@ -81,6 +104,9 @@ def _add_learn(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--env-weight", type=float, help="env reward weight")
     p.add_argument("--seed", type=int)
     p.add_argument("--out", default="runs/learn", help="stats.jsonl, summary.json, config.json, learner.pt")
+    p.add_argument("--eval-episodes", type=int, default=0,
+                   help="afterwards, evaluate the learned policy deterministically on this many seeded episodes "
+                        "(the same seeds every run: for comparing runs) -> evaluation.json (default 0: skip)")
     p.add_argument("--run", default="main", help="run name (Zenoh keys rcgrasp/<run>/...)")
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")
     p.set_defaults(func=_learn)

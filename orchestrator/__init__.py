@@ -2,5 +2,5 @@
 
 config.py (presets, stage thresholds, schedules), stages.py (the stage machine), pools.py
 (initial states from learned policies), run.py (the phases, checkpoints, resume),
-evaluate.py, reporting.py (CSV, TensorBoard, plots, report), cli.py.
+reporting.py (CSV, TensorBoard, plots, report), cli.py.
 """

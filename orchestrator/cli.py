@@ -53,7 +53,8 @@ def add_train(sub: argparse._SubParsersAction) -> None:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from .evaluate import evaluate
+    from ms_rcgrasp.rl.evaluation import evaluate
+
     from .run import Orchestrator
 
     try:

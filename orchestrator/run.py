@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from ms_rcgrasp.objects.cup import load_cup_spec
 from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
+from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
@@ -39,7 +40,6 @@ from workers.launcher import start_worker, stop_processes
 from workers.learner import LearnerNode, LearnerNodeConfig
 
 from .config import CHAINED_ENV, TASK_ENVS, OrchestratorConfig
-from .evaluate import evaluate
 from .pools import end_states
 from .reporting import MetricsLog, plot, write_report
 from .stages import Metrics, Stage, StageMachine, switch_row

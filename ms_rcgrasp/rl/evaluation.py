@@ -1,8 +1,10 @@
-"""Seeded evaluation of the learned chained policy, optionally with a video.
+"""Seeded evaluation of learned policies, optionally with a video.
 
 Deterministic actions (the Gaussian's mean), each task's policy acting while the env's task index
 says so (or the single policy of a baseline), seeds 100000 + i so every run is judged on the same
-episodes. The video uses ManiSkill's own `RecordEpisode`.
+episodes: the chained env for `rcgrasp eval`, a single task's env for `rcgrasp learn
+--eval-episodes` (the 100-episode success window of training is too noisy to rank two runs by).
+The video uses ManiSkill's own `RecordEpisode`.
 """
 
 from __future__ import annotations
@@ -13,21 +15,22 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ms_rcgrasp.rl.policy import RecurrentPolicy
-
-from .config import CHAINED_ENV
+from ..tasks import CHAINED_ENV_ID
+from .policy import RecurrentPolicy
 
 EVAL_SEED = 100_000
+OUTCOMES = ("collided_env", "collided_target", "too_far", "moved_away")
+"""how a failed episode ended, in the order they are looked for; neither these nor success: timeout"""
 
 
-def _make(video_dir: Path | None):
+def _make(video_dir: Path | None, env_id: str, env_kwargs: dict):
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
     from mani_skill.utils.wrappers.record import RecordEpisode
 
-    import ms_rcgrasp  # noqa: F401
+    import ms_rcgrasp  # noqa: F401  (registers the envs)
 
-    env = gym.make(CHAINED_ENV, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu",
-                   render_mode="rgb_array" if video_dir else None)
+    env = gym.make(env_id, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu",
+                   render_mode="rgb_array" if video_dir else None, **env_kwargs)
     if video_dir is not None:
         env = RecordEpisode(env, output_dir=str(video_dir), save_trajectory=False, save_video=True,
                             video_fps=20, info_on_video=False)
@@ -48,22 +51,28 @@ def _episode(env, policies: dict[int, RecurrentPolicy], seed: int, single_policy
         next_task = 1 if single_policy else int(info["next_task"])
         completed += int(bool(info.get("task_success", False)))
         if terminated or truncated:
-            return dict(success=bool(info["success"]), steps=steps, tasks_completed=completed)
+            success = bool(info["success"])
+            outcome = "success" if success else next((k for k in OUTCOMES if bool(info[k])), "timeout")
+            return dict(success=success, steps=steps, tasks_completed=completed, outcome=outcome)
         start, task = next_task != task, next_task
 
 
 def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_policy: bool = False,
-             demo_mean_steps: float = 0.0, video_dir: str | Path | None = None, video_episodes: int = 3) -> dict:
+             demo_mean_steps: float = 0.0, video_dir: str | Path | None = None, video_episodes: int = 3,
+             env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None) -> dict:
+    """`policies` by task (1, 2, 3; only the env's tasks are needed); `env_kwargs` as for `gym.make`
+    (e.g. a run's `thresholds`)."""
+    env_kwargs = dict(env_kwargs or {})
     for policy in policies.values():
         policy.eval()
-    env = _make(None)
+    env = _make(None, env_id, env_kwargs)
     try:
         results = [_episode(env, policies, EVAL_SEED + i, single_policy) for i in range(episodes)]
     finally:
         env.close()
     videos = []
     if video_dir is not None:
-        video_env = _make(Path(video_dir))
+        video_env = _make(Path(video_dir), env_id, env_kwargs)
         try:
             for i in range(min(video_episodes, episodes)):
                 _episode(video_env, policies, EVAL_SEED + i, single_policy)
@@ -71,7 +80,8 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
     successes = [r for r in results if r["success"]]
-    return dict(env=CHAINED_ENV, episodes=episodes, success_rate=len(successes) / max(1, episodes),
+    outcomes = {k: sum(r["outcome"] == k for r in results) for k in ("success", *OUTCOMES, "timeout")}
+    return dict(env=env_id, episodes=episodes, success_rate=len(successes) / max(1, episodes), outcomes=outcomes,
                 mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
