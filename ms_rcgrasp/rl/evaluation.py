@@ -16,18 +16,25 @@ import numpy as np
 import torch
 
 from ..tasks import CHAINED_ENV_ID
+from ..tasks.grasp_env import TASK_FAILURES
 from .policy import RecurrentPolicy
 
 EVAL_SEED = 100_000
-OUTCOMES = ("collided_env", "collided_target", "too_far", "moved_away")
-"""how a failed episode ended, in the order they are looked for; neither these nor success: timeout"""
+OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away", "timeout")
+"""how an episode ended: success, the failure that ended the task it was in, or the step limit"""
+
+
+def _outcome(info: dict) -> str:
+    if bool(info["success"]):
+        return "success"
+    if bool(info["fail"]):  # the flags are raised in any task; only the running task's failures end it
+        return next(k for k in TASK_FAILURES[int(info["task"])] if bool(info[k]))
+    return "timeout"
 
 
 def _make(video_dir: Path | None, env_id: str, env_kwargs: dict):
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
     from mani_skill.utils.wrappers.record import RecordEpisode
-
-    import ms_rcgrasp  # noqa: F401  (registers the envs)
 
     env = gym.make(env_id, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu",
                    render_mode="rgb_array" if video_dir else None, **env_kwargs)
@@ -51,9 +58,7 @@ def _episode(env, policies: dict[int, RecurrentPolicy], seed: int, single_policy
         next_task = 1 if single_policy else int(info["next_task"])
         completed += int(bool(info.get("task_success", False)))
         if terminated or truncated:
-            success = bool(info["success"])
-            outcome = "success" if success else next((k for k in OUTCOMES if bool(info[k])), "timeout")
-            return dict(success=success, steps=steps, tasks_completed=completed, outcome=outcome)
+            return dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info))
         start, task = next_task != task, next_task
 
 
@@ -80,7 +85,7 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
     successes = [r for r in results if r["success"]]
-    outcomes = {k: sum(r["outcome"] == k for r in results) for k in ("success", *OUTCOMES, "timeout")}
+    outcomes = {k: sum(r["outcome"] == k for r in results) for k in OUTCOMES}
     return dict(env=env_id, episodes=episodes, success_rate=len(successes) / max(1, episodes), outcomes=outcomes,
                 mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),

@@ -1,0 +1,33 @@
+"""Seeded deterministic evaluation: same seeds, same result; outcomes name what ended each episode."""
+
+from __future__ import annotations
+
+import torch
+
+from ms_rcgrasp.rl.evaluation import OUTCOMES, _outcome, evaluate
+from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
+
+
+def _info(task: int, success=False, fail=False, **flags) -> dict:
+    return dict(task=torch.tensor(task), success=torch.tensor(success), fail=torch.tensor(fail),
+                **{k: torch.tensor(flags.get(k, False)) for k in OUTCOMES[1:-1]})
+
+
+def test_an_outcome_is_a_failure_of_the_task_that_was_running():
+    assert _outcome(_info(1, success=True)) == "success"
+    # far from the grasp point raises moved_away in any task, but only Task 3 fails on it
+    assert _outcome(_info(1, moved_away=True)) == "timeout"
+    assert _outcome(_info(1, fail=True, moved_away=True, collided_env=True)) == "collided_env"
+    assert _outcome(_info(3, fail=True, moved_away=True)) == "moved_away"
+
+
+def test_the_same_policy_scores_the_same_on_the_seeded_episodes():
+    torch.manual_seed(0)
+    policy = RecurrentPolicy(PolicyConfig(hidden=16, layers=1))
+    env_kwargs = {"max_episode_steps": 12}
+    first = evaluate({1: policy}, episodes=2, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs=env_kwargs)
+    again = evaluate({1: policy}, episodes=2, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs=env_kwargs)
+    same = ("success_rate", "outcomes", "mean_steps", "mean_tasks_completed")
+    assert {k: first[k] for k in same} == {k: again[k] for k in same}
+    assert first["env"] == "RCGrasp-FaceGraspDirection-v1" and sum(first["outcomes"].values()) == 2
+    assert first["mean_steps"] <= 12
