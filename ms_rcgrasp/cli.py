@@ -80,7 +80,7 @@ def _evaluate_learned(config, out: Path, episodes: int) -> None:
 
     policies = {}
     for task, state in torch.load(out / "learner.pt", weights_only=False).items():
-        policies[task] = RecurrentPolicy(config.policy)
+        policies[task] = RecurrentPolicy(config.policy_for(task))
         policies[task].load_state_dict(state["policy"])
     print(f"evaluating on {episodes} seeded episodes of {config.env.env_id} ...", flush=True)
     result = evaluate(policies, episodes, single_policy=config.single_policy, env_id=config.env.env_id,

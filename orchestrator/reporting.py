@@ -113,6 +113,9 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
                   f"- mean steps per episode: {evaluation['mean_steps']:.1f} (successful: "
                   f"{evaluation['mean_success_steps']:.1f}); the demos' mean: {evaluation['demo_mean_steps']:.1f}",
                   f"- tasks completed per episode: {evaluation['mean_tasks_completed']:.2f} of 3"]
+        if "outcomes" in evaluation:  # runs evaluated before outcomes were tallied have none
+            ended = ", ".join(f"{n} {k}" for k, n in evaluation["outcomes"].items() if n)
+            lines.append(f"- how the episodes ended: {ended}")
     else:
         lines.append("not evaluated yet")
     lines += ["", "## Notes", ""] + [f"- {n}" for n in notes] + [""]

@@ -124,7 +124,7 @@ class RolloutWorker:
         torch.set_num_threads(run_config.torch_threads)
         env = make_env(run_config.env)
         seed = self.config.seed if self.config.seed is not None else run_config.seed + zlib.crc32(self.config.worker_id.encode()) % 100_000
-        policies = {task: RecurrentPolicy(run_config.policy) for task in env_tasks(env, run_config.single_policy)}
+        policies = {task: RecurrentPolicy(run_config.policy_for(task)) for task in env_tasks(env, run_config.single_policy)}
         collector = RolloutCollector(env, policies, run_config.chunk_steps, self.config.worker_id, seed=seed,
                                      single_policy=run_config.single_policy)
         for task in collector.tasks:

@@ -8,7 +8,7 @@ mistyped keys so a typo in a preset is an error rather than a silently ignored s
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from ..config_dicts import strict_from_dict
@@ -128,6 +128,12 @@ class TrainConfig:
     total_env_steps: int = 100_000
     max_policy_lag: int = 2
     """chunks acted by a policy more than this many versions old are dropped by the learner"""
+    grasp_feature_tasks: tuple[int, ...] = (1,)
+    """tasks whose policies see the grasp-relative inputs (`PolicyConfig.grasp_features`): cloned
+    from 50 demos, Task 1 reached its goal in 14 of 50 seeded episodes with them and 5 without,
+    Task 2 in 2 with and 12 without (its demos hold the facing error nearly constant, so the
+    inputs that show it are what a new start differs in: docs/learning.md). A single policy
+    (`single_policy`) counts as Task 1's"""
     single_policy: bool = False
     """one policy for the whole motion of a chained env (the paper's gail-only and rl-only
     baselines): task switches do not end its episodes and its demos are whole episodes"""
@@ -139,8 +145,14 @@ class TrainConfig:
         if self.chunk_steps < 2 or self.batch_chunks < 1 or self.ppo.minibatches > self.batch_chunks:
             raise ValueError(f"need chunk_steps >= 2 and 1 <= ppo.minibatches <= batch_chunks, got chunk_steps="
                              f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
+        if not set(self.grasp_feature_tasks) <= {1, 2, 3}:
+            raise ValueError(f"grasp_feature_tasks must name tasks 1-3, got {list(self.grasp_feature_tasks)}")
         if self.ppo.lr_schedule not in ("linear", "constant"):
             raise ValueError(f"ppo.lr_schedule must be 'linear' or 'constant', got {self.ppo.lr_schedule!r}")
+
+    def policy_for(self, task: int) -> PolicyConfig:
+        """The network of `task`'s policy: `policy` with the grasp-relative inputs where configured."""
+        return replace(self.policy, grasp_features=task in self.grasp_feature_tasks)
 
     @property
     def batch_steps(self) -> int:

@@ -5,9 +5,9 @@ depend on is where the hand is relative to the grasp, and that is the cup's pose
 the predetermined grasp, a fixed transform. A network can learn the composition, but not from 50
 demonstrations: a Task 1 policy cloned from them (1000 BC steps, same seed and demos) reached the
 pre-grasp pose in 5 of 50 seeded episodes on the bare state and in 14 of 50 with these inputs
-appended (docs/learning.md, "Grasp-relative inputs"). They add no information the paper's
-network lacks, only a better-conditioned form of it, and being computed in the network, every
-actor, BC, PPO and checkpoint agrees on them by construction.
+appended (docs/learning.md, "Task 1's grasp and the policy's inputs"). They add no information
+the paper's network lacks, only a better-conditioned form of it, and being computed in the
+network, every actor, BC, PPO and checkpoint agrees on them by construction.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
 
-Observations (the pose state, with grasp-relative features appended by default: see
+Observations (the pose state, for Task 1 with grasp-relative features appended: see
 `grasp_features.py`) are normalised by running statistics that travel with the weights. Hidden states are
 reset where an observation starts an episode (`episode_starts`), inside a sequence too, so BPTT
 over stored chunks matches what the acting policy saw; CleanRL's `ppo_atari_lstm` does the same.
@@ -28,17 +28,21 @@ class PolicyConfig:
     layers: int = 3
     init_log_std: float = -0.5
     obs_clip: float = 10.0
-    grasp_features: bool = True
+    obs_min_std: float = 0.01
+    """floor of the input normaliser's std: inputs the demos hold nearly constant (Task 2's facing
+    error, std 0.0003-0.001 across the operator's segments) otherwise turn a 1-degree deviation at a
+    new start into a clipped 10-sigma input, and the cloned Task 2 policy dove into the table"""
+    grasp_features: bool = False
     """append the grasp-relative features (`GraspFeatures`) to the 63-dim pose state before the
-    LSTM; off for other observations (the toy envs of the tests)"""
+    LSTM; which tasks' policies get them is `TrainConfig.grasp_feature_tasks`"""
 
 
 class RunningNorm(nn.Module):
     """Running mean / variance (Chan's parallel update), stored as buffers so they checkpoint."""
 
-    def __init__(self, dim: int, clip: float):
+    def __init__(self, dim: int, clip: float, min_std: float = 0.0):
         super().__init__()
-        self.clip = clip
+        self.clip, self.min_var = clip, min_std**2
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
         self.register_buffer("count", torch.tensor([1e-4]))  # 1-d: safetensors has no 0-d arrays
@@ -53,7 +57,7 @@ class RunningNorm(nn.Module):
         self.count = total
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.clamp((x - self.mean) / torch.sqrt(self.var + 1e-8), -self.clip, self.clip)
+        return torch.clamp((x - self.mean) / torch.sqrt(self.var.clamp(min=self.min_var) + 1e-8), -self.clip, self.clip)
 
 
 class RecurrentPolicy(nn.Module):
@@ -62,10 +66,10 @@ class RecurrentPolicy(nn.Module):
         self.config = config
         if config.grasp_features and config.obs_dim != POSE_STATE_DIM:
             raise ValueError(f"grasp_features need obs_dim {POSE_STATE_DIM} (the pose state), got {config.obs_dim}; "
-                             "set policy.grasp_features to false for other observations")
+                             "leave its task out of TrainConfig.grasp_feature_tasks for other observations")
         self.inputs = GraspFeatures(load_cup_spec()) if config.grasp_features else nn.Identity()
         input_dim = config.obs_dim + (GRASP_FEATURE_DIM if config.grasp_features else 0)
-        self.obs_norm = RunningNorm(input_dim, config.obs_clip)
+        self.obs_norm = RunningNorm(input_dim, config.obs_clip, config.obs_min_std)
         self.value_norm = RunningNorm(1, clip=float("inf"))
         """statistics of the returns the value head learns (standardised); see `value_scale`"""
         self.lstm = nn.LSTM(input_dim, config.hidden, num_layers=config.layers)

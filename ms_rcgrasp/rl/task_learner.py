@@ -61,7 +61,7 @@ class TaskLearner:
     def __init__(self, task: int, config: TrainConfig, demos: TaskSegments | None = None):
         self.task, self.config, self.device = task, config, config.device
         torch.manual_seed(config.seed + 1000 * task)
-        self.policy = RecurrentPolicy(config.policy).to(self.device)
+        self.policy = RecurrentPolicy(config.policy_for(task)).to(self.device)
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.ppo.lr, eps=1e-5)
         if demos is None and (config.mix.gail > 0 or config.bc.steps > 0):
             raise ValueError(f"task {task}: GAIL (mix.gail > 0) and BC (bc.steps > 0) need demo segments; "

@@ -30,7 +30,7 @@ class SyncTrainer:
         self.env = make_env(config.env)
         tasks = env_tasks(self.env, config.single_policy)
         self.learner = Learner(config, tasks, demos)
-        policies = {task: RecurrentPolicy(config.policy) for task in tasks}
+        policies = {task: RecurrentPolicy(config.policy_for(task)) for task in tasks}
         self.collector = RolloutCollector(self.env, policies, config.chunk_steps, worker_id, seed=config.seed,
                                           single_policy=config.single_policy)
         for task, task_learner in self.learner.task_learners.items():

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from ms_rcgrasp.objects.cup import load_cup_spec
+from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.grasp_features import GRASP_FEATURE_DIM, GraspFeatures
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 
@@ -33,7 +34,15 @@ def test_features_match_the_envs_distances_and_angles(make_env):
 
 def test_features_need_the_pose_state():
     with pytest.raises(ValueError, match="obs_dim 63"):
-        RecurrentPolicy(PolicyConfig(obs_dim=10))
+        RecurrentPolicy(PolicyConfig(obs_dim=10, grasp_features=True))
     with pytest.raises(ValueError, match="63-dim pose state"):
         GraspFeatures(load_cup_spec())(torch.zeros(2, 10))
-    assert RecurrentPolicy(PolicyConfig(obs_dim=10, grasp_features=False)).lstm.input_size == 10
+
+
+def test_the_configured_tasks_get_the_features():
+    config = TrainConfig()
+    assert RecurrentPolicy(config.policy_for(1)).lstm.input_size == 63 + GRASP_FEATURE_DIM
+    assert RecurrentPolicy(config.policy_for(2)).lstm.input_size == 63
+    assert TrainConfig.from_dict({"grasp_feature_tasks": [1, 2]}).policy_for(2).grasp_features
+    with pytest.raises(ValueError, match="tasks 1-3"):
+        TrainConfig(grasp_feature_tasks=(4,))

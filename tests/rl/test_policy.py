@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
-from ms_rcgrasp.rl.grasp_features import GRASP_FEATURE_DIM
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy, RunningNorm
 
 
 def test_shapes_and_the_papers_architecture():
     policy = RecurrentPolicy()
-    assert policy.lstm.num_layers == 3 and policy.lstm.hidden_size == 256 and policy.lstm.input_size == 63 + GRASP_FEATURE_DIM
+    assert policy.lstm.num_layers == 3 and policy.lstm.hidden_size == 256 and policy.lstm.input_size == 63
     obs, starts = torch.randn(5, 4, 63), torch.zeros(5, 4, dtype=torch.bool)
     mean, value, (h, c) = policy(obs, starts, policy.initial_state(4))
     assert mean.shape == (5, 4, 7) and value.shape == (5, 4) and h.shape == (3, 4, 256)
@@ -64,9 +64,20 @@ def test_weight_arrays_round_trip_and_reject_a_foreign_network():
     b.load_arrays(a.arrays())
     for name, value in a.state_dict().items():
         torch.testing.assert_close(b.state_dict()[name], value)
-    import pytest
-
     with pytest.raises(ValueError, match="shape"):
         RecurrentPolicy(PolicyConfig(hidden=32)).load_arrays(a.arrays())
     with pytest.raises(ValueError, match="missing"):
         b.load_arrays({k: v for k, v in a.arrays().items() if k != "log_std"})
+
+
+def test_the_normaliser_floor_keeps_a_nearly_constant_input_from_exploding():
+    """Task 2's demos hold the facing error almost constant; a small deviation must stay small."""
+    data = torch.zeros(100, 2)
+    data[:, 1] = torch.linspace(-1.0, 1.0, 100)
+    floored, bare = RunningNorm(2, clip=10.0, min_std=0.01), RunningNorm(2, clip=10.0)
+    floored.update(data)
+    bare.update(data)
+    probe = torch.tensor([[0.05, 0.5]])
+    assert floored(probe)[0, 0] == pytest.approx(5.0, rel=1e-3)  # 0.05 / the floor
+    assert bare(probe)[0, 0] == 10.0  # clipped: any deviation is "10 sigma"
+    assert floored(probe)[0, 1] == pytest.approx(bare(probe)[0, 1])  # a varying input is untouched

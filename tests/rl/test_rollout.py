@@ -14,7 +14,7 @@ from ms_rcgrasp.rl.rollout import RolloutCollector, make_env
 
 from .chain_env import ChainEnv
 
-SMALL = PolicyConfig(obs_dim=3, action_dim=2, hidden=8, layers=2, grasp_features=False)
+SMALL = PolicyConfig(obs_dim=3, action_dim=2, hidden=8, layers=2)
 
 
 def _collector(env, chunk_steps=4, **kwargs):
