@@ -62,7 +62,9 @@ def test_step_limit_fires_the_timeout_term(task_env, env_id, task):
 @pytest.mark.parametrize("env_id,task", [("RCGrasp-FaceGraspDirection-v1", 1), ("RCGrasp-ApproachGraspPoint-v1", 2),
                                          ("RCGrasp-CloseHand-v1", 3)])
 def test_pushing_into_the_table_is_an_environment_collision(task_env, env_id, task):
-    env = task_env(env_id)
+    # Task 3 holds the hand within 3 cm of the grasp point, 5.5 cm up, and the tilted hand reaches
+    # 1.4 cm below its TCP: moved_away would end the push before the table does
+    env = task_env(env_id, thresholds={"hold_distance": 0.1})
     env.reset(seed=1)
     history = drive(env, lambda e: offset(e.kinematics.tcp_pose(e.qpos()), [0, 0, -0.05]), steps=80)
     info = history[-1][1]
