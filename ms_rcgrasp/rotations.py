@@ -19,9 +19,9 @@ def rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 def rotate_vectors(quaternions: torch.Tensor, vectors: np.ndarray | torch.Tensor) -> torch.Tensor:
-    """Rotate K local vectors [K, 3] by each of B quaternions [B, 4]: [B, K, 3]."""
+    """Rotate K local vectors [K, 3] by each of the quaternions [..., 4]: [..., K, 3]."""
     v = torch.as_tensor(vectors, dtype=quaternions.dtype, device=quaternions.device)
-    return rotate(quaternions[:, None, :], v[None].expand(quaternions.shape[0], -1, -1))
+    return rotate(quaternions[..., None, :], v.expand(*quaternions.shape[:-1], -1, -1))
 
 
 def conjugate(q: torch.Tensor) -> torch.Tensor:

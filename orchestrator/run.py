@@ -28,7 +28,6 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ms_rcgrasp.objects.cup import load_cup_spec
 from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
@@ -167,7 +166,7 @@ class Orchestrator:
                              endpoint=free_loopback_endpoint())
             self.state["demos"] = str(folder)
         demos = DemoSet(self.state["demos"])
-        demos.require_grasp(load_cup_spec().grasp_record())  # a set given for another grasp fails here, not in phase 1
+        demos.require_grasp()  # a set given for another grasp fails here, not in phase 1
         summary = demos.summary()
         self.state["demo_mean_steps"] = summary["mean_episode_steps"]
         self._note(f"demos: {summary['successful']} successful of {summary['episodes']} in {self.state['demos']}, "

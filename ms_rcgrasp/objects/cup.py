@@ -110,10 +110,15 @@ def grasp_frame_world(cup_pose: Pose, spec: CupSpec | None = None) -> tuple[torc
 
     Returns (point [B, 3], approach [B, 3], closing [B, 3]) for a batched ManiSkill `Pose`.
     """
+    return grasp_frame(cup_pose.p, cup_pose.q, spec)
+
+
+def grasp_frame(position: torch.Tensor, quaternion: torch.Tensor, spec: CupSpec | None = None):
+    """`grasp_frame_world` for a cup pose given as position [..., 3] and wxyz quaternion [..., 4]
+    in any frame and batch shape (the policy's grasp-relative inputs use the pose state's)."""
     spec = spec or load_cup_spec()
-    q = cup_pose.q
-    point, approach, closing = rotate_vectors(q, _grasp_vectors(spec, q.device, q.dtype)).unbind(1)
-    return cup_pose.p + point, approach, closing
+    point, approach, closing = rotate_vectors(quaternion, _grasp_vectors(spec, quaternion.device, quaternion.dtype)).unbind(-2)
+    return position + point, approach, closing
 
 
 @lru_cache(maxsize=8)

@@ -15,8 +15,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ..objects.cup import CupSpec
-from ..rotations import conjugate, rotate
+from ..objects.cup import CupSpec, grasp_frame
+from ..rotations import conjugate, rotate, rotate_vectors
+from ..tasks.grasp_env import HAND_AXES
 from ..tasks.pose_state import POSE_STATE_DIM, frame_slice
 
 GRASP_FEATURE_DIM = 15
@@ -31,25 +32,18 @@ class GraspFeatures(nn.Module):
 
     def __init__(self, spec: CupSpec):
         super().__init__()
-        as_buffer = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
-        # not persistent: the grasp is the cup's (assets), not something a policy learns or ships
-        self.register_buffer("grasp_point", as_buffer(spec.grasp_point), persistent=False)
-        self.register_buffer("approach", as_buffer(spec.approach_direction), persistent=False)
-        self.register_buffer("closing", as_buffer(spec.closing_axis), persistent=False)
-        self.register_buffer("hand_y", as_buffer([0.0, 1.0, 0.0]), persistent=False)
-        self.register_buffer("hand_z", as_buffer([0.0, 0.0, 1.0]), persistent=False)
-        self.pregrasp_distance = float(spec.pregrasp_distance)
+        self.spec = spec
+        # not persistent: the hand's axes are the robot's, not something a policy learns or ships
+        self.register_buffer("hand_axes", torch.as_tensor(HAND_AXES, dtype=torch.float32), persistent=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if obs.shape[-1] != POSE_STATE_DIM:
             raise ValueError(f"grasp features need the {POSE_STATE_DIM}-dim pose state, got {obs.shape[-1]} dims")
         tcp, target = obs[..., _TCP], obs[..., _TARGET]
-        tcp_p, tcp_q, cup_p, cup_q = tcp[..., :3], tcp[..., 3:], target[..., :3], target[..., 3:]
-        local = lambda v: v.expand(*obs.shape[:-1], 3)  # noqa: E731
-        grasp = cup_p + rotate(cup_q, local(self.grasp_point))
-        approach, closing = rotate(cup_q, local(self.approach)), rotate(cup_q, local(self.closing))
-        pregrasp = grasp - self.pregrasp_distance * approach
-        hand_y, hand_z = rotate(tcp_q, local(self.hand_y)), rotate(tcp_q, local(self.hand_z))
+        tcp_p, tcp_q = tcp[..., :3], tcp[..., 3:]
+        grasp, approach, closing = grasp_frame(target[..., :3], target[..., 3:], self.spec)
+        pregrasp = grasp - self.spec.pregrasp_distance * approach
+        hand_y, hand_z = rotate_vectors(tcp_q, self.hand_axes).unbind(-2)
         sign = torch.where((closing * hand_y).sum(-1, keepdim=True) >= 0, 1.0, -1.0)
         to_pregrasp = pregrasp - tcp_p
         return torch.cat([obs, to_pregrasp, grasp - tcp_p, approach - hand_z, sign * closing - hand_y,

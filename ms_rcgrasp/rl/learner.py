@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from ..messages import TrajectoryChunk
-from ..objects.cup import load_cup_spec
 from ..teleop.demos import DemoSet, TaskSegments
 from .config import TrainConfig
 from .task_learner import TaskLearner
@@ -28,7 +27,7 @@ def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> dict[int,
     if not config.demos:
         return {}
     demos = DemoSet(Path(config.demos))
-    demos.require_grasp(load_cup_spec().grasp_record())
+    demos.require_grasp()
     if config.single_policy:
         return {1: demos.whole_episodes()}
     return {task: demos.segments(task - 1) for task in tasks}

@@ -1,9 +1,10 @@
 """The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
 
 Observations (the pose state, for Task 1 with grasp-relative features appended: see
-`grasp_features.py`) are normalised by running statistics that travel with the weights. Hidden states are
-reset where an observation starts an episode (`episode_starts`), inside a sequence too, so BPTT
-over stored chunks matches what the acting policy saw; CleanRL's `ppo_atari_lstm` does the same.
+`grasp_features.py`) are normalised by running statistics that travel with the weights. Hidden
+states are reset where an observation starts an episode (`episode_starts`), inside a sequence
+too, so BPTT over stored chunks matches what the acting policy saw; CleanRL's `ppo_atari_lstm`
+does the same.
 """
 
 from __future__ import annotations

@@ -158,9 +158,9 @@ class TeleopClient:
         self.status = "running"
         path = Path(self.config.out) / f"episode_{self.first_file + self.episode:04d}.mcap"
         self.recorder = EpisodeRecorder(path, self.raw.control_timestep, dict(
-            seed=seed, env=CHAINED_ENV_ID, reward_weights=self.raw.get_reward_weights(), grasp=self.raw.cup_spec.grasp_record(),
-            operator=self.config.operator_id, session=self.config.session, control_mode="pd_joint_vel",
-            control_freq=self.raw.control_freq))
+            seed=seed, env=CHAINED_ENV_ID, reward_weights=self.raw.get_reward_weights(),
+            grasp=self.raw.cup_spec.grasp_record(), operator=self.config.operator_id, session=self.config.session,
+            control_mode="pd_joint_vel", control_freq=self.raw.control_freq))
         log.info("episode %d started (seed %d) -> %s", self.episode, seed, path)
 
     def _end_episode(self, status: str) -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..objects.cup import load_cup_spec
 from ..transport import ZenohConfig
 from .recording import Episode, RecordingError, read_episode
 
@@ -49,10 +50,11 @@ class DemoSet:
                 self.skipped[path.name] = str(exc)
                 log.warning("skipping %s", exc)
 
-    def require_grasp(self, grasp: dict[str, list[float]], atol: float = 1e-6) -> None:
-        """Raise unless every episode was recorded for `grasp` (`CupSpec.grasp_record`): the pose
-        state holds the cup's pose, not the grasp frame, so demos of another grasp would train
-        without complaint toward the wrong hand pose."""
+    def require_grasp(self, grasp: dict[str, list[float]] | None = None, atol: float = 1e-6) -> None:
+        """Raise unless every episode was recorded for `grasp` (`CupSpec.grasp_record`; default:
+        the cup's own): the pose state holds the cup's pose, not the grasp frame, so demos of
+        another grasp would train without complaint toward the wrong hand pose."""
+        grasp = grasp or load_cup_spec().grasp_record()
         wrong = [e.path.name for e in self.episodes if not _same_grasp(e.start.get("grasp"), grasp, atol)]
         if wrong:
             raise ValueError(f"{self.folder}: {len(wrong)} of {len(self.episodes)} episodes were recorded for another "
