@@ -283,6 +283,7 @@ class Orchestrator:
             tl.set_gail_lr(self.config.train.gail.lr * plan.gail_lr_factor)
         elif stage is Stage.RL_STEP:
             self._set_reward_weights(task, {"step": plan.step_penalty})
+            tl.restart_critic()
         elif stage is Stage.DONE and node is not None:
             node.stop()
 

@@ -14,6 +14,9 @@ from pathlib import Path
 from ..config_dicts import strict_from_dict
 from .policy import PolicyConfig
 
+IK_HINT_GOALS = {1: "pregrasp", 2: "grasp", 3: "grasp"}
+"""the pose each task's IK hint steers toward"""
+
 
 @dataclass
 class EnvConfig:
@@ -134,6 +137,12 @@ class TrainConfig:
     Task 2 in 2 with and 12 without (its demos hold the facing error nearly constant, so the
     inputs that show it are what a new start differs in: docs/learning.md). A single policy
     (`single_policy`) counts as Task 1's"""
+    ik_hint_tasks: tuple[int, ...] = (1,)
+    """tasks whose policies see the IK hint (`PolicyConfig.ik_hint`: the Jacobian IK's joint
+    velocities toward Task 1's pre-grasp pose, or the grasp pose for Tasks 2 and 3). Cloned from
+    50 demos with the grasp-relative inputs, Task 1 reached its goal in 24 of 50 seeded episodes
+    with it and 14 without; Task 2 in 3 with it and 11 without (docs/learning.md). A single
+    policy counts as Task 1's"""
     single_policy: bool = False
     """one policy for the whole motion of a chained env (the paper's gail-only and rl-only
     baselines): task switches do not end its episodes and its demos are whole episodes"""
@@ -145,14 +154,16 @@ class TrainConfig:
         if self.chunk_steps < 2 or self.batch_chunks < 1 or self.ppo.minibatches > self.batch_chunks:
             raise ValueError(f"need chunk_steps >= 2 and 1 <= ppo.minibatches <= batch_chunks, got chunk_steps="
                              f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
-        if not set(self.grasp_feature_tasks) <= {1, 2, 3}:
-            raise ValueError(f"grasp_feature_tasks must name tasks 1-3, got {list(self.grasp_feature_tasks)}")
+        for name in ("grasp_feature_tasks", "ik_hint_tasks"):
+            if not set(getattr(self, name)) <= {1, 2, 3}:
+                raise ValueError(f"{name} must name tasks 1-3, got {list(getattr(self, name))}")
         if self.ppo.lr_schedule not in ("linear", "constant"):
             raise ValueError(f"ppo.lr_schedule must be 'linear' or 'constant', got {self.ppo.lr_schedule!r}")
 
     def policy_for(self, task: int) -> PolicyConfig:
-        """The network of `task`'s policy: `policy` with the grasp-relative inputs where configured."""
-        return replace(self.policy, grasp_features=task in self.grasp_feature_tasks)
+        """The network of `task`'s policy: `policy` with the derived inputs configured for it."""
+        return replace(self.policy, grasp_features=task in self.grasp_feature_tasks,
+                       ik_hint=IK_HINT_GOALS[task] if task in self.ik_hint_tasks else None)
 
     @property
     def batch_steps(self) -> int:

@@ -28,7 +28,7 @@ _TCP, _TARGET = frame_slice("tcp"), frame_slice("target")
 
 
 class GraspFeatures(nn.Module):
-    """[..., 63] pose state -> [..., 78]: the state followed by the grasp-relative features."""
+    """[..., 63] pose state -> [..., 15]: the grasp-relative features."""
 
     def __init__(self, spec: CupSpec):
         super().__init__()
@@ -46,5 +46,5 @@ class GraspFeatures(nn.Module):
         hand_y, hand_z = rotate_vectors(tcp_q, self.hand_axes).unbind(-2)
         sign = torch.where((closing * hand_y).sum(-1, keepdim=True) >= 0, 1.0, -1.0)
         to_pregrasp = pregrasp - tcp_p
-        return torch.cat([obs, to_pregrasp, grasp - tcp_p, approach - hand_z, sign * closing - hand_y,
+        return torch.cat([to_pregrasp, grasp - tcp_p, approach - hand_z, sign * closing - hand_y,
                           rotate(conjugate(tcp_q), to_pregrasp)], dim=-1)

@@ -1,7 +1,7 @@
 """The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
 
-Observations (the pose state, for Task 1 with grasp-relative features appended: see
-`grasp_features.py`) are normalised by running statistics that travel with the weights. Hidden
+Observations (the pose state; for Task 1 followed by the grasp-relative features and the IK
+hint computed from it, see `grasp_features.py` and `ik_hint.py`) are normalised by running statistics that travel with the weights. Hidden
 states are reset where an observation starts an episode (`episode_starts`), inside a sequence
 too, so BPTT over stored chunks matches what the acting policy saw; CleanRL's `ppo_atari_lstm`
 does the same.
@@ -19,6 +19,7 @@ from torch.distributions import Normal
 from ..objects.cup import load_cup_spec
 from ..tasks.pose_state import POSE_STATE_DIM
 from .grasp_features import GRASP_FEATURE_DIM, GraspFeatures
+from .ik_hint import IK_HINT_DIM, IKHint
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,15 @@ class PolicyConfig:
     grasp_features: bool = False
     """append the grasp-relative features (`GraspFeatures`) to the 63-dim pose state before the
     LSTM; which tasks' policies get them is `TrainConfig.grasp_feature_tasks`"""
+    ik_hint: str | None = None
+    """append the IK hint (`IKHint`: the Jacobian IK's joint velocities toward the goal) with this
+    goal, 'pregrasp' or 'grasp'; None: no hint. Set per task by `TrainConfig.ik_hint_tasks`"""
+
+    @property
+    def input_dim(self) -> int:
+        """Width of the LSTM's input: the observation and the enabled derived inputs."""
+        return (self.obs_dim + (GRASP_FEATURE_DIM if self.grasp_features else 0)
+                + (IK_HINT_DIM if self.ik_hint else 0))
 
 
 class RunningNorm(nn.Module):
@@ -47,6 +57,13 @@ class RunningNorm(nn.Module):
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
         self.register_buffer("count", torch.tensor([1e-4]))  # 1-d: safetensors has no 0-d arrays
+
+    @torch.no_grad()
+    def reset(self) -> None:
+        """Forget the statistics: the next `update` alone defines them."""
+        self.mean.zero_()
+        self.var.fill_(1.0)
+        self.count.fill_(1e-4)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -61,15 +78,32 @@ class RunningNorm(nn.Module):
         return torch.clamp((x - self.mean) / torch.sqrt(self.var.clamp(min=self.min_var) + 1e-8), -self.clip, self.clip)
 
 
+class PolicyInputs(nn.Module):
+    """The observation followed by the derived inputs its config enables (none: the observation)."""
+
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        derived = config.grasp_features or config.ik_hint is not None
+        if derived and config.obs_dim != POSE_STATE_DIM:
+            raise ValueError(f"grasp features and the IK hint need obs_dim {POSE_STATE_DIM} (the pose state), got "
+                             f"{config.obs_dim}; leave the task out of TrainConfig.grasp_feature_tasks and "
+                             "ik_hint_tasks for other observations")
+        spec = load_cup_spec() if derived else None
+        self.blocks = nn.ModuleList([*([GraspFeatures(spec)] if config.grasp_features else []),
+                                     *([IKHint(spec, config.ik_hint)] if config.ik_hint else [])])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if not self.blocks:
+            return obs
+        return torch.cat([obs, *(block(obs) for block in self.blocks)], dim=-1)
+
+
 class RecurrentPolicy(nn.Module):
     def __init__(self, config: PolicyConfig = PolicyConfig()):
         super().__init__()
         self.config = config
-        if config.grasp_features and config.obs_dim != POSE_STATE_DIM:
-            raise ValueError(f"grasp_features need obs_dim {POSE_STATE_DIM} (the pose state), got {config.obs_dim}; "
-                             "leave its task out of TrainConfig.grasp_feature_tasks for other observations")
-        self.inputs = GraspFeatures(load_cup_spec()) if config.grasp_features else nn.Identity()
-        input_dim = config.obs_dim + (GRASP_FEATURE_DIM if config.grasp_features else 0)
+        self.inputs = PolicyInputs(config)
+        input_dim = config.input_dim
         self.obs_norm = RunningNorm(input_dim, config.obs_clip, config.obs_min_std)
         self.value_norm = RunningNorm(1, clip=float("inf"))
         """statistics of the returns the value head learns (standardised); see `value_scale`"""

@@ -71,7 +71,9 @@ class TaskLearner:
         self.mix = replace(config.mix)
         self.warm_started = False
         self.warm_start_update: int | None = None
-        """`updates` when the BC warm start ran: the critic warm-up and the demo term count from it"""
+        """`updates` when the BC warm start ran: the demo term counts from it"""
+        self.critic_only_until = 0
+        """updates before this train the value head alone (after BC, after a reward-mix change)"""
         self._critic_optimizer = torch.optim.Adam(self.policy.value_head.parameters(), lr=config.ppo.lr, eps=1e-5)
         self._demo_windows = demo_windows(demos, config.bc.sequence_steps) if demos is not None else []
         self._demo_rng = np.random.default_rng(config.seed + 7 * task)
@@ -81,10 +83,26 @@ class TaskLearner:
 
     # ------------------------------------------------------------------ stage controls
     def set_mix(self, **weights: float) -> RewardMix:
-        self.mix = replace(self.mix, **weights)
-        if self.mix.gail > 0 and self.gail is None:
+        """Change the reward mix (a stage switch). Once the task has learned, a changed mix also
+        restarts the critic: the value normaliser's statistics are the old reward's (GAIL's 0.65
+        per step against the GAIL+RL stage's 0.04), so standardised with them the new returns were
+        nearly constant and the critic's explained variance stayed at 0 for the 45k steps of the
+        quick preset's Task 1 stage (`restart_critic`)."""
+        mix = replace(self.mix, **weights)
+        if mix.gail > 0 and self.gail is None:
             raise ValueError(f"task {self.task}: a GAIL weight needs demo segments for this task")
+        if mix != self.mix:
+            self.restart_critic()
+        self.mix = mix
         return self.mix
+
+    def restart_critic(self) -> None:
+        """For a change of what the task is rewarded for (`set_mix`; the orchestrator's step
+        penalty, which changes the env's reward): new return statistics, the critic alone first.
+        Nothing to restart before the first update."""
+        if self.updates > 0:
+            self.policy.value_norm.reset()
+            self.critic_only_until = self.updates + self.config.ppo.critic_warmup_updates
 
     def set_gail_lr(self, lr: float) -> None:
         if self.gail is not None:
@@ -95,6 +113,7 @@ class TaskLearner:
         if self.demos is None or self.config.bc.steps <= 0 or self.warm_started:
             return {}
         self.warm_started, self.warm_start_update = True, self.updates
+        self.critic_only_until = self.updates + self.config.ppo.critic_warmup_updates
         stats = behaviour_cloning(self.policy, self.demos, self.config.bc, self.device, self.config.seed + self.task)
         self.version += 1
         return stats
@@ -146,7 +165,7 @@ class TaskLearner:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         since_bc = None if self.warm_start_update is None else self.updates - self.warm_start_update
-        if since_bc is not None and since_bc < ppo.critic_warmup_updates:
+        if self.updates < self.critic_only_until:
             stats.update(self._critic_epochs(batch, targets))
         else:
             demo_weight = 0.0
@@ -225,6 +244,7 @@ class TaskLearner:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "gail": self.gail.state_dict() if self.gail else None, "mix": asdict(self.mix),
                 "warm_started": self.warm_started, "warm_start_update": self.warm_start_update,
+                "critic_only_until": self.critic_only_until,
                 "critic_optimizer": self._critic_optimizer.state_dict(), "version": self.version,
                 "env_steps": self.env_steps, "updates": self.updates}
 
@@ -237,6 +257,7 @@ class TaskLearner:
         self.version, self.warm_started = state["version"], state["warm_started"]
         self.env_steps, self.updates = state["env_steps"], state["updates"]
         self.warm_start_update = state.get("warm_start_update")  # absent in checkpoints before it existed
+        self.critic_only_until = state.get("critic_only_until", 0)
         if "critic_optimizer" in state:
             self._critic_optimizer.load_state_dict(state["critic_optimizer"])
 

@@ -49,6 +49,9 @@ class TeleopConfig:
     lockstep: bool = False
     operator_timeout: float = 10.0
     """lockstep: seconds to wait for the operator's answer before giving up on the episode"""
+    first_answer_timeout: float = 120.0
+    """lockstep: seconds to wait for the first answer of an operator never heard from: a freshly
+    spawned one imports ManiSkill first, which took over 10 s on a loaded 2-core machine"""
     max_episodes: int | None = None
     """stop after this many finished episodes (None: serve until interrupted)"""
     zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(listen=[DEFAULT_ENDPOINT]))
@@ -85,6 +88,7 @@ class TeleopClient:
         self._target_position: np.ndarray | None = None
         self._pending_command: str | None = None
         self._acked = -1
+        self._heard_operator = False
         self._tcp_position = np.zeros(3)
         self.session = open_session(config.zenoh)
         self._state_pub = self.session.declare_publisher(state_key(config.session))
@@ -116,6 +120,7 @@ class TeleopClient:
             self.rejections.warning(str(exc)[:24], "rejected target: %s", exc)
             return
         with self._lock:
+            self._heard_operator = True
             self._acked = max(self._acked, target.ack_step)  # even an unsafe target answers lockstep
             if target.command != "none":
                 self._pending_command = target.command
@@ -129,7 +134,7 @@ class TeleopClient:
     def _wait_for_ack(self) -> bool:
         """Lockstep: wait for a target acknowledging the current step (or a command), re-publishing
         the state every `REPUBLISH_S` in case it went out before the operator was connected."""
-        deadline = time.monotonic() + self.config.operator_timeout
+        deadline = time.monotonic() + self._answer_timeout()
         while True:
             with self._lock:
                 answered = self._acked >= self.step or self._pending_command
@@ -140,6 +145,9 @@ class TeleopClient:
                     return False
                 self._lock.wait(min(remaining, REPUBLISH_S))
             self.publish_state()
+
+    def _answer_timeout(self) -> float:
+        return self.config.operator_timeout if self._heard_operator else self.config.first_answer_timeout
 
     def _take_command(self) -> str | None:
         with self._lock:
@@ -296,7 +304,7 @@ class TeleopClient:
             self._take_estimates()
             self.publish_state()
             if self.config.lockstep and not self._wait_for_ack():
-                log.warning("no operator answer within %.1f s; stopping", self.config.operator_timeout)
+                log.warning("no operator answer within %.1f s; stopping", self._answer_timeout())
                 return False
             elif not self.config.lockstep:
                 time.sleep(0.01)

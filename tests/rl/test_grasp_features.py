@@ -19,7 +19,7 @@ def test_features_match_the_envs_distances_and_angles(make_env):
     rng = np.random.default_rng(0)
     for _ in range(5):
         obs, _, _, _, info = env.step(torch.as_tensor(rng.uniform(-0.5, 0.5, (1, 7)), dtype=torch.float32))
-        f = features(obs)[0, 63:]
+        f = features(obs)[0]
         assert f.shape == (GRASP_FEATURE_DIM,)
         to_pregrasp, to_grasp, facing, closing, to_pregrasp_tcp = f.split(3)
         g = info["geometry"]
@@ -41,7 +41,7 @@ def test_features_need_the_pose_state():
 
 def test_the_configured_tasks_get_the_features():
     config = TrainConfig()
-    assert RecurrentPolicy(config.policy_for(1)).lstm.input_size == 63 + GRASP_FEATURE_DIM
+    assert config.policy_for(1).grasp_features and not config.policy_for(2).grasp_features
     assert RecurrentPolicy(config.policy_for(2)).lstm.input_size == 63
     assert TrainConfig.from_dict({"grasp_feature_tasks": [1, 2]}).policy_for(2).grasp_features
     with pytest.raises(ValueError, match="tasks 1-3"):

@@ -28,7 +28,7 @@ def _train(config: TrainConfig, demos=None) -> list[dict]:
 
 def test_recurrent_ppo_learns_a_task_that_needs_memory():
     config = TrainConfig(env=EnvConfig(env_id=memory_env.ENV_ID),
-                         policy=PolicyConfig(obs_dim=2, action_dim=1, hidden=32, layers=1), grasp_feature_tasks=(),
+                         policy=PolicyConfig(obs_dim=2, action_dim=1, hidden=32, layers=1), grasp_feature_tasks=(), ik_hint_tasks=(),
                          ppo=PPOConfig(lr=3e-3, minibatches=2, lr_schedule="constant"),
                          chunk_steps=20, batch_chunks=8, total_env_steps=6000)
     history = _train(config)
@@ -78,7 +78,7 @@ def test_absorbing_states_score_failure_zero_and_success_by_rates(recorded_demos
 def test_gail_alone_moves_the_policy_toward_the_demos():
     demos = reach_env.expert_segments(20)
     config = TrainConfig(env=EnvConfig(env_id=reach_env.ENV_ID),
-                         policy=PolicyConfig(obs_dim=4, action_dim=2, hidden=32, layers=1, init_log_std=-1.0), grasp_feature_tasks=(),
+                         policy=PolicyConfig(obs_dim=4, action_dim=2, hidden=32, layers=1, init_log_std=-1.0), grasp_feature_tasks=(), ik_hint_tasks=(),
                          ppo=PPOConfig(lr=1e-3, minibatches=2, lr_schedule="constant"),
                          gail=GAILConfig(hidden=64, gradient_penalty=0.1, updates_per_batch=50),
                          mix=RewardMix(env=0.0, gail=1.0), chunk_steps=32, batch_chunks=8, total_env_steps=14_000)

@@ -88,8 +88,9 @@ def teleop(tmp_path):
 
     def factory(episodes: int = 1, **kwargs):
         kwargs.setdefault("session", "test")
+        kwargs.setdefault("operator_timeout", 20.0)
         config = TeleopConfig(out=tmp_path / "demos", lockstep=True, max_episodes=episodes,
-                              operator_timeout=20.0, zenoh=ZenohConfig(listen=[endpoint]), **kwargs)
+                              zenoh=ZenohConfig(listen=[endpoint]), **kwargs)
         client = TeleopClient(config)
         made.append(client)
         return client, endpoint

@@ -89,3 +89,21 @@ def test_bad_inputs_are_rejected_and_the_client_keeps_serving(teleop):
     limit = ARM_VELOCITY_LIMITS * RCGraspArm.velocity_action_fraction
     ratio = np.abs(np.array(velocities)) / limit
     assert np.all(ratio <= 1.05), "never faster than the velocity limits"
+
+
+def test_a_lockstep_client_waits_longer_for_an_operator_it_has_not_heard_yet(teleop):
+    """A spawned operator imports ManiSkill before its first answer: longer than `operator_timeout`."""
+    import threading
+    import time
+
+    client, endpoint = teleop(episodes=1, operator_timeout=1.0, first_answer_timeout=60.0)
+    late = threading.Thread(target=lambda: (time.sleep(2.5), _drive_one_episode(endpoint)), daemon=True)
+    late.start()
+    finished = client.run()
+    late.join(timeout=30)
+    assert len(finished) == 1 and finished[0]["success"], finished
+
+
+def _drive_one_episode(endpoint: str) -> None:
+    with TestOperator("test", endpoint) as operator:
+        operator.thread.join(timeout=60)

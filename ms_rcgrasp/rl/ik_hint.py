@@ -1,0 +1,116 @@
+"""The IK hint: the joint velocities the continuous Jacobian IK would command toward the task's
+goal pose, computed from the 63-dim pose state inside the policy network.
+
+The demonstrations are the teleop client's IK following an operator's hand (`ms_rcgrasp.ik`), so
+an action is J#(q) times a small pose error: linear in the error, but through a pseudo-inverse
+that depends on the arm's configuration. From 50 demos an LSTM does not learn that map well
+enough to land within Task 1's 1.5 cm and 10 degrees (docs/learning.md). The pose state holds
+everything the map needs: each arm link's frame, whose origin lies on its joint axis, gives the
+joint's axis and position, so the geometric Jacobian is exact, and the cup's pose composed with
+the grasp gives the goal. The hint is the same damped least-squares step as `ms_rcgrasp.ik`, on
+an error clamped to about what the operator's hand leads the TCP by, so a demo's action and the
+hint at its state are close; the policy still learns what to do with it (and where the operator
+did something else: pauses, overshoot, Task 3's closing).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from mani_skill.utils.geometry.rotation_conversions import matrix_to_quaternion, quaternion_multiply
+from torch import nn
+
+from ..agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, RCGraspArm
+from ..ik import IKConfig
+from ..kinematics import UrdfChain
+from ..objects.cup import CupSpec
+from ..paths import ARM_URDF
+from ..rotations import conjugate, rotate
+from ..tasks.pose_state import ARM_FRAME_LINKS, FRAME_DIM, POSE_STATE_DIM, canonical_quaternion, frame_slice
+
+IK_HINT_DIM = 6
+IK_HINT_GOALS = ("pregrasp", "grasp")
+HINT_IK = IKConfig(max_linear_error=0.01, max_angular_error=0.06)
+"""the error is clamped near the operator's lead (its hand moves 2.2 mm and 1.4 degrees per step
+and the IK closes 40% of the gap per step: about 5 mm and 3.5 degrees), so far from the goal the
+hint's size is a demo action's, not the velocity limit"""
+
+_TCP, _TARGET = frame_slice("tcp"), frame_slice("target")
+_HALF_TURN_Z = (0.0, 0.0, 0.0, 1.0)  # wxyz: the gripper's symmetry about its pointing axis
+
+
+class IKHint(nn.Module):
+    """[..., 63] pose state -> [..., 6]: IK joint velocities toward the goal, in action units."""
+
+    def __init__(self, spec: CupSpec, goal: str, ik: IKConfig = HINT_IK):
+        super().__init__()
+        if goal not in IK_HINT_GOALS:
+            raise ValueError(f"IK hint goal must be one of {IK_HINT_GOALS}, got {goal!r}")
+        self.ik = ik
+        self.back = spec.pregrasp_distance if goal == "pregrasp" else 0.0
+        axes = [j.axis for j in UrdfChain(ARM_URDF, "tcp").active_joints[: len(ARM_FRAME_LINKS)]]
+        local = torch.as_tensor(spec.grasp_rotation, dtype=torch.float32)
+        grasp_q = matrix_to_quaternion(local)
+        flipped_q = quaternion_multiply(grasp_q, torch.tensor(_HALF_TURN_Z))
+        scale = ARM_VELOCITY_LIMITS * RCGraspArm.velocity_action_fraction
+        # not persistent: robot and grasp constants, not learned and not shipped with weights
+        for name, value in (("axes", np.stack(axes)), ("grasp_point", spec.grasp_point),
+                            ("grasp_q", torch.stack([grasp_q, flipped_q])), ("action_scale", scale)):
+            self.register_buffer(name, torch.as_tensor(value, dtype=torch.float32), persistent=False)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if obs.shape[-1] != POSE_STATE_DIM:
+            raise ValueError(f"the IK hint needs the {POSE_STATE_DIM}-dim pose state, got {obs.shape[-1]} dims")
+        error = self.pose_error(obs)
+        return self.action(jacobian(obs, self.axes), error)
+
+    def goal(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The goal's position and wxyz quaternion (base frame), of the two equivalent grasps the
+        one nearer the hand in roll, as `objects.cup.nearest_equivalent_grasp` picks."""
+        cup_p, cup_q = obs[..., _TARGET][..., :3], obs[..., _TARGET][..., 3:]
+        tcp_q = obs[..., _TCP][..., 3:]
+        candidates = quaternion_multiply(cup_q[..., None, :], self.grasp_q.expand(*cup_q.shape[:-1], 2, 4))
+        y = torch.tensor([0.0, 1.0, 0.0], device=obs.device)
+        same_side = (rotate(candidates[..., 0, :], y.expand_as(cup_p)) * rotate(tcp_q, y.expand_as(cup_p))).sum(-1, keepdim=True)
+        q = torch.where(same_side >= 0, candidates[..., 0, :], candidates[..., 1, :])
+        point = cup_p + rotate(cup_q, self.grasp_point.expand_as(cup_p))
+        approach = rotate(q, torch.tensor([0.0, 0.0, 1.0], device=q.device).expand_as(point))
+        return point - self.back * approach, q
+
+    def pose_error(self, obs: torch.Tensor) -> torch.Tensor:
+        """[dp; rotation vector of goal * tcp^-1], as `ms_rcgrasp.ik.pose_error`."""
+        goal_p, goal_q = self.goal(obs)
+        tcp = obs[..., _TCP]
+        q = canonical_quaternion(quaternion_multiply(goal_q, conjugate(tcp[..., 3:])))
+        norm = q[..., 1:].norm(dim=-1, keepdim=True)
+        angle_per_norm = torch.where(norm > 1e-7, 2.0 * torch.atan2(norm, q[..., :1]) / norm.clamp(min=1e-7), 2.0)
+        return torch.cat([goal_p - tcp[..., :3], angle_per_norm * q[..., 1:]], dim=-1)
+
+    def action(self, jac: torch.Tensor, error: torch.Tensor) -> torch.Tensor:
+        """`ms_rcgrasp.ik.ik_velocity` batched, divided by the velocity controller's scale."""
+        twist = self.ik.gain * torch.cat([clamp_norm(error[..., :3], self.ik.max_linear_error),
+                                          clamp_norm(error[..., 3:], self.ik.max_angular_error)], dim=-1)
+        sigma_min = torch.linalg.svdvals(jac)[..., -1]
+        fade = (1.0 - (sigma_min / self.ik.singular_threshold) ** 2).clamp(min=0.0)
+        lam2 = (fade * self.ik.damping**2)[..., None, None]
+        jjt = jac @ jac.transpose(-1, -2)
+        eye = torch.eye(6, dtype=jac.dtype, device=jac.device)
+        qdot = (jac.transpose(-1, -2) @ torch.linalg.solve(jjt + lam2 * eye, twist[..., None]))[..., 0]
+        action = qdot / self.action_scale
+        ratio = action.abs().amax(dim=-1, keepdim=True).clamp(min=1.0)
+        return torch.nan_to_num(action / ratio, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+def jacobian(obs: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
+    """[..., 6, 6] geometric TCP Jacobian [v; w] (base frame) from the pose state: joint i's axis
+    is its child link's local `axes[i]` rotated into the base frame, its origin that link's."""
+    links = obs[..., : FRAME_DIM * len(ARM_FRAME_LINKS)].reshape(*obs.shape[:-1], len(ARM_FRAME_LINKS), FRAME_DIM)
+    axis = rotate(links[..., 3:], axes.expand(*links.shape[:-1], 3))
+    tcp_p = obs[..., _TCP][..., None, :3]
+    linear = torch.linalg.cross(axis, tcp_p - links[..., :3], dim=-1)
+    return torch.cat([linear, axis], dim=-1).transpose(-1, -2)
+
+
+def clamp_norm(v: torch.Tensor, limit: float) -> torch.Tensor:
+    norm = v.norm(dim=-1, keepdim=True)
+    return v * (limit / norm.clamp(min=limit))
