@@ -140,8 +140,8 @@ class TrainConfig:
     ik_hint_tasks: tuple[int, ...] = (1,)
     """tasks whose policies see the IK hint (`PolicyConfig.ik_hint`: the Jacobian IK's joint
     velocities toward Task 1's pre-grasp pose, or the grasp pose for Tasks 2 and 3). Cloned from
-    50 demos with the grasp-relative inputs, Task 1 reached its goal in 24 of 50 seeded episodes
-    with it and 14 without; Task 2 in 3 with it and 11 without (docs/learning.md). A single
+    50 demos with the grasp-relative inputs, Task 1 reached its goal in 26 of 50 seeded episodes
+    with it and 18 without; Task 2 in 13 with it and 26 without (docs/learning.md). A single
     policy counts as Task 1's"""
     single_policy: bool = False
     """one policy for the whole motion of a chained env (the paper's gail-only and rl-only

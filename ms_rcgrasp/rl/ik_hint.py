@@ -78,27 +78,34 @@ class IKHint(nn.Module):
         return point - self.back * approach, q
 
     def pose_error(self, obs: torch.Tensor) -> torch.Tensor:
-        """[dp; rotation vector of goal * tcp^-1], as `ms_rcgrasp.ik.pose_error`."""
-        goal_p, goal_q = self.goal(obs)
-        tcp = obs[..., _TCP]
-        q = canonical_quaternion(quaternion_multiply(goal_q, conjugate(tcp[..., 3:])))
-        norm = q[..., 1:].norm(dim=-1, keepdim=True)
-        angle_per_norm = torch.where(norm > 1e-7, 2.0 * torch.atan2(norm, q[..., :1]) / norm.clamp(min=1e-7), 2.0)
-        return torch.cat([goal_p - tcp[..., :3], angle_per_norm * q[..., 1:]], dim=-1)
+        return pose_error(obs[..., _TCP], *self.goal(obs))
 
     def action(self, jac: torch.Tensor, error: torch.Tensor) -> torch.Tensor:
-        """`ms_rcgrasp.ik.ik_velocity` batched, divided by the velocity controller's scale."""
-        twist = self.ik.gain * torch.cat([clamp_norm(error[..., :3], self.ik.max_linear_error),
-                                          clamp_norm(error[..., 3:], self.ik.max_angular_error)], dim=-1)
-        sigma_min = torch.linalg.svdvals(jac)[..., -1]
-        fade = (1.0 - (sigma_min / self.ik.singular_threshold) ** 2).clamp(min=0.0)
-        lam2 = (fade * self.ik.damping**2)[..., None, None]
-        jjt = jac @ jac.transpose(-1, -2)
-        eye = torch.eye(6, dtype=jac.dtype, device=jac.device)
-        qdot = (jac.transpose(-1, -2) @ torch.linalg.solve(jjt + lam2 * eye, twist[..., None]))[..., 0]
-        action = qdot / self.action_scale
-        ratio = action.abs().amax(dim=-1, keepdim=True).clamp(min=1.0)
-        return torch.nan_to_num(action / ratio, nan=0.0, posinf=0.0, neginf=0.0)
+        return ik_action(jac, error, self.ik, self.action_scale)
+
+
+def pose_error(tcp: torch.Tensor, goal_p: torch.Tensor, goal_q: torch.Tensor) -> torch.Tensor:
+    """[..., 6] = [dp; rotation vector of goal * tcp^-1] from a TCP pose [..., 7] (p, wxyz) to the
+    goal's position and quaternion: `ms_rcgrasp.ik.pose_error`, batched."""
+    q = canonical_quaternion(quaternion_multiply(goal_q, conjugate(tcp[..., 3:])))
+    norm = q[..., 1:].norm(dim=-1, keepdim=True)
+    angle_per_norm = torch.where(norm > 1e-7, 2.0 * torch.atan2(norm, q[..., :1]) / norm.clamp(min=1e-7), 2.0)
+    return torch.cat([goal_p - tcp[..., :3], angle_per_norm * q[..., 1:]], dim=-1)
+
+
+def ik_action(jac: torch.Tensor, error: torch.Tensor, ik: IKConfig, action_scale: torch.Tensor) -> torch.Tensor:
+    """`ms_rcgrasp.ik.ik_velocity` batched, divided by the velocity controller's scale."""
+    twist = ik.gain * torch.cat([clamp_norm(error[..., :3], ik.max_linear_error),
+                                 clamp_norm(error[..., 3:], ik.max_angular_error)], dim=-1)
+    sigma_min = torch.linalg.svdvals(jac)[..., -1]
+    fade = (1.0 - (sigma_min / ik.singular_threshold) ** 2).clamp(min=0.0)
+    lam2 = (fade * ik.damping**2)[..., None, None]
+    jjt = jac @ jac.transpose(-1, -2)
+    eye = torch.eye(6, dtype=jac.dtype, device=jac.device)
+    qdot = (jac.transpose(-1, -2) @ torch.linalg.solve(jjt + lam2 * eye, twist[..., None]))[..., 0]
+    action = qdot / action_scale
+    ratio = action.abs().amax(dim=-1, keepdim=True).clamp(min=1.0)
+    return torch.nan_to_num(action / ratio, nan=0.0, posinf=0.0, neginf=0.0)
 
 
 def jacobian(obs: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:

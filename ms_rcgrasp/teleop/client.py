@@ -210,26 +210,33 @@ class TeleopClient:
         gripper = float(np.clip((wanted_opening - opening) / max_step, -1.0, 1.0))
         return self.expert.action_to(goal, gripper)
 
-    def _record(self, action: torch.Tensor, reward: float) -> None:
+    def _observed(self) -> dict:
+        """The scene as the action about to be taken sees it: what a recorded step pairs with its
+        action (recording format 2; format 1 paired the action with the state after it)."""
+        robot = self.raw.agent.robot
+        base_inv = robot.pose.inv()
+        tcp, cup = base_inv * self.raw.agent.tcp_pose, base_inv * self.raw.cup.pose
+        return dict(pose_state=self.raw.pose_state()[0].tolist(), qpos=robot.get_qpos()[0].tolist(),
+                    qvel=robot.get_qvel()[0].tolist(), tcp_pose=(tcp.p[0].tolist(), tcp.q[0].tolist()),
+                    cup_pose=(cup.p[0].tolist(), cup.q[0].tolist()))
+
+    def _record(self, observed: dict, action: torch.Tensor, reward: float) -> None:
+        """One step: the state `observed` before the action, the action, and what it led to."""
         info = self.last_info
         with self._lock:
             target = self._target
         frame = dict(
             step=self.step, task_index=int(info["task"][0]) - 1,  # the task this action served
-            pose_state=self.raw.pose_state()[0].tolist(), action=action.tolist(), reward=reward,
+            pose_state=observed["pose_state"], action=action.tolist(), reward=reward,
             reward_terms={k: float(v[0]) for k, v in info.get("reward_terms", {}).items()},
             target_position=list(target.position) if target else [0.0, 0.0, 0.0],
             target_orientation=list(target.orientation) if target else [1.0, 0.0, 0.0, 0.0],
             gripper_command=float(target.gripper) if target else 0.0,
             success=bool(info["success"][0]), fail=bool(info["fail"][0]),
         )
-        robot = self.raw.agent.robot
-        base_inv = robot.pose.inv()
-        tcp, cup = base_inv * self.raw.agent.tcp_pose, base_inv * self.raw.cup.pose
-        self.recorder.write_step(frame, qpos=robot.get_qpos()[0].tolist(), qvel=robot.get_qvel()[0].tolist(),
-                                 joint_names=[j.name for j in robot.get_active_joints()],
-                                 tcp_pose=(tcp.p[0].tolist(), tcp.q[0].tolist()),
-                                 cup_pose=(cup.p[0].tolist(), cup.q[0].tolist()))
+        self.recorder.write_step(frame, qpos=observed["qpos"], qvel=observed["qvel"],
+                                 joint_names=[j.name for j in self.raw.agent.robot.get_active_joints()],
+                                 tcp_pose=observed["tcp_pose"], cup_pose=observed["cup_pose"])
         every = self.config.pointcloud_every
         if every > 0 and self.step % every == 0:
             self.recorder.write_pointcloud(self.step, downsample(self._capture().points, self.config.pointcloud_voxel))
@@ -314,11 +321,12 @@ class TeleopClient:
                         self.episode)
             self._discard_episode()
             return False
+        observed = self._observed()
         action = self.action()
         _, reward, terminated, truncated, self.last_info = self.env.step(action)
         with self._lock:
             self._tcp_position = self._tcp_in_base()
-        self._record(action, float(reward[0]))
+        self._record(observed, action, float(reward[0]))
         self._take_estimates()
         self.step += 1
         if bool(terminated[0]) or bool(truncated[0]):

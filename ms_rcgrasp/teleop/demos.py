@@ -105,9 +105,10 @@ class DemoSet:
             successful=len(self.successful()),
             failed=len(self.episodes) - len(self.successful()),
             skipped=self.skipped,
-            mean_episode_steps=float(np.mean([len(e.steps) for e in self.successful()])) if self.successful() else 0.0,
+            mean_episode_steps=float(np.mean([e.end["length"] for e in self.successful()])) if self.successful() else 0.0,
             per_task=per_task,
             operators=sorted({str(e.start.get("operator")) for e in self.episodes}),
+            realigned=sum(e.realigned for e in self.episodes),
         )
 
 
@@ -143,6 +144,9 @@ def format_summary(summary: dict) -> str:
         lines.append(f"  {key} ({task['name']}): {task['mean_steps']:.1f} steps on average")
     for name, reason in summary["skipped"].items():
         lines.append(f"  skipped {name}: {reason}")
+    if summary["realigned"]:
+        lines.append(f"  {summary['realigned']} episodes in recording format 1: each action re-paired with the state "
+                     "before it, first steps dropped")
     return "\n".join(lines)
 
 

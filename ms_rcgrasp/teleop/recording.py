@@ -34,6 +34,11 @@ from mcap.writer import CompressionType, Writer
 
 from ..tasks.pose_state import POSE_STATE_DIM
 
+RECORDING_FORMAT = 2
+"""written into every `episode_start` as `format`. 2: a step's state (the pose state, joint states,
+TCP and cup poses) is the one its action was computed from. 1 (files without `format`): the state
+after the action; `read_episode` pairs their actions with the state before (the previous step's),
+dropping the first step, whose state was never recorded"""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ACTION_DIM = 7
 STEP_TOPIC = "/rcgrasp/step"
@@ -129,6 +134,7 @@ class EpisodeRecorder:
                       for name, s in SCHEMAS.items()}
         self._channels = {topic: self._writer.register_channel(topic, "json", schema_ids[schema])
                           for topic, schema in TOPICS.items()}
+        metadata = {**metadata, "format": RECORDING_FORMAT}
         self._writer.add_metadata("episode_start", {k: json.dumps(v) for k, v in metadata.items()})
         self.steps = 0
         self._closed = False
@@ -200,6 +206,8 @@ class Episode:
     """step -> [N, 3] world points"""
     estimates: dict[int, dict] = field(default_factory=dict)
     """capture step -> the `rcgrasp.CupEstimate` message"""
+    realigned: bool = False
+    """a format-1 file whose steps were re-paired on reading (`RECORDING_FORMAT`)"""
 
     @property
     def success(self) -> bool:
@@ -249,5 +257,15 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                 f"{path}: truncated recording ({len(steps)} complete steps readable"
                 f"{'; ' + reason if truncated else ', no episode_end record'}); the client stopped mid-episode")
         truncated = True
+    realigned = start.get("format", 1) == 1
+    if realigned:
+        steps = _pair_actions_with_prior_states(steps)
     return Episode(path=path, start=start, end=end, steps=steps, truncated=truncated, pointclouds=pointclouds,
-                   estimates=estimates)
+                   estimates=estimates, realigned=realigned)
+
+
+def _pair_actions_with_prior_states(steps: list[dict]) -> list[dict]:
+    """Format 1 stored each action with the state it led to: learning from such pairs maps a
+    state to the action taken one step before it (a cloned Task 2 policy reached its goal in 11 of
+    50 episodes from them, 26 from the re-paired steps: docs/learning.md)."""
+    return [{**step, "pose_state": before["pose_state"]} for before, step in zip(steps[:-1], steps[1:])]

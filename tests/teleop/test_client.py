@@ -50,6 +50,10 @@ def test_a_test_publisher_drives_one_episode_into_an_mcap_file(teleop):
     base = np.array([-0.615, 0.0, 0.0])
     near_cup = np.linalg.norm(cloud[:, :2] - (cup + base)[:2], axis=1) < 0.06
     assert cloud.shape[1] == 3 and near_cup.sum() > 20, "the cup shows in the recorded cloud"
+    # each step pairs its action with the state it was computed from: the client's IK from the
+    # recorded state toward the recorded target gives the recorded action (format 2)
+    assert episode.start["format"] == 2 and not episode.realigned
+    assert _teleop_ik_agreement(episode) > 0.9
     # the per-task split of the set matches the labels
     demos = DemoSet(client.config.out)
     for k in range(3):
@@ -107,3 +111,20 @@ def test_a_lockstep_client_waits_longer_for_an_operator_it_has_not_heard_yet(tel
 def _drive_one_episode(endpoint: str) -> None:
     with TestOperator("test", endpoint) as operator:
         operator.thread.join(timeout=60)
+
+
+def _teleop_ik_agreement(episode) -> float:
+    """Share of steps whose action the teleop client's IK reproduces from the step's own state and
+    target (targets the client's filter held back are the rest)."""
+    import torch
+
+    from ms_rcgrasp.ik import IKConfig
+    from ms_rcgrasp.objects.cup import load_cup_spec
+    from ms_rcgrasp.rl.ik_hint import IKHint, ik_action, jacobian, pose_error
+
+    as_tensor = lambda name: torch.as_tensor(episode.array(name), dtype=torch.float32)  # noqa: E731
+    obs, actions = as_tensor("pose_state"), as_tensor("action")
+    constants = IKHint(load_cup_spec(), "grasp")  # the arm's joint axes and action scale
+    error = pose_error(obs[:, 49:56], as_tensor("target_position"), as_tensor("target_orientation"))
+    ik = ik_action(jacobian(obs, constants.axes), error, IKConfig(), constants.action_scale)
+    return float(((ik - actions[:, :6]).abs().amax(-1) < 1e-3).float().mean())

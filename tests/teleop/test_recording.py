@@ -87,3 +87,18 @@ def test_foreign_files_are_named(tmp_path):
     (tmp_path / "x.mcap").write_bytes(b"PK\x03\x04 not an mcap")
     with pytest.raises(RecordingError, match="not an MCAP file"):
         read_episode(tmp_path / "x.mcap")
+
+
+def test_a_recording_says_its_format_and_a_format_1_file_is_re_paired(tmp_path, monkeypatch):
+    """Format 1 stored each action with the state after it; read, each action gets the state before."""
+    from ms_rcgrasp.teleop import recording
+
+    _record(tmp_path / "new.mcap", 5)
+    new = read_episode(tmp_path / "new.mcap")
+    assert new.start["format"] == recording.RECORDING_FORMAT == 2 and not new.realigned
+    monkeypatch.setattr(recording, "RECORDING_FORMAT", 1)
+    _record(tmp_path / "old.mcap", 5)
+    old = read_episode(tmp_path / "old.mcap")
+    assert old.realigned and len(old.steps) == 4
+    assert [s["step"] for s in old.steps] == [1, 2, 3, 4]
+    np.testing.assert_allclose(old.array("pose_state")[:, 0], [0.0, 0.01, 0.02, 0.03])  # step k's state: k - 1's
