@@ -54,8 +54,12 @@ class TaskPlan:
     """the discriminator's learning rate is multiplied by this when the env reward joins"""
     rl_gail_weight: float = 0.05
     """GAIL reward weight once the env reward joins (1.0 in the GAIL stage, env 0)"""
-    step_penalty: float = -1.0
-    """weight of the env's `step` term in the step-penalty stage (reward units per step, before env_scale)"""
+    step_penalty: float = -0.05
+    """weight of the env's `step` term in the step-penalty stage (reward units per step, before
+    env_scale). It must not make failing pay: over a 150-step episode it stays below the tasks'
+    failure penalties (10) plus success bonus (10), or ending an episode early by a collision beats
+    succeeding late. At -1.0 (our first value) Task 1's return in that stage was -110 against +17
+    before, and its success fell from 50% to 40-47% over 37k steps without shorter episodes"""
     plateau_points: int = 4
     """the plateau test compares the means of the last two windows of this many updates"""
     plateau_tolerance: float = 0.05

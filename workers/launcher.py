@@ -37,6 +37,8 @@ def _learner_main(config_json: str, node: LearnerNodeConfig) -> None:
 
 
 def start_worker(run: str, endpoint: str, worker_id: str, **kwargs) -> BaseProcess:
+    """A rollout worker process of this one's: it waits for the learner as long as we live."""
+    kwargs.setdefault("connect_timeout_s", None)
     config = WorkerConfig(run=run, worker_id=worker_id, zenoh=ZenohConfig(connect=[endpoint]), parent_pid=os.getpid(),
                           **kwargs)
     process = mp.get_context("spawn").Process(target=run_worker, args=(config,), name=worker_id, daemon=True)

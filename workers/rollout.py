@@ -48,9 +48,11 @@ class WorkerConfig:
     zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(connect=[DEFAULT_ENDPOINT]))
     seed: int | None = None
     """env seed; None: the run's seed plus a hash of the worker id (distinct per worker)"""
-    connect_timeout_s: float = 300.0
+    connect_timeout_s: float | None = 300.0
     """how long to wait for the learner's answer (at start, and while the orchestrator prepares
-    its next phase: initial-state pools take a minute)"""
+    its next phase: initial-state pools take a minute). None: as long as the launcher lives
+    (`start_worker`'s workers: their learner may be in a BC warm start that took over 300 s on a
+    loaded machine, and the orphan check ends them if the launcher dies)"""
     heartbeat_s: float = 2.0
     max_steps: int | None = None
     parent_pid: int | None = None
@@ -81,7 +83,8 @@ class RolloutWorker:
 
     # ------------------------------------------------------------------ startup queries
     def _query(self, key: str, what: str) -> bytes:
-        deadline = time.monotonic() + self.config.connect_timeout_s
+        timeout = self.config.connect_timeout_s
+        deadline = float("inf") if timeout is None else time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.stop_requested.is_set() or self._orphaned():
                 raise WorkerStopped(f"stopped while waiting for the {what}")
