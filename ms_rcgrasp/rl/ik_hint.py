@@ -23,9 +23,10 @@ from torch import nn
 from ..agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, RCGraspArm
 from ..ik import IKConfig
 from ..kinematics import UrdfChain
-from ..objects.cup import CupSpec
+from ..objects.cup import CupSpec, grasp_frame
 from ..paths import ARM_URDF
-from ..rotations import conjugate, rotate
+from ..rotations import conjugate, rotate, rotate_vectors
+from ..tasks.grasp_env import HAND_AXES
 from ..tasks.pose_state import ARM_FRAME_LINKS, FRAME_DIM, POSE_STATE_DIM, canonical_quaternion, frame_slice
 
 IK_HINT_DIM = 6
@@ -46,7 +47,7 @@ class IKHint(nn.Module):
         super().__init__()
         if goal not in IK_HINT_GOALS:
             raise ValueError(f"IK hint goal must be one of {IK_HINT_GOALS}, got {goal!r}")
-        self.ik = ik
+        self.ik, self.spec = ik, spec
         self.back = spec.pregrasp_distance if goal == "pregrasp" else 0.0
         axes = [j.axis for j in UrdfChain(ARM_URDF, "tcp").active_joints[: len(ARM_FRAME_LINKS)]]
         local = torch.as_tensor(spec.grasp_rotation, dtype=torch.float32)
@@ -54,7 +55,7 @@ class IKHint(nn.Module):
         flipped_q = quaternion_multiply(grasp_q, torch.tensor(_HALF_TURN_Z))
         scale = ARM_VELOCITY_LIMITS * RCGraspArm.velocity_action_fraction
         # not persistent: robot and grasp constants, not learned and not shipped with weights
-        for name, value in (("axes", np.stack(axes)), ("grasp_point", spec.grasp_point),
+        for name, value in (("axes", np.stack(axes)), ("hand_axes", HAND_AXES),
                             ("grasp_q", torch.stack([grasp_q, flipped_q])), ("action_scale", scale)):
             self.register_buffer(name, torch.as_tensor(value, dtype=torch.float32), persistent=False)
 
@@ -68,13 +69,10 @@ class IKHint(nn.Module):
         """The goal's position and wxyz quaternion (base frame), of the two equivalent grasps the
         one nearer the hand in roll, as `objects.cup.nearest_equivalent_grasp` picks."""
         cup_p, cup_q = obs[..., _TARGET][..., :3], obs[..., _TARGET][..., 3:]
-        tcp_q = obs[..., _TCP][..., 3:]
+        point, approach, closing = grasp_frame(cup_p, cup_q, self.spec)
+        hand_y = rotate_vectors(obs[..., _TCP][..., 3:], self.hand_axes)[..., 0, :]
         candidates = quaternion_multiply(cup_q[..., None, :], self.grasp_q.expand(*cup_q.shape[:-1], 2, 4))
-        y = torch.tensor([0.0, 1.0, 0.0], device=obs.device)
-        same_side = (rotate(candidates[..., 0, :], y.expand_as(cup_p)) * rotate(tcp_q, y.expand_as(cup_p))).sum(-1, keepdim=True)
-        q = torch.where(same_side >= 0, candidates[..., 0, :], candidates[..., 1, :])
-        point = cup_p + rotate(cup_q, self.grasp_point.expand_as(cup_p))
-        approach = rotate(q, torch.tensor([0.0, 0.0, 1.0], device=q.device).expand_as(point))
+        q = torch.where((closing * hand_y).sum(-1, keepdim=True) >= 0, candidates[..., 0, :], candidates[..., 1, :])
         return point - self.back * approach, q
 
     def pose_error(self, obs: torch.Tensor) -> torch.Tensor:

@@ -1,10 +1,10 @@
 """The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
 
 Observations (the pose state; for Task 1 followed by the grasp-relative features and the IK
-hint computed from it, see `grasp_features.py` and `ik_hint.py`) are normalised by running statistics that travel with the weights. Hidden
-states are reset where an observation starts an episode (`episode_starts`), inside a sequence
-too, so BPTT over stored chunks matches what the acting policy saw; CleanRL's `ppo_atari_lstm`
-does the same.
+hint computed from it, see `grasp_features.py` and `ik_hint.py`) are normalised by running
+statistics that travel with the weights. Hidden states are reset where an observation starts an
+episode (`episode_starts`), inside a sequence too, so BPTT over stored chunks matches what the
+acting policy saw; CleanRL's `ppo_atari_lstm` does the same.
 """
 
 from __future__ import annotations
@@ -103,11 +103,10 @@ class RecurrentPolicy(nn.Module):
         super().__init__()
         self.config = config
         self.inputs = PolicyInputs(config)
-        input_dim = config.input_dim
-        self.obs_norm = RunningNorm(input_dim, config.obs_clip, config.obs_min_std)
+        self.obs_norm = RunningNorm(config.input_dim, config.obs_clip, config.obs_min_std)
         self.value_norm = RunningNorm(1, clip=float("inf"))
         """statistics of the returns the value head learns (standardised); see `value_scale`"""
-        self.lstm = nn.LSTM(input_dim, config.hidden, num_layers=config.layers)
+        self.lstm = nn.LSTM(config.input_dim, config.hidden, num_layers=config.layers)
         self.mean_head = nn.Linear(config.hidden, config.action_dim)
         self.value_head = nn.Linear(config.hidden, 1)
         self.log_std = nn.Parameter(torch.full((config.action_dim,), config.init_log_std))
