@@ -55,7 +55,8 @@ def figures(experiment: str, orchestrator: Orchestrator, run_dir: Path) -> dict:
     return dict(success_rate=evaluation["success_rate"], env_steps=orchestrator.state["total_steps"],
                 steps_to_80pct=steps_to(rows, chained, 0.8), mean_episode_steps=evaluation["mean_steps"],
                 demo_mean_episode_steps=evaluation["demo_mean_steps"], run_dir=str(run_dir),
-                demos=orchestrator.state["demos"])
+                demos=orchestrator.state["demos"],
+                success_rate_before_whole=(orchestrator.state.get("evaluation_before_whole") or {}).get("success_rate"))
 
 
 def main() -> None:

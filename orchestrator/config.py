@@ -94,6 +94,9 @@ class OrchestratorConfig:
     metrics_every: int = 20_000
     checkpoint_every: int = 20_000
     eval_episodes: int = 100
+    eval_before_whole_episodes: int | None = None
+    """chained evaluation of the per-task policies before the whole-motion stage (fused runs), on
+    the first seeds of the final evaluation; None: `eval_episodes`, 0: skipped"""
 
     def __post_init__(self):
         if self.experiment not in EXPERIMENTS:

@@ -99,7 +99,7 @@ def plot(run_dir: Path) -> list[Path]:
 
 
 def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: dict | None, notes: list[str],
-                 plots: list[Path]) -> Path:
+                 plots: list[Path], before_whole: dict | None = None) -> Path:
     lines = [f"# {title}", ""]
     lines += ["## Stage switches", "", "| total env steps | phase | task | from | to | task env steps | metric | value | threshold |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -116,6 +116,10 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
         if "outcomes" in evaluation:  # runs evaluated before outcomes were tallied have none
             ended = ", ".join(f"{n} {k}" for k, n in evaluation["outcomes"].items() if n)
             lines.append(f"- how the episodes ended: {ended}")
+        if before_whole:
+            lines.append(f"- before the whole-motion stage (the per-task policies chained, first "
+                         f"{before_whole['episodes']} of these seeds): {before_whole['success_rate']:.1%} success, "
+                         f"{before_whole['mean_steps']:.1f} steps per episode")
     else:
         lines.append("not evaluated yet")
     lines += ["", "## Notes", ""] + [f"- {n}" for n in notes] + [""]

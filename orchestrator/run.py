@@ -44,7 +44,7 @@ from .reporting import MetricsLog, plot, write_report
 from .stages import Metrics, Stage, StageMachine, switch_row
 
 log = logging.getLogger("rcgrasp.orchestrator")
-FUSED_PHASES = ("demos", "task1", "task2", "task3", "whole", "eval", "done")
+FUSED_PHASES = ("demos", "task1", "task2", "task3", "eval-before-whole", "whole", "eval", "done")
 BASELINE_PHASES = ("demos", "baseline", "eval", "done")
 RUN_NAME = "orchestrator"
 """the Zenoh run name of every phase (remote workers: `python -m workers.rollout --run orchestrator`)"""
@@ -60,7 +60,7 @@ class Orchestrator:
         self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
                                 reward_weights={}, demos=str(demos) if demos else None,
-                                evaluation=None)
+                                evaluation=None, evaluation_before_whole=None)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
@@ -142,6 +142,8 @@ class Orchestrator:
                 self._pool(int(phase[-1]))
         elif phase in ("whole", "baseline"):
             self._train(phase, (1, 2, 3) if phase == "whole" else (1,), session)
+        elif phase == "eval-before-whole":
+            self._evaluate_before_whole()
         elif phase == "eval":
             self._evaluate()
         elif phase == "done":
@@ -309,20 +311,31 @@ class Orchestrator:
         self._note(f"task {task + 1} initial states: {reached} of {self.config.pool_episodes} rollouts of the learned "
                    f"policies -> {path.name}")
 
+    def _evaluate_before_whole(self) -> None:
+        """The chained grasp from the per-task stages alone, on the first seeds of the final
+        evaluation: the whole-motion stage's effect is measured on paired episodes."""
+        episodes = self.config.eval_before_whole_episodes
+        if episodes is None:
+            episodes = self.config.eval_episodes
+        if episodes > 0:
+            self.state["evaluation_before_whole"] = self._chained_evaluation(episodes, "before the whole-motion stage")
+
     def _evaluate(self) -> None:
+        self.state["evaluation"] = self._chained_evaluation(self.config.eval_episodes, "evaluation")
+
+    def _chained_evaluation(self, episodes: int, label: str) -> dict:
         policies = {t: tl.policy for t, tl in self.task_learners.items()}
-        self.state["evaluation"] = evaluate(policies, self.config.eval_episodes,
-                                            single_policy=self.config.experiment != "fused",
-                                            demo_mean_steps=self.state.get("demo_mean_steps", 0.0))
-        e = self.state["evaluation"]
-        self._note(f"evaluation: {e['success_rate']:.1%} success over {e['episodes']} seeded episodes, "
+        e = evaluate(policies, episodes, single_policy=self.config.experiment != "fused",
+                     demo_mean_steps=self.state.get("demo_mean_steps", 0.0))
+        self._note(f"{label}: {e['success_rate']:.1%} success over {e['episodes']} seeded episodes, "
                    f"{e['mean_steps']:.1f} steps per episode (demos: {e['demo_mean_steps']:.1f})")
+        return e
 
     def _report(self) -> None:
         plots = plot(self.run_dir)
         title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"
         path = write_report(self.run_dir, title, self.state["switches"], self.state["evaluation"], self.state["notes"],
-                            plots)
+                            plots, before_whole=self.state.get("evaluation_before_whole"))
         tqdm.write(f"[orchestrator] report: {path}")
 
     def _note(self, text: str) -> None:

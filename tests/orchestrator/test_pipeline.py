@@ -44,6 +44,8 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     assert any((run_dir / "tensorboard").iterdir())
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
     assert state["phase"] == "done" and state["evaluation"]["episodes"] == 2
+    # the per-task policies chained before the whole-motion stage, on the same seeds
+    assert state["evaluation_before_whole"]["episodes"] == 2 and "before the whole-motion stage" in report
     evaluation = subprocess.run([sys.executable, "-m", "orchestrator", "eval", str(run_dir), "--episodes", "1",
                                  "--video"], capture_output=True, text=True, timeout=300)
     assert evaluation.returncode == 0, evaluation.stderr[-2000:]
@@ -62,7 +64,7 @@ def test_the_rl_only_baseline_trains_one_policy_on_the_undivided_motion(tmp_path
     assert {r["phase"] for r in rows} == {"baseline"} and {r["task"] for r in rows} == {"1"}
     data = torch.load(run_dir / "checkpoint.pt", weights_only=False)
     assert list(data["task_learners"]) == [1] and data["task_learners"][1]["mix"]["gail"] == 0.0
-    assert data["state"]["evaluation"]["episodes"] == 2
+    assert data["state"]["evaluation"]["episodes"] == 2 and data["state"]["evaluation_before_whole"] is None
 
 
 def _checkpoint(run_dir):
