@@ -244,7 +244,8 @@ class Orchestrator:
         tl = self.task_learners[task]
         m = Metrics(task_steps=tl.env_steps, episodes=int(stats.get("episodes", 0)),
                     success_rate=float(stats.get("episode/success_rate", 0.0)),
-                    mean_return=float(stats.get("episode/return", 0.0)), mean_length=float(stats.get("episode/length", 0.0)))
+                    mean_return=float(stats.get("episode/return", 0.0)), mean_length=float(stats.get("episode/length", 0.0)),
+                    successes=int(stats.get("successes", 0)))
         stage_label = self.machines[task].stage.value if phase.startswith("task") else (
             "whole" if phase == "whole" else self.config.experiment)
         switched = self._task_rules(phase, task, m) if phase.startswith("task") else False

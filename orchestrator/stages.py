@@ -26,13 +26,16 @@ class Stage(str, Enum):
 
 @dataclass(frozen=True)
 class Metrics:
-    """One update's view of a task: its env steps so far and the last-100-episode figures."""
+    """One update's view of a task: its env steps so far, its episode and success counts since the
+    learner started (they restart from 0 with each phase and each resume), and the last-100-episode
+    figures."""
 
     task_steps: int
     episodes: int
     success_rate: float
     mean_return: float
     mean_length: float
+    successes: int = 0
 
 
 @dataclass(frozen=True)
@@ -56,11 +59,15 @@ class StageMachine:
     """(mean return, mean length) at each update of the current stage: the plateau test's input"""
     fired: list[int] = field(default_factory=list)
     """indices of `plan.schedules` already applied"""
+    successes_at_fire: int = 0
+    """the success count when the last schedule fired: `first_success` waits for one after it"""
 
     def observe(self, m: Metrics) -> Switch | None:
         """Feed one update's metrics; returns the switch it triggers, already applied to `stage`."""
         if self.stage is Stage.DONE:
             return None
+        if m.episodes < self.stage_start_episodes:  # the learner's counters restarted (a resume)
+            self.stage_start_episodes = 0
         self.points.append((m.mean_return, m.mean_length))
         switch = self._rule(m)
         if switch is not None:
@@ -92,27 +99,33 @@ class StageMachine:
     def due_schedules(self, m: Metrics) -> list[Schedule]:
         """Schedules that fire now (marked fired). They fire in the order listed, as the paper's
         lists read: one waits until those before it have fired, so Task 2's "harden the collision
-        penalty when Task 2 succeeds" comes after "soften it after N steps", never before."""
+        penalty when Task 2 succeeds" comes after "soften it after N steps", never before, and
+        needs a success after the softening (a policy warm-started on the demos succeeds from the
+        start, and a recent success rate above 0 would harden it again at once)."""
+        if m.successes < self.successes_at_fire:  # the learner's counters restarted (a resume)
+            self.successes_at_fire = 0
         due = []
         for i, schedule in enumerate(self.plan.schedules):
             if i in self.fired:
                 continue
             if not ((schedule.when == "task_steps" and m.task_steps >= float(schedule.at))
-                    or (schedule.when == "first_success" and m.success_rate > 0)
+                    or (schedule.when == "first_success" and m.successes > self.successes_at_fire)
                     or (schedule.when == "stage" and self.stage.value == schedule.at)):
                 break
             self.fired.append(i)
+            self.successes_at_fire = m.successes
             due.append(schedule)
         return due
 
     def state(self) -> dict:
         return dict(stage=self.stage.value, stage_start_steps=self.stage_start_steps,
-                    stage_start_episodes=self.stage_start_episodes, points=self.points, fired=self.fired)
+                    stage_start_episodes=self.stage_start_episodes, points=self.points, fired=self.fired,
+                    successes_at_fire=self.successes_at_fire)
 
     @classmethod
     def from_state(cls, plan: TaskPlan, state: dict) -> "StageMachine":
         return cls(plan, Stage(state["stage"]), state["stage_start_steps"], state["stage_start_episodes"],
-                   [tuple(p) for p in state["points"]], list(state["fired"]))
+                   [tuple(p) for p in state["points"]], list(state["fired"]), state.get("successes_at_fire", 0))
 
 
 def plateau_change(points: list[tuple[float, float]], window: int) -> float | None:

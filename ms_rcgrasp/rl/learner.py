@@ -47,6 +47,7 @@ class Learner:
         self.queues: dict[int, list[TrajectoryChunk]] = {task: [] for task in tasks}
         self.episodes: deque[dict] = deque(maxlen=100)
         self.episodes_seen = 0
+        self.successes_seen = 0
         self.dropped: Counter[str] = Counter()
         self.lags: list[int] = []
         self.started = time.monotonic()
@@ -100,6 +101,7 @@ class Learner:
             if isinstance(episode, dict) and isinstance(episode.get("return"), (int, float)):
                 self.episodes.append(episode)
                 self.episodes_seen += 1
+                self.successes_seen += bool(episode.get("success"))
 
     def step(self) -> dict[int, dict[str, float]]:
         """Update every task that has a full batch; returns each updated task's stats."""
@@ -123,6 +125,7 @@ class Learner:
         lags = self.lags[-1000:]
         elapsed = time.monotonic() - (self.first_chunk_at or self.started)
         out = {"env_steps": float(self.env_steps), "episodes": float(self.episodes_seen),
+               "successes": float(self.successes_seen),
                "lag/mean": float(np.mean(lags)) if lags else 0.0, "lag/max": float(max(lags)) if lags else 0.0,
                "dropped_chunks": float(sum(self.dropped.values())), "time/elapsed_s": elapsed,
                "time/env_steps_per_s": self.env_steps / elapsed if elapsed > 0 else 0.0}

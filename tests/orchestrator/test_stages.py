@@ -12,8 +12,9 @@ PLAN = TaskPlan(1, gail_success=0.3, rl_success=0.7, min_episodes=10, plateau_po
                 max_env_steps=10_000)
 
 
-def m(steps, episodes, success, ret=0.0, length=100.0):
-    return Metrics(task_steps=steps, episodes=episodes, success_rate=success, mean_return=ret, mean_length=length)
+def m(steps, episodes, success, ret=0.0, length=100.0, successes=0):
+    return Metrics(task_steps=steps, episodes=episodes, success_rate=success, mean_return=ret, mean_length=length,
+                   successes=successes)
 
 
 def test_gail_moves_on_at_the_success_threshold_and_not_before():
@@ -73,13 +74,27 @@ def test_schedules_fire_once_in_order_at_their_trigger():
                                   Schedule("first_success", {"collision_target": -10.0}),
                                   Schedule("stage", {"step": -0.5}, at="gail+rl")])
     machine = StageMachine(plan)
-    assert machine.due_schedules(m(100, 0, 0.2)) == []  # a success before the softening does not harden
-    assert [s.weights for s in machine.due_schedules(m(500, 0, 0))] == [{"collision_target": -2.0}]
-    assert machine.due_schedules(m(600, 0, 0)) == []
-    assert [s.weights for s in machine.due_schedules(m(700, 0, 0.1))] == [{"collision_target": -10.0}]
+    assert machine.due_schedules(m(100, 10, 0.2, successes=2)) == []  # a success before the softening does not harden
+    assert [s.weights for s in machine.due_schedules(m(500, 20, 0.2, successes=4))] == [{"collision_target": -2.0}]
+    # the recent success rate still holds the successes from before the softening: no hardening yet
+    assert machine.due_schedules(m(600, 25, 0.16, successes=4)) == []
+    assert [s.weights for s in machine.due_schedules(m(700, 30, 0.17, successes=5))] == [{"collision_target": -10.0}]
     machine.stage = Stage.GAIL_RL
     assert [s.weights for s in machine.due_schedules(m(800, 0, 0.1))] == [{"step": -0.5}]
     assert machine.due_schedules(m(900, 0, 0.1)) == []
+
+
+def test_a_resume_restarting_the_learners_counters_delays_no_rule():
+    """After `--resume` the learner counts episodes and successes from 0 again: the stage's episode
+    count and the schedules' success mark follow, instead of waiting for the old totals."""
+    plan = TaskPlan(2, min_episodes=10, rl_success=0.5, schedules=[Schedule("task_steps", {"collision_target": -2.0}, at=500),
+                                                                   Schedule("first_success", {"collision_target": -10.0})])
+    machine = StageMachine(plan, stage=Stage.GAIL_RL, stage_start_episodes=400)
+    assert [s.weights for s in machine.due_schedules(m(500, 420, 0.3, successes=90))] == [{"collision_target": -2.0}]
+    machine = StageMachine.from_state(plan, machine.state())  # resumed: counters from 0
+    assert machine.observe(m(600, 5, 0.6, successes=0)) is None  # 5 episodes since the restart
+    assert machine.observe(m(700, 12, 0.6, successes=0)).target == "rl+step"
+    assert [s.weights for s in machine.due_schedules(m(800, 15, 0.6, successes=1))] == [{"collision_target": -10.0}]
 
 
 def test_state_round_trips():
@@ -91,7 +106,7 @@ def test_state_round_trips():
 
 
 def test_presets_load_and_bad_configs_name_the_problem():
-    for name in ("smoke", "quick", "paper"):
+    for name in ("smoke", "quick", "goal", "paper"):
         config = OrchestratorConfig.preset_config(name)
         assert [p.task for p in config.tasks] == [1, 2, 3]
     with pytest.raises(ValueError, match="unknown preset 'fast'"):

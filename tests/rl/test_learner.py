@@ -60,6 +60,14 @@ def test_queued_chunks_that_an_update_makes_stale_are_dropped():
     assert learner.queues[1] == [] and learner.task_learners[1].version == 1
 
 
+def test_summary_counts_episodes_and_successes_over_the_run_and_rates_over_the_last_100():
+    config, learner, _ = _setup()
+    learner.record_episodes([{"return": 1.0, "success": i < 30} for i in range(150)] + [{"no": "return"}])
+    summary = learner.summary()
+    assert (summary["episodes"], summary["successes"]) == (150, 30)
+    assert summary["episode/success_rate"] == 0.0  # the 30 successes are older than the last 100
+
+
 def test_task_learner_state_round_trips():
     config = TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2)
     a, b = TaskLearner(1, config), TaskLearner(1, config)
