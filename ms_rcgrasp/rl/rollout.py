@@ -40,8 +40,6 @@ def make_env(config: EnvConfig) -> gym.Env:
 
     kwargs = dict(obs_mode=config.obs_mode, control_mode=config.control_mode, reward_mode=config.reward_mode,
                   render_backend="cpu", sim_backend="cpu", num_envs=1, **config.kwargs)
-    if "reward_weights" in kwargs:  # JSON object keys are strings; the env's tasks are ints
-        kwargs["reward_weights"] = {int(task): weights for task, weights in kwargs["reward_weights"].items()}
     return CPUGymWrapper(gym.make(config.env_id, **kwargs))
 
 

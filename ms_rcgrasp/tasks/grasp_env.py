@@ -60,7 +60,8 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         self.perception_config = perception_config(perception)
         self.thresholds = grasp_thresholds(thresholds)
         self.reward_weights: dict[int, TaskRewards] = {t: TASK_REWARDS[t]() for t in self.task_sequence}
-        for task, weights in (reward_weights or {}).items():
+        for task, weights in (reward_weights or {}).items():  # keys of a JSON config are strings
+            task = int(task) if isinstance(task, str) and task.isdigit() else task
             self.set_reward_weights(task, **(as_dict(weights) if not isinstance(weights, dict) else weights))
         self.initial_state_pool = None if initial_state_pool is None else InitialStatePool.coerce(initial_state_pool)
         self.start_noise = start_noise or ScriptedStartNoise()

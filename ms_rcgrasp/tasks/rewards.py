@@ -44,6 +44,13 @@ class ApproachGraspPointRewards:
 
     approach_progress: float = 50.0
     """per m the TCP came closer to the grasp point"""
+    axis_progress: float = 1000.0
+    """per m the TCP came closer to the grasp axis line. Task 1 hands over up to 15 mm off the
+    axis and the grasp point is 12 mm wide, but from 10 cm out closing that gap shortens the
+    distance to the grasp point by about 1 mm: `approach_progress` alone barely pays for it, and
+    the learned approach slid past the point beside it into the handle. Task 2 alone, 70k steps
+    from the learned Task 1's end states, 100 seeded episodes: 24% success at 0, 37% at 200, 47%
+    at 500, 61% at 1000 (docs/learning.md)"""
     not_facing: float = -0.5
     """each step the hand does not face the grasp direction"""
     success: float = 10.0
@@ -102,6 +109,7 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
     if task == 2:
         return dict(
             approach_progress=before.grasp_distance - now.grasp_distance,
+            axis_progress=before.off_axis - now.off_axis,
             not_facing=f(~events.facing),
             success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
             collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,

@@ -31,6 +31,14 @@ def test_progress_is_previous_minus_current():
     assert terms["approach_progress"].item() == pytest.approx(0.15)
 
 
+def test_task2_axis_progress_counts_only_the_sideways_part_of_the_approach():
+    before = dataclasses.replace(_geometry(0.1), off_axis=torch.tensor([0.015]))
+    sideways = dataclasses.replace(before, off_axis=torch.tensor([0.005]))
+    straight_in = dataclasses.replace(before, along_axis=torch.tensor([0.02]))
+    assert task_terms(2, sideways, before, _events())["axis_progress"].item() == pytest.approx(0.01)
+    assert task_terms(2, straight_in, before, _events())["axis_progress"].item() == 0.0
+
+
 def test_updated_weights_returns_a_copy_and_validates():
     weights = TASK_REWARDS[2]()
     softer = updated_weights(weights, collision_target=-1.0)

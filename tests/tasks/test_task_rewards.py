@@ -190,6 +190,12 @@ def test_reward_weight_errors_name_the_problem(task_env):
     assert env.get_reward_weights()[2]["collision_target"] == TASK_REWARDS[2]().collision_target
 
 
+def test_reward_weights_from_a_json_config_are_keyed_by_task_strings(task_env):
+    """A run config's env kwargs come through JSON, which makes the task keys strings."""
+    env = task_env("RCGrasp-ApproachGraspPoint-v1", reward_weights={"2": {"axis_progress": 200.0}}).unwrapped
+    assert env.get_reward_weights()[2]["axis_progress"] == 200.0
+
+
 def test_gripper_holds_the_lifted_cup_by_the_handle_without_jitter(task_env):
     env = task_env("RCGrasp-CloseHand-v1", terminate_on_failure=False)
     env.reset(seed=0)
