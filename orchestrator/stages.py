@@ -66,8 +66,7 @@ class StageMachine:
         """Feed one update's metrics; returns the switch it triggers, already applied to `stage`."""
         if self.stage is Stage.DONE:
             return None
-        if m.episodes < self.stage_start_episodes:  # the learner's counters restarted (a resume)
-            self.stage_start_episodes = 0
+        self._follow_counter_restart(m)
         self.points.append((m.mean_return, m.mean_length))
         switch = self._rule(m)
         if switch is not None:
@@ -102,8 +101,7 @@ class StageMachine:
         penalty when Task 2 succeeds" comes after "soften it after N steps", never before, and
         needs a success after the softening (a policy warm-started on the demos succeeds from the
         start, and a recent success rate above 0 would harden it again at once)."""
-        if m.successes < self.successes_at_fire:  # the learner's counters restarted (a resume)
-            self.successes_at_fire = 0
+        self._follow_counter_restart(m)
         due = []
         for i, schedule in enumerate(self.plan.schedules):
             if i in self.fired:
@@ -116,6 +114,14 @@ class StageMachine:
             self.successes_at_fire = m.successes
             due.append(schedule)
         return due
+
+    def _follow_counter_restart(self, m: Metrics) -> None:
+        """The learner counts episodes and successes from 0 again after a resume: marks above its
+        counts are from before it, so count from the restart."""
+        if m.episodes < self.stage_start_episodes:
+            self.stage_start_episodes = 0
+        if m.successes < self.successes_at_fire:
+            self.successes_at_fire = 0
 
     def state(self) -> dict:
         return dict(stage=self.stage.value, stage_start_steps=self.stage_start_steps,

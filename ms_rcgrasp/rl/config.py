@@ -133,10 +133,10 @@ class TrainConfig:
     """chunks acted by a policy more than this many versions old are dropped by the learner"""
     grasp_feature_tasks: tuple[int, ...] = (1,)
     """tasks whose policies see the grasp-relative inputs (`PolicyConfig.grasp_features`): cloned
-    from 50 demos (recordings still paired one step late), Task 1 reached its goal in 14 of 50
-    seeded episodes with them and 5 without, Task 2 in 2 with and 12 without (paired right: 5 with
-    and 26 without) (its demos hold the facing error nearly constant, so the
-    inputs that show it are what a new start differs in: docs/learning.md). A single policy
+    from 50 demos with recordings still paired one step late, Task 1 reached its goal in 14 of 50
+    seeded episodes with them and 5 without, Task 2 in 2 with and 12 without; paired right, Task 2
+    in 5 with and 26 without. Task 2's demos hold the facing error nearly constant, so the inputs
+    that show it are what a new start differs in (docs/learning.md). A single policy
     (`single_policy`) counts as Task 1's"""
     ik_hint_tasks: tuple[int, ...] = (1,)
     """tasks whose policies see the IK hint (`PolicyConfig.ik_hint`: the Jacobian IK's joint
