@@ -14,8 +14,6 @@ from ms_rcgrasp.rl.config import TrainConfig
 
 PRESETS = Path(__file__).resolve().parent / "presets"
 EXPERIMENTS = ("fused", "gail-only", "rl-only")
-TASK_ENVS = {1: "RCGrasp-FaceGraspDirection-v1", 2: "RCGrasp-ApproachGraspPoint-v1", 3: "RCGrasp-CloseHand-v1"}
-CHAINED_ENV = "RCGrasp-Grasp-v1"
 
 
 @dataclass

@@ -15,16 +15,16 @@ import torch
 from ms_rcgrasp.rl.config import EnvConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.rollout import make_env
+from ms_rcgrasp.tasks import CHAINED_ENV_ID
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 
-from .config import CHAINED_ENV
 
 
 def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: int, seed: int,
                step_limit: int = 400) -> tuple[InitialStatePool | None, int]:
     """Roll out tasks 1..`last_task`; returns (pool of states where `last_task` completed or None,
     number of episodes that got there)."""
-    env = make_env(EnvConfig(env_id=CHAINED_ENV, kwargs={"step_limit": step_limit}))
+    env = make_env(EnvConfig(env_id=CHAINED_ENV_ID, kwargs={"step_limit": step_limit}))
     qpos, cup = [], []
     try:
         for episode in range(episodes):

@@ -32,13 +32,14 @@ from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
+from ms_rcgrasp.tasks import CHAINED_ENV_ID, TASK_ENV_IDS
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 from ms_rcgrasp.teleop.demos import DemoSet, record_demos, set_aside_unreadable
 from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
 from workers.launcher import start_worker, stop_processes
 from workers.learner import LearnerNode, LearnerNodeConfig
 
-from .config import CHAINED_ENV, TASK_ENVS, OrchestratorConfig
+from .config import OrchestratorConfig
 from .pools import end_states
 from .reporting import MetricsLog, plot, write_report
 from .stages import Metrics, Stage, StageMachine, switch_row
@@ -191,7 +192,7 @@ class Orchestrator:
             weights = self.state["reward_weights"].get(str(task))
             if weights:
                 kwargs["reward_weights"] = {str(task): weights}
-            env = EnvConfig(env_id=TASK_ENVS[task], kwargs=kwargs)
+            env = EnvConfig(env_id=TASK_ENV_IDS[task], kwargs=kwargs)
             budget = self.config.plan(task).max_env_steps + base.batch_steps  # the stage machine's budget rule fires first
             return replace(base, env=env, demos=self.state["demos"], total_env_steps=budget,
                            seed=base.seed + 7919 * self.state["launches"])
@@ -199,7 +200,7 @@ class Orchestrator:
         kwargs = dict(base.env.kwargs)
         if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
             kwargs["reward_weights"] = {str(t): {**self.state["reward_weights"].get(str(t), {}), "step": 0.0} for t in (1, 2, 3)}
-        return replace(base, env=EnvConfig(env_id=CHAINED_ENV, kwargs=kwargs), demos=self.state["demos"],
+        return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.state["demos"],
                        total_env_steps=budget, single_policy=phase == "baseline",
                        seed=base.seed + 7919 * self.state["launches"])
 

@@ -75,6 +75,11 @@ class GAILConfig:
     (0.69 at D = 0.5) and dividing by the small spread of an undecided discriminator blows it up."""
     absorbing_steps: float = 20.0
     """terminal steps bootstrap from their absorbing state's reward for this many steps (DAC, capped)"""
+    obs_min_std: float = 0.01
+    """floor of the discriminator's input normaliser's std, as the policy's (`PolicyConfig.obs_min_std`).
+    The demos hold some inputs nearly constant (the cup's height and tilt: std 1e-5 to 5e-5 while it
+    rests); unfloored, a cup nudged by 1 mm or tilted by 0.1 degree is a clipped 10-sigma input, and
+    the discriminator separates the policy from the demos on it alone."""
 
 
 @dataclass

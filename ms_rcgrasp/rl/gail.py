@@ -34,9 +34,9 @@ from .config import GAILConfig
 from .policy import RunningNorm
 
 class Discriminator(nn.Module):
-    def __init__(self, obs_dim: int, action_dim: int, hidden: int):
+    def __init__(self, obs_dim: int, action_dim: int, hidden: int, obs_min_std: float):
         super().__init__()
-        self.obs_norm = RunningNorm(obs_dim, clip=10.0)
+        self.obs_norm = RunningNorm(obs_dim, clip=10.0, min_std=obs_min_std)
         self.net = nn.Sequential(nn.Linear(obs_dim + action_dim, hidden), nn.Tanh(),
                                  nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 1))
 
@@ -56,7 +56,8 @@ class GAIL:
         self.device = device
         obs = torch.as_tensor(segments.obs, device=device)
         actions = torch.as_tensor(segments.actions, device=device)
-        self.discriminator = Discriminator(obs.shape[-1], actions.shape[-1], config.hidden).to(device)
+        self.discriminator = Discriminator(obs.shape[-1], actions.shape[-1], config.hidden,
+                                           config.obs_min_std).to(device)
         self.discriminator.obs_norm.update(obs)
         self.optimizer = torch.optim.Adam(self.discriminator.parameters(), lr=config.lr)
         with torch.no_grad():

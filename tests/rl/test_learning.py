@@ -75,6 +75,18 @@ def test_absorbing_states_score_failure_zero_and_success_by_rates(recorded_demos
     assert absorbing[0] == GAILConfig().reward_clip  # the policy never succeeds: D* = 1, clipped
 
 
+def test_the_discriminator_does_not_blow_up_inputs_the_demos_hold_constant(recorded_demos):
+    segments = DemoSet(recorded_demos[0]).segments(0)
+    gail = GAIL(segments, GAILConfig(hidden=16))
+    obs = torch.as_tensor(segments.obs)
+    still = int(obs.std(0).argmin())  # a frame the demos never move (std 0 here)
+    nudged = obs[:1].clone()
+    nudged[0, still] += 0.001  # a 1 mm nudge
+    scaled = gail.discriminator.obs_norm(torch.cat([obs[:1], nudged]))
+    # floored at std 0.01 the nudge is 0.1 sigma; unfloored it would be clipped at 10 sigma
+    assert abs(float(scaled[1, still] - scaled[0, still])) == pytest.approx(0.1, abs=1e-3)
+
+
 def test_gail_alone_moves_the_policy_toward_the_demos():
     demos = reach_env.expert_segments(20)
     config = TrainConfig(env=EnvConfig(env_id=reach_env.ENV_ID),
