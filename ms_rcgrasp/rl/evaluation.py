@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..tasks import CHAINED_ENV_ID
-from ..tasks.grasp_env import TASK_FAILURES
+from ..tasks.grasp_env import TASK_FAILURES, with_time_limit
 from .policy import RecurrentPolicy
 
 EVAL_SEED = 100_000
@@ -37,7 +37,7 @@ def _make(video_dir: Path | None, env_id: str, env_kwargs: dict):
     from mani_skill.utils.wrappers.record import RecordEpisode
 
     env = gym.make(env_id, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu",
-                   render_mode="rgb_array" if video_dir else None, **env_kwargs)
+                   render_mode="rgb_array" if video_dir else None, **with_time_limit(env_kwargs))
     if video_dir is not None:
         env = RecordEpisode(env, output_dir=str(video_dir), save_trajectory=False, save_video=True,
                             video_fps=20, info_on_video=False)

@@ -43,6 +43,13 @@ TASK_FAILURES = {1: ("collided_target", "collided_env", "too_far"),
                  3: ("collided_env", "moved_away")}
 
 
+def with_time_limit(env_kwargs: dict) -> dict:
+    """`gym.make` kwargs whose `max_episode_steps` follows the env's `step_limit` (an explicit
+    `max_episode_steps` wins). ManiSkill's time-limit wrapper truncates at the registered episode
+    length (150 steps for Tasks 1 and 2), so a longer `step_limit` was otherwise cut there silently."""
+    return {"max_episode_steps": env_kwargs.get("step_limit"), **env_kwargs}
+
+
 class RCGraspTaskEnv(RCGraspBaseEnv):
     """A sequence of the paper's tasks on the shared scene (see `RCGraspBaseEnv` for the scene)."""
 

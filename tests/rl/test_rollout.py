@@ -103,3 +103,16 @@ def test_mismatched_policies_are_refused():
         RolloutCollector(ChainEnv(), {1: RecurrentPolicy(SMALL)}, 4, "w")
     with pytest.raises(ValueError, match="obs/action dims"):
         RolloutCollector(ChainEnv(), {t: RecurrentPolicy(PolicyConfig(hidden=8)) for t in (1, 2, 3)}, 4, "w")
+
+
+def test_a_step_limit_beyond_the_registered_episode_length_is_kept():
+    env = make_env(EnvConfig(env_id="RCGrasp-CloseHand-v1", kwargs={"step_limit": 75}))  # registered: 60
+    try:
+        env.reset(seed=0)
+        for steps in range(1, 100):
+            _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    assert steps == 75 and bool(info["timeout"]) and not terminated
