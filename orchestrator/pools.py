@@ -19,7 +19,6 @@ from ms_rcgrasp.tasks import CHAINED_ENV_ID
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 
 
-
 def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: int, seed: int,
                step_limit: int = 400) -> tuple[InitialStatePool | None, int]:
     """Roll out tasks 1..`last_task`; returns (pool of states where `last_task` completed or None,
