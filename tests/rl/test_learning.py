@@ -79,7 +79,7 @@ def test_the_discriminator_does_not_blow_up_inputs_the_demos_hold_constant(recor
     segments = DemoSet(recorded_demos[0]).segments(0)
     gail = GAIL(segments, GAILConfig(hidden=16))
     obs = torch.as_tensor(segments.obs)
-    still = int(obs.std(0).argmin())  # a frame the demos never move (std 0 here)
+    still = int(obs.std(0).argmin())  # an input the demos never move (std 0 here)
     nudged = obs[:1].clone()
     nudged[0, still] += 0.001  # a 1 mm nudge
     scaled = gail.discriminator.obs_norm(torch.cat([obs[:1], nudged]))
