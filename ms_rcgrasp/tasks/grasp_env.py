@@ -50,6 +50,14 @@ def with_time_limit(env_kwargs: dict) -> dict:
     return {"max_episode_steps": env_kwargs.get("step_limit"), **env_kwargs}
 
 
+def register_task_env(env_id: str):
+    """ManiSkill's `register_env` with the class's own `default_step_limit` as the registered
+    episode length, so the two cannot disagree (they were once written twice per task)."""
+    def register(cls: type["RCGraspTaskEnv"]) -> type["RCGraspTaskEnv"]:
+        return register_env(env_id, max_episode_steps=cls.default_step_limit)(cls)
+    return register
+
+
 class RCGraspTaskEnv(RCGraspBaseEnv):
     """A sequence of the paper's tasks on the shared scene (see `RCGraspBaseEnv` for the scene)."""
 
@@ -329,7 +337,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         )
 
 
-@register_env("RCGrasp-FaceGraspDirection-v1", max_episode_steps=150)
+@register_task_env("RCGrasp-FaceGraspDirection-v1")
 class FaceGraspDirectionEnv(RCGraspTaskEnv):
     """**Task Description:** Task 1 of the paper: turn the hand toward the predetermined grasp
     direction and bring it onto the grasp axis in front of the cup's handle.
@@ -347,7 +355,7 @@ class FaceGraspDirectionEnv(RCGraspTaskEnv):
     default_step_limit = 150
 
 
-@register_env("RCGrasp-ApproachGraspPoint-v1", max_episode_steps=150)
+@register_task_env("RCGrasp-ApproachGraspPoint-v1")
 class ApproachGraspPointEnv(RCGraspTaskEnv):
     """**Task Description:** Task 2 of the paper: move the hand to the grasp point on the handle
     while it keeps facing the grasp direction (Task 1's constraint).
@@ -366,7 +374,7 @@ class ApproachGraspPointEnv(RCGraspTaskEnv):
     default_step_limit = 150
 
 
-@register_env("RCGrasp-CloseHand-v1", max_episode_steps=60)
+@register_task_env("RCGrasp-CloseHand-v1")
 class CloseHandEnv(RCGraspTaskEnv):
     """**Task Description:** Task 3 of the paper: close the hand at the grasp point and hold the
     cup by its handle.
@@ -386,7 +394,7 @@ class CloseHandEnv(RCGraspTaskEnv):
     default_step_limit = 60
 
 
-@register_env("RCGrasp-Grasp-v1", max_episode_steps=400)
+@register_task_env("RCGrasp-Grasp-v1")
 class GraspEnv(RCGraspTaskEnv):
     """**Task Description:** the whole grasp: Tasks 1, 2 and 3 in order in one episode. The active
     task's conditions, rewards and failures apply; when it succeeds the next one becomes active.

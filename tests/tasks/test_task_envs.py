@@ -17,10 +17,12 @@ NP_RANDOM_MESSAGE = "Expects the random number generator to have been generated"
 
 
 @pytest.mark.parametrize("env_id", ALL_ENV_IDS)
-def test_registered_with_a_step_limit(env_id):
+def test_registered_with_the_envs_own_step_limit(env_id):
+    """The time-limit wrapper and the env's `timeout` flag must agree on the episode length."""
     assert env_id in REGISTERED_ENVS
-    assert REGISTERED_ENVS[env_id].max_episode_steps > 0
-    assert gym.spec(env_id).max_episode_steps == REGISTERED_ENVS[env_id].max_episode_steps
+    registered = REGISTERED_ENVS[env_id]
+    assert registered.max_episode_steps == registered.cls.default_step_limit > 0
+    assert gym.spec(env_id).max_episode_steps == registered.max_episode_steps
 
 
 @pytest.mark.parametrize("env_id", ALL_ENV_IDS)
