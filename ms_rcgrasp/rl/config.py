@@ -149,6 +149,9 @@ class TrainConfig:
     50 demos with the grasp-relative inputs, Task 1 reached its goal in 26 of 50 seeded episodes
     with it and 18 without; Task 2 in 13 with it and 26 without (docs/learning.md). A single
     policy counts as Task 1's"""
+    hint_residual_tasks: tuple[int, ...] = ()
+    """tasks whose policies add the IK hint to their action (`PolicyConfig.hint_residual`): the
+    network learns a correction to the IK controller. Each must also be in `ik_hint_tasks`"""
     single_policy: bool = False
     """one policy for the whole motion of a chained env (the paper's gail-only and rl-only
     baselines): task switches do not end its episodes and its demos are whole episodes"""
@@ -160,16 +163,20 @@ class TrainConfig:
         if self.chunk_steps < 2 or self.batch_chunks < 1 or self.ppo.minibatches > self.batch_chunks:
             raise ValueError(f"need chunk_steps >= 2 and 1 <= ppo.minibatches <= batch_chunks, got chunk_steps="
                              f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
-        for name in ("grasp_feature_tasks", "ik_hint_tasks"):
+        for name in ("grasp_feature_tasks", "ik_hint_tasks", "hint_residual_tasks"):
             if not set(getattr(self, name)) <= {1, 2, 3}:
                 raise ValueError(f"{name} must name tasks 1-3, got {list(getattr(self, name))}")
+        if not set(self.hint_residual_tasks) <= set(self.ik_hint_tasks):
+            raise ValueError(f"hint_residual_tasks {list(self.hint_residual_tasks)} must be in ik_hint_tasks "
+                             f"{list(self.ik_hint_tasks)}: the residual is added to the IK hint")
         if self.ppo.lr_schedule not in ("linear", "constant"):
             raise ValueError(f"ppo.lr_schedule must be 'linear' or 'constant', got {self.ppo.lr_schedule!r}")
 
     def policy_for(self, task: int) -> PolicyConfig:
         """The network of `task`'s policy: `policy` with the derived inputs configured for it."""
         return replace(self.policy, grasp_features=task in self.grasp_feature_tasks,
-                       ik_hint=IK_HINT_GOALS[task] if task in self.ik_hint_tasks else None)
+                       ik_hint=IK_HINT_GOALS[task] if task in self.ik_hint_tasks else None,
+                       hint_residual=task in self.hint_residual_tasks)
 
     @property
     def batch_steps(self) -> int:

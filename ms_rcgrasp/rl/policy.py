@@ -40,6 +40,16 @@ class PolicyConfig:
     ik_hint: str | None = None
     """append the IK hint (`IKHint`: the Jacobian IK's joint velocities toward the goal) with this
     goal, 'pregrasp' or 'grasp'; None: no hint. Set per task by `TrainConfig.ik_hint_tasks`"""
+    hint_residual: bool = False
+    """add the IK hint to the action mean's arm joints, so the network learns a correction to the
+    IK controller (residual policy learning, Silver et al. 2018) instead of reproducing it: fed the
+    hint as an input, cloned and then PPO-trained Task 1 policies plateaued at 53-60% of seeded
+    episodes, while the hint alone reaches Task 1's goal in all of them (docs/learning.md). Needs
+    `ik_hint`; set per task by `TrainConfig.hint_residual_tasks`"""
+
+    def __post_init__(self):
+        if self.hint_residual and not self.ik_hint:
+            raise ValueError("hint_residual needs an IK hint (ik_hint 'pregrasp' or 'grasp')")
 
     @property
     def input_dim(self) -> int:
@@ -122,16 +132,22 @@ class RecurrentPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
         """obs [T, B, D], episode_starts [T, B] -> (action mean [T, B, A], value [T, B], final state)."""
-        features, state = self.features(obs, episode_starts, state)
-        return self.mean_head(features), self.value_head(features).squeeze(-1), state
+        inputs = self.inputs(obs)
+        features, state = self._features(inputs, episode_starts, state)
+        mean = self.mean_head(features)
+        if self.config.hint_residual:  # the hint is the last block of the inputs, in action units
+            mean = mean + nn.functional.pad(inputs[..., -IK_HINT_DIM:], (0, self.config.action_dim - IK_HINT_DIM))
+        return mean, self.value_head(features).squeeze(-1), state
 
     def features(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
-        """The last LSTM layer's output [T, B, H] and the final state.
+        """The last LSTM layer's output [T, B, H] and the final state."""
+        return self._features(self.inputs(obs), episode_starts, state)
 
-        The state is zeroed before every step whose observation starts an episode. The LSTM runs
+    def _features(self, inputs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
+        """The state is zeroed before every step whose observation starts an episode. The LSTM runs
         over the spans between such steps in one call each (not step by step): episodes are much
         longer than chunks, so a BPTT minibatch is a handful of native LSTM calls."""
-        x = self.obs_norm(self.inputs(obs))
+        x = self.obs_norm(inputs)
         h, c = state
         any_start = episode_starts.any(dim=1)
         any_start[0] = True

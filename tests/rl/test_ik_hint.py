@@ -65,3 +65,30 @@ def test_the_configured_tasks_get_the_hint_toward_their_goal():
     assert TrainConfig.from_dict({"ik_hint_tasks": [3]}).policy_for(3).ik_hint == "grasp"
     with pytest.raises(ValueError, match="ik_hint_tasks must name tasks 1-3"):
         TrainConfig(ik_hint_tasks=(0,))
+
+
+def test_a_residual_policy_adds_its_network_output_to_the_hint_on_the_arm_joints():
+    policy = RecurrentPolicy(PolicyConfig(ik_hint="pregrasp", hint_residual=True))
+    obs = torch.as_tensor(np.random.default_rng(0).normal(0, 0.3, (5, 2, 63)), dtype=torch.float32)
+    obs[..., 3::7] += 1.0  # roughly unit quaternions: a generic, non-singular arm
+    starts = torch.zeros(5, 2, dtype=torch.bool)
+    starts[0] = True
+    features, _ = policy.features(obs, starts, policy.initial_state(2))
+    network = policy.mean_head(features)
+    mean, _, _ = policy(obs, starts, policy.initial_state(2))
+    hint = policy.inputs(obs)[..., -IK_HINT_DIM:]
+    assert torch.allclose(mean[..., :6], network[..., :6] + hint, atol=1e-6)
+    assert torch.allclose(mean[..., 6], network[..., 6])  # the gripper has no hint
+    assert hint.abs().max() > 0.05  # a real hint, not zeros that would pass the sums trivially
+    plain = RecurrentPolicy(PolicyConfig(ik_hint="pregrasp"))
+    plain.load_state_dict(policy.state_dict())  # same weights: the residual changes no parameters
+    assert torch.allclose(plain(obs, starts, plain.initial_state(2))[0], network, atol=1e-6)
+
+
+def test_the_residual_needs_a_hint():
+    with pytest.raises(ValueError, match="hint_residual needs an IK hint"):
+        PolicyConfig(hint_residual=True)
+    with pytest.raises(ValueError, match="must be in ik_hint_tasks"):
+        TrainConfig(ik_hint_tasks=(1,), hint_residual_tasks=(2,))
+    config = TrainConfig(ik_hint_tasks=(1, 2), hint_residual_tasks=(2,))
+    assert config.policy_for(2).hint_residual and not config.policy_for(1).hint_residual
