@@ -3,7 +3,9 @@
 Each experiment is a full orchestrator run in its own run directory (demos recorded once and
 shared). For each: the final evaluation's success rate and mean steps per episode on the same
 seeded episodes, the env steps it used, the env steps at which the chained grasp first reached
-80% success over the last 100 episodes (None if never), and the demos' mean episode length.
+80% success over the last 100 episodes (None if never), and the demos' mean episode length. Beside
+them, as `reference`, the privileged IK expert (`ms_rcgrasp.scripted`: true grasp pose, Jacobian
+IK, no learning) on the same episodes: what the task asks of a controller that knows the grasp.
 
     python benchmarks/sample_efficiency.py [--preset quick] [--out-dir runs/sample_efficiency]
 
@@ -24,6 +26,8 @@ import torch
 from orchestrator.config import EXPERIMENTS, OrchestratorConfig
 from orchestrator.reporting import read_rows
 from orchestrator.run import Orchestrator
+
+from ms_rcgrasp.rl.evaluation import evaluate_expert
 
 RESULT = Path(__file__).resolve().parent / "results" / "sample_efficiency.json"
 
@@ -59,6 +63,15 @@ def figures(experiment: str, orchestrator: Orchestrator, run_dir: Path) -> dict:
                 success_rate_before_whole=(orchestrator.state.get("evaluation_before_whole") or {}).get("success_rate"))
 
 
+def expert_reference(preset: str, results: dict) -> dict:
+    """The IK expert on the final evaluation's seeded episodes, in the experiments' figures."""
+    config = OrchestratorConfig.preset_config(preset)
+    demo_mean = next(iter(results.values()))["demo_mean_episode_steps"] if results else 0.0
+    r = evaluate_expert(config.eval_episodes, demo_mean_steps=demo_mean)
+    return dict(success_rate=r["success_rate"], env_steps=0, mean_episode_steps=r["mean_steps"],
+                demo_mean_episode_steps=demo_mean, outcomes=r["outcomes"], episodes=r["episodes"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="quick")
@@ -83,7 +96,10 @@ def main() -> None:
         print(f"{experiment}: success {r['success_rate']:.1%} after {r['env_steps']} env steps, "
               f"80% at {r['steps_to_80pct']}, {r['mean_episode_steps']:.1f} steps per episode "
               f"(demos {r['demo_mean_episode_steps']:.1f})", flush=True)
-    out = dict(preset=args.preset, experiments=results,
+    reference = expert_reference(args.preset, results)
+    print(f"IK expert (privileged, no learning): success {reference['success_rate']:.1%}, "
+          f"{reference['mean_episode_steps']:.1f} steps per episode", flush=True)
+    out = dict(preset=args.preset, experiments=results, reference={"ik_expert": reference},
                machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
                command=f"python benchmarks/sample_efficiency.py --preset {args.preset}")
     args.out.parent.mkdir(parents=True, exist_ok=True)

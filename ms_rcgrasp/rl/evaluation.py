@@ -4,7 +4,8 @@ Deterministic actions (the Gaussian's mean), each task's policy acting while the
 says so (or the single policy of a baseline), seeds 100000 + i so every run is judged on the same
 episodes: the chained env for `rcgrasp eval`, a single task's env for `rcgrasp learn
 --eval-episodes` (the 100-episode success window of training is too noisy to rank two runs by).
-The video uses ManiSkill's own `RecordEpisode`.
+The video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privileged IK expert
+(`ms_rcgrasp.scripted`) on the same episodes: the reference a learned policy is read against.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from ..scripted import IKExpert
 from ..tasks import CHAINED_ENV_ID
 from ..tasks.grasp_env import TASK_FAILURES, with_time_limit
 from .policy import RecurrentPolicy
@@ -84,10 +86,39 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
         finally:
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
+    return _summary(results, env_id, demo_mean_steps) | {"videos": videos}
+
+
+def _expert_episode(env, expert: IKExpert, seed: int) -> dict:
+    _, info = env.reset(seed=seed)
+    task, steps, completed = int(info["next_task"]), 0, 0
+    while True:
+        _, _, terminated, truncated, info = env.step(expert.act(task).numpy())
+        steps += 1
+        completed += int(bool(info.get("task_success", False)))
+        if terminated or truncated:
+            return dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info))
+        task = int(info["next_task"])
+
+
+def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: str = CHAINED_ENV_ID,
+                    env_kwargs: dict | None = None) -> dict:
+    """`evaluate`'s figures for the privileged IK expert: it reads the true grasp pose and steers
+    with the teleop client's Jacobian IK, with no learning and no demos."""
+    env = _make(None, env_id, dict(env_kwargs or {}))
+    try:
+        expert = IKExpert(env)
+        results = [_expert_episode(env, expert, EVAL_SEED + i) for i in range(episodes)]
+    finally:
+        env.close()
+    return _summary(results, env_id, demo_mean_steps)
+
+
+def _summary(results: list[dict], env_id: str, demo_mean_steps: float) -> dict:
     successes = [r for r in results if r["success"]]
     outcomes = {k: sum(r["outcome"] == k for r in results) for k in OUTCOMES}
-    return dict(env=env_id, episodes=episodes, success_rate=len(successes) / max(1, episodes), outcomes=outcomes,
-                mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
+    return dict(env=env_id, episodes=len(results), success_rate=len(successes) / max(1, len(results)),
+                outcomes=outcomes, mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
-                demo_mean_steps=demo_mean_steps, videos=videos)
+                demo_mean_steps=demo_mean_steps)

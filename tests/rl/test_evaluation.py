@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from ms_rcgrasp.rl.evaluation import OUTCOMES, _outcome, evaluate
+from ms_rcgrasp.rl.evaluation import OUTCOMES, _outcome, evaluate, evaluate_expert
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 
 
@@ -31,3 +31,12 @@ def test_the_same_policy_scores_the_same_on_the_seeded_episodes():
     assert {k: first[k] for k in same} == {k: again[k] for k in same}
     assert first["env"] == "RCGrasp-FaceGraspDirection-v1" and sum(first["outcomes"].values()) == 2
     assert first["mean_steps"] <= 12
+
+
+def test_the_ik_expert_is_scored_on_the_same_episodes_and_reaches_the_pregrasp_pose():
+    """The reference row of the benchmark: the privileged expert must succeed at Task 1 (a broken
+    expert or outcome bookkeeping would show as timeouts here)."""
+    result = evaluate_expert(episodes=2, env_id="RCGrasp-FaceGraspDirection-v1", demo_mean_steps=80.0)
+    assert result["outcomes"]["success"] == 2 and result["success_rate"] == 1.0
+    assert 0 < result["mean_steps"] < 150 and result["demo_mean_steps"] == 80.0
+    assert evaluate_expert(episodes=2, env_id="RCGrasp-FaceGraspDirection-v1")["mean_steps"] == result["mean_steps"]
