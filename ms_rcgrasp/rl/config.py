@@ -86,6 +86,11 @@ class GAILConfig:
 class BCConfig:
     steps: int = 0
     """gradient steps of the behaviour-cloning warm start from the task's demo segments (0: off)"""
+    tasks: tuple[int, ...] = (1, 2, 3)
+    """the tasks whose policies are warm-started (a single policy counts as Task 1's). A residual
+    policy (`TrainConfig.hint_residual_tasks`) starts as the IK controller; cloned, it learns the
+    operator's detours and pace too: Task 1 reached its goal in 31 of 50 seeded episodes after BC
+    1000 and in 50 of 50 before (docs/learning.md)"""
     lr: float = 1e-3
     sequence_steps: int = 32
     batch_sequences: int = 16
@@ -106,6 +111,10 @@ class BCConfig:
     decayed by `demo_loss_decay` per update (DAPG's demo term, Rajeswaran et al. 2018): PPO
     fine-tuning otherwise forgets what BC learned before its own signal takes over (0: off)"""
     demo_loss_decay: float = 0.97
+
+    def __post_init__(self):
+        if not set(self.tasks) <= {1, 2, 3}:
+            raise ValueError(f"bc.tasks must name tasks 1-3, got {list(self.tasks)}")
 
 
 @dataclass
@@ -151,7 +160,8 @@ class TrainConfig:
     policy counts as Task 1's"""
     hint_residual_tasks: tuple[int, ...] = ()
     """tasks whose policies add the IK hint to their action (`PolicyConfig.hint_residual`): the
-    network learns a correction to the IK controller. Each must also be in `ik_hint_tasks`"""
+    network learns a correction to the IK controller. Each must also be in `ik_hint_tasks`. Not for
+    a single policy (`single_policy`): one goal's hint is the wrong prior for the whole motion"""
     single_policy: bool = False
     """one policy for the whole motion of a chained env (the paper's gail-only and rl-only
     baselines): task switches do not end its episodes and its demos are whole episodes"""
@@ -176,7 +186,7 @@ class TrainConfig:
         """The network of `task`'s policy: `policy` with the derived inputs configured for it."""
         return replace(self.policy, grasp_features=task in self.grasp_feature_tasks,
                        ik_hint=IK_HINT_GOALS[task] if task in self.ik_hint_tasks else None,
-                       hint_residual=task in self.hint_residual_tasks)
+                       hint_residual=task in self.hint_residual_tasks and not self.single_policy)
 
     @property
     def batch_steps(self) -> int:

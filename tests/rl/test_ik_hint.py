@@ -92,3 +92,5 @@ def test_the_residual_needs_a_hint():
         TrainConfig(ik_hint_tasks=(1,), hint_residual_tasks=(2,))
     config = TrainConfig(ik_hint_tasks=(1, 2), hint_residual_tasks=(2,))
     assert config.policy_for(2).hint_residual and not config.policy_for(1).hint_residual
+    single = TrainConfig(ik_hint_tasks=(1,), hint_residual_tasks=(1,), single_policy=True)
+    assert single.policy_for(1).ik_hint == "pregrasp" and not single.policy_for(1).hint_residual
