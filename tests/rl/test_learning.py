@@ -107,3 +107,19 @@ def test_bc_warm_start_fits_the_demo_segments(recorded_demos):
     stats = behaviour_cloning(policy, segments, BCConfig(steps=200, lr=3e-3))
     assert stats["bc/action_error_after"] < 0.5 * stats["bc/action_error_before"]
     assert action_error(policy, segments) == pytest.approx(stats["bc/action_error_after"])
+
+
+def test_bc_warm_starts_only_the_configured_tasks(recorded_demos):
+    from ms_rcgrasp.rl.task_learner import TaskLearner
+
+    demos = DemoSet(recorded_demos[0])
+    config = TrainConfig(policy=PolicyConfig(hidden=32, layers=1), grasp_feature_tasks=(), ik_hint_tasks=(),
+                         bc=BCConfig(steps=5, tasks=(1,)))
+    skipped = TaskLearner(2, config, demos.segments(1))
+    before = {k: v.clone() for k, v in skipped.policy.state_dict().items()}
+    assert skipped.warm_start() == {} and not skipped.warm_started and skipped.version == 0
+    assert all(torch.equal(before[k], v) for k, v in skipped.policy.state_dict().items())
+    cloned = TaskLearner(1, config, demos.segments(0))
+    assert "bc/action_error_after" in cloned.warm_start() and cloned.warm_started and cloned.version == 1
+    with pytest.raises(ValueError, match="bc.tasks must name tasks 1-3"):
+        BCConfig(tasks=(4,))
