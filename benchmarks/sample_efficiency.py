@@ -9,7 +9,9 @@ IK, no learning) on the same episodes: what the task asks of a controller that k
 
     python benchmarks/sample_efficiency.py [--preset quick] [--out-dir runs/sample_efficiency]
 
-writes benchmarks/results/sample_efficiency.json; the README's table quotes it.
+writes benchmarks/results/sample_efficiency.json; the README's table quotes it. Experiments not
+run this time (`--experiments`) keep their rows from that file when it holds the same preset; each
+row names the commit it was measured on.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -30,6 +34,8 @@ from orchestrator.run import Orchestrator
 from ms_rcgrasp.rl.evaluation import evaluate_expert
 
 RESULT = Path(__file__).resolve().parent / "results" / "sample_efficiency.json"
+COMMIT = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                        cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
 
 
 def steps_to(rows: list[dict], phases: set[str], success: float) -> int | None:
@@ -63,6 +69,18 @@ def figures(experiment: str, orchestrator: Orchestrator, run_dir: Path) -> dict:
                 success_rate_before_whole=(orchestrator.state.get("evaluation_before_whole") or {}).get("success_rate"))
 
 
+def kept_rows(out: Path, preset: str, running: list[str]) -> dict:
+    """The rows of an earlier results file of the same preset for the experiments not run now."""
+    if not out.exists():
+        return {}
+    earlier = json.loads(out.read_text())
+    if earlier.get("preset") != preset:
+        return {}
+    # rows written before they carried their own commit take the file's
+    return {name: {"commit": earlier.get("commit", "unknown"), **row}
+            for name, row in earlier.get("experiments", {}).items() if name not in running}
+
+
 def expert_reference(preset: str, results: dict) -> dict:
     """The IK expert on the final evaluation's seeded episodes, in the experiments' figures."""
     config = OrchestratorConfig.preset_config(preset)
@@ -83,25 +101,27 @@ def main() -> None:
                              "main job's fused run) instead of running it again")
     parser.add_argument("--out", type=Path, default=RESULT)
     args = parser.parse_args()
-    results, demos = {}, args.demos
+    results, demos = kept_rows(args.out, args.preset, args.experiments), args.demos
     finished = dict(item.split("=", 1) for item in args.from_run)
     for experiment in args.experiments:
         print(f"== {experiment} ({args.preset} preset)", flush=True)
         if experiment in finished:
             results[experiment] = figures(experiment, Orchestrator.resume(finished[experiment]), Path(finished[experiment]))
+            results[experiment]["commit"] = f"unknown (figures read from {finished[experiment]})"
         else:
             results[experiment] = run_experiment(args.preset, experiment, args.out_dir / experiment, demos)
+            results[experiment]["commit"] = COMMIT
         demos = results[experiment]["demos"]
         r = results[experiment]
         print(f"{experiment}: success {r['success_rate']:.1%} after {r['env_steps']} env steps, "
               f"80% at {r['steps_to_80pct']}, {r['mean_episode_steps']:.1f} steps per episode "
               f"(demos {r['demo_mean_episode_steps']:.1f})", flush=True)
-    reference = expert_reference(args.preset, results)
+    reference = expert_reference(args.preset, results) | {"commit": COMMIT}
     print(f"IK expert (privileged, no learning): success {reference['success_rate']:.1%}, "
           f"{reference['mean_episode_steps']:.1f} steps per episode", flush=True)
     out = dict(preset=args.preset, experiments=results, reference={"ik_expert": reference},
                machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
-               command=f"python benchmarks/sample_efficiency.py --preset {args.preset}")
+               command=" ".join(["python", *sys.argv]))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {args.out}")

@@ -87,7 +87,7 @@ class BCConfig:
     steps: int = 0
     """gradient steps of the behaviour-cloning warm start from the task's demo segments (0: off)"""
     tasks: tuple[int, ...] = (1, 2, 3)
-    """the tasks whose policies are warm-started (a single policy counts as Task 1's). A residual
+    """the tasks whose policies are warm-started (a single policy always is). A residual
     policy (`TrainConfig.hint_residual_tasks`) starts as the IK controller; cloned, it learns the
     operator's detours and pace too: Task 1 reached its goal in 31 of 50 seeded episodes after BC
     1000 and in 50 of 50 before (docs/learning.md)"""

@@ -111,7 +111,8 @@ class TaskLearner:
     def warm_start(self) -> dict[str, float]:
         """Behaviour cloning from the task's demos (config.bc.steps > 0); bumps the version."""
         bc = self.config.bc
-        if self.demos is None or bc.steps <= 0 or self.task not in bc.tasks or self.warm_started:
+        picked = self.config.single_policy or self.task in bc.tasks
+        if self.demos is None or bc.steps <= 0 or not picked or self.warm_started:
             return {}
         self.warm_started, self.warm_start_update = True, self.updates
         self.critic_only_until = self.updates + self.config.ppo.critic_warmup_updates

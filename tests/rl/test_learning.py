@@ -4,6 +4,8 @@ update (wrong sign, no state carry, no credit) does not reach."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -121,5 +123,8 @@ def test_bc_warm_starts_only_the_configured_tasks(recorded_demos):
     assert all(torch.equal(before[k], v) for k, v in skipped.policy.state_dict().items())
     cloned = TaskLearner(1, config, demos.segments(0))
     assert "bc/action_error_after" in cloned.warm_start() and cloned.warm_started and cloned.version == 1
+    single = TaskLearner(1, replace(config, bc=BCConfig(steps=5, tasks=(3,)), single_policy=True),
+                         demos.whole_episodes())
+    assert single.warm_start() and single.warm_started  # a baseline's one policy is always cloned
     with pytest.raises(ValueError, match="bc.tasks must name tasks 1-3"):
         BCConfig(tasks=(4,))
