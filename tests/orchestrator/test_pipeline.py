@@ -37,6 +37,9 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     rows = read_rows(run_dir / "metrics.csv")
     assert {r["phase"] for r in rows} == {"task1", "task2", "task3", "whole"}
     assert {r["task"] for r in rows if r["phase"] == "whole"} >= {"1"}
+    # the workers act the residual on the IK hint (the quick preset's Tasks 1 and 2): even a
+    # barely trained one reaches the pre-grasp pose, which the same small plain network does not
+    assert max(float(r["success_rate"] or 0) for r in rows if r["phase"] == "task1") > 0.3
     report = (run_dir / "report.md").read_text()
     assert "## Stage switches" in report and "success rate" in report
     for name in ("reward.png", "steps.png", "success.png", "checkpoint.pt"):
