@@ -11,6 +11,7 @@ The video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the pri
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -46,22 +47,35 @@ def _make(video_dir: Path | None, env_id: str, env_kwargs: dict):
     return CPUGymWrapper(env)
 
 
-@torch.no_grad()
-def _episode(env, policies: dict[int, RecurrentPolicy], seed: int, single_policy: bool) -> dict:
+Actor = Callable[[np.ndarray, int, bool], np.ndarray]
+"""(observation, the task it serves, whether it starts that task's episode) -> action"""
+
+
+def _episode(env, act: Actor, seed: int, single_policy: bool = False) -> dict:
+    """One seeded episode of `act`: the bookkeeping the learned policies and the expert share."""
     obs, info = env.reset(seed=seed)
     task = 1 if single_policy else int(info["next_task"])
-    states = {t: p.initial_state(1) for t, p in policies.items()}
     start, steps, completed = True, 0, 0
     while True:
-        action, _, _, states[task] = policies[task].act(torch.as_tensor(obs, dtype=torch.float32)[None],
-                                                        torch.tensor([start]), states[task], deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action[0].clamp(-1, 1).numpy())
+        obs, _, terminated, truncated, info = env.step(act(obs, task, start))
         steps += 1
         next_task = 1 if single_policy else int(info["next_task"])
         completed += int(bool(info.get("task_success", False)))
         if terminated or truncated:
             return dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info))
         start, task = next_task != task, next_task
+
+
+def _policy_actor(policies: dict[int, RecurrentPolicy]) -> Actor:
+    """Deterministic actions of each task's policy, its LSTM state fresh for this episode."""
+    states = {t: p.initial_state(1) for t, p in policies.items()}
+
+    @torch.no_grad()
+    def act(obs: np.ndarray, task: int, start: bool) -> np.ndarray:
+        action, _, _, states[task] = policies[task].act(torch.as_tensor(obs, dtype=torch.float32)[None],
+                                                        torch.tensor([start]), states[task], deterministic=True)
+        return action[0].clamp(-1, 1).numpy()
+    return act
 
 
 def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_policy: bool = False,
@@ -74,7 +88,7 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
         policy.eval()
     env = _make(None, env_id, env_kwargs)
     try:
-        results = [_episode(env, policies, EVAL_SEED + i, single_policy) for i in range(episodes)]
+        results = [_episode(env, _policy_actor(policies), EVAL_SEED + i, single_policy) for i in range(episodes)]
     finally:
         env.close()
     videos = []
@@ -82,23 +96,11 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
         video_env = _make(Path(video_dir), env_id, env_kwargs)
         try:
             for i in range(min(video_episodes, episodes)):
-                _episode(video_env, policies, EVAL_SEED + i, single_policy)
+                _episode(video_env, _policy_actor(policies), EVAL_SEED + i, single_policy)
         finally:
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
     return _summary(results, env_id, demo_mean_steps) | {"videos": videos}
-
-
-def _expert_episode(env, expert: IKExpert, seed: int) -> dict:
-    _, info = env.reset(seed=seed)
-    task, steps, completed = int(info["next_task"]), 0, 0
-    while True:
-        _, _, terminated, truncated, info = env.step(expert.act(task).numpy())
-        steps += 1
-        completed += int(bool(info.get("task_success", False)))
-        if terminated or truncated:
-            return dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info))
-        task = int(info["next_task"])
 
 
 def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: str = CHAINED_ENV_ID,
@@ -108,7 +110,8 @@ def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: s
     env = _make(None, env_id, dict(env_kwargs or {}))
     try:
         expert = IKExpert(env)
-        results = [_expert_episode(env, expert, EVAL_SEED + i) for i in range(episodes)]
+        results = [_episode(env, lambda obs, task, start: expert.act(task).numpy(), EVAL_SEED + i)
+                   for i in range(episodes)]
     finally:
         env.close()
     return _summary(results, env_id, demo_mean_steps)
