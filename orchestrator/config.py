@@ -58,6 +58,16 @@ class TaskPlan:
     failure penalties (10) plus success bonus (10), or ending an episode early by a collision beats
     succeeding late. At -1.0 (our first value) Task 1's return in that stage was -110 against +17
     before, and its success fell from 50% to 40-47% over 37k steps without shorter episodes"""
+    step_gail_weight: float = 0.0
+    """GAIL reward weight in the step-penalty stage: the paper's "reinforcement learning only
+    optimization". GAIL's reward is positive per step (-log(1 - D), about 0.65): kept at
+    `rl_gail_weight` 0.05 it paid 0.033 per step against the penalty's 0.005 (after env_scale),
+    so the stage paid the policy to take longer, and no run's episodes shortened in it"""
+    step_demo_term: bool = False
+    """keep the DAPG demo term (`BCConfig.demo_loss_weight`) in the step-penalty stage. Off: the
+    term pulls the policy toward the operator's actions, and so toward the operator's pace, which
+    is what this stage is meant to improve on (at 0.97 per update it still weighed 0.7 when the
+    quick preset's Task 1 entered the stage)"""
     plateau_points: int = 4
     """the plateau test compares the means of the last two windows of this many updates"""
     plateau_tolerance: float = 0.05

@@ -287,7 +287,10 @@ class Orchestrator:
             tl.set_gail_lr(self.config.train.gail.lr * plan.gail_lr_factor)
         elif stage is Stage.RL_STEP:
             self._set_reward_weights(task, {"step": plan.step_penalty})
+            tl.set_mix(env=1.0, gail=plan.step_gail_weight)
             tl.restart_critic()
+            if not plan.step_demo_term:
+                tl.end_demo_term()
         elif stage is Stage.DONE and node is not None:
             node.stop()
 

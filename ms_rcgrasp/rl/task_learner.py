@@ -74,6 +74,8 @@ class TaskLearner:
         """`updates` when the BC warm start ran: the demo term counts from it"""
         self.critic_only_until = 0
         """updates before this train the value head alone (after BC, after a reward-mix change)"""
+        self.demo_term = True
+        """whether PPO adds the DAPG demo term (`BCConfig.demo_loss_weight`); `end_demo_term` stops it"""
         self._critic_optimizer = torch.optim.Adam(self.policy.value_head.parameters(), lr=config.ppo.lr, eps=1e-5)
         self._demo_windows = demo_windows(demos, config.bc.sequence_steps) if demos is not None else []
         self._demo_rng = np.random.default_rng(config.seed + 7 * task)
@@ -103,6 +105,11 @@ class TaskLearner:
         if self.updates > 0:
             self.policy.value_norm.reset()
             self.critic_only_until = self.updates + self.config.ppo.critic_warmup_updates
+
+    def end_demo_term(self) -> None:
+        """Stop adding the demo term for good (the orchestrator's RL-only stage): from here the
+        policy is to improve on the demos, not stay near them."""
+        self.demo_term = False
 
     def set_gail_lr(self, lr: float) -> None:
         if self.gail is not None:
@@ -171,7 +178,7 @@ class TaskLearner:
             stats.update(self._critic_epochs(batch, targets))
         else:
             demo_weight = 0.0
-            if since_bc is not None and self.demos is not None:
+            if since_bc is not None and self.demos is not None and self.demo_term:
                 bc = self.config.bc
                 demo_weight = bc.demo_loss_weight * bc.demo_loss_decay ** max(0, since_bc - ppo.critic_warmup_updates)
             stats.update(self._ppo_epochs(batch, advantages, targets, demo_weight))
@@ -246,7 +253,7 @@ class TaskLearner:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
                 "gail": self.gail.state_dict() if self.gail else None, "mix": asdict(self.mix),
                 "warm_started": self.warm_started, "warm_start_update": self.warm_start_update,
-                "critic_only_until": self.critic_only_until,
+                "critic_only_until": self.critic_only_until, "demo_term": self.demo_term,
                 "critic_optimizer": self._critic_optimizer.state_dict(), "version": self.version,
                 "env_steps": self.env_steps, "updates": self.updates}
 
@@ -260,6 +267,7 @@ class TaskLearner:
         self.env_steps, self.updates = state["env_steps"], state["updates"]
         self.warm_start_update = state.get("warm_start_update")  # absent in checkpoints before it existed
         self.critic_only_until = state.get("critic_only_until", 0)
+        self.demo_term = state.get("demo_term", True)
         if "critic_optimizer" in state:
             self._critic_optimizer.load_state_dict(state["critic_optimizer"])
 

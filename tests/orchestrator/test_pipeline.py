@@ -45,7 +45,12 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     for name in ("reward.png", "steps.png", "success.png", "checkpoint.pt"):
         assert (run_dir / name).stat().st_size > 1000
     assert any((run_dir / "tensorboard").iterdir())
-    state = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    # the step-penalty stage is RL only (the paper): no GAIL, no demo term, and the demo term stays off
+    assert all(not tl["demo_term"] for tl in checkpoint["task_learners"].values())
+    stats = [json.loads(line) for line in (run_dir / "stats.jsonl").read_text().splitlines()]
+    assert not any("reward/gail" in s for s in stats if s.get("task") == 1 and s["env_steps"] > _step_stage_start(switches, 1))
+    state = checkpoint["state"]
     assert state["phase"] == "done" and state["evaluation"]["episodes"] == 2
     # the per-task policies chained before the whole-motion stage, on the same seeds
     assert state["evaluation_before_whole"]["episodes"] == 2 and "before the whole-motion stage" in report
@@ -55,6 +60,11 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     result = json.loads((run_dir / "eval.json").read_text())
     assert result["episodes"] == 1 and 0 < result["mean_steps"] <= 400
     assert result["videos"] and all(os.path.getsize(v) > 10_000 for v in result["videos"])
+
+
+def _step_stage_start(switches: list[dict], task: int) -> int:
+    """The task's env steps when it entered the step-penalty stage."""
+    return next(s["task_steps"] for s in switches if s["task"] == task and s["target"] == "rl+step")
 
 
 def test_the_rl_only_baseline_trains_one_policy_on_the_undivided_motion(tmp_path, recorded_demos):

@@ -133,6 +133,16 @@ def test_the_demo_term_joins_ppo_after_the_warm_up_and_decays():
     assert weights == [None, None, 1.0, 0.5]
 
 
+def test_an_ended_demo_term_stays_off_through_a_checkpoint():
+    learner, collector = _warm_started(demo_loss_weight=1.0, demo_loss_decay=0.5)
+    weights = [learner.update(collector.collect(8)[:2]).get("ppo/demo_weight") for _ in range(3)]
+    learner.end_demo_term()
+    resumed, _ = _warm_started(demo_loss_weight=1.0, demo_loss_decay=0.5)
+    resumed.load_state_dict(learner.state_dict())
+    after = [t.update(collector.collect(8)[:2]).get("ppo/demo_weight") for t in (learner, resumed)]
+    assert weights == [None, None, 1.0] and after == [None, None]
+
+
 def test_an_update_stops_its_epochs_once_the_policy_strays_past_the_kl_target():
     _, _, collector = _setup()
     chunks = collector.collect(8)[:2]
