@@ -109,7 +109,8 @@ class BCConfig:
     demo_loss_weight: float = 0.0
     """weight of the BC loss on the task's demos added to every PPO minibatch after the warm start,
     decayed by `demo_loss_decay` per update (DAPG's demo term, Rajeswaran et al. 2018): PPO
-    fine-tuning otherwise forgets what BC learned before its own signal takes over (0: off)"""
+    fine-tuning otherwise forgets what BC learned before its own signal takes over (0: off). The
+    orchestrator's step-penalty stage ends it (`TaskLearner.end_demo_term`)"""
     demo_loss_decay: float = 0.97
 
     def __post_init__(self):
