@@ -20,7 +20,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -28,14 +27,14 @@ from pathlib import Path
 import torch
 
 from orchestrator.config import EXPERIMENTS, OrchestratorConfig
+from orchestrator.provenance import source_commit
 from orchestrator.reporting import read_rows
 from orchestrator.run import Orchestrator
 
 from ms_rcgrasp.rl.evaluation import evaluate_expert
 
 RESULT = Path(__file__).resolve().parent / "results" / "sample_efficiency.json"
-COMMIT = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                        cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
+COMMIT = source_commit()
 
 
 def steps_to(rows: list[dict], phases: set[str], success: float) -> int | None:
@@ -106,8 +105,12 @@ def main() -> None:
     for experiment in args.experiments:
         print(f"== {experiment} ({args.preset} preset)", flush=True)
         if experiment in finished:
-            results[experiment] = figures(experiment, Orchestrator.resume(finished[experiment]), Path(finished[experiment]))
-            results[experiment]["commit"] = f"unknown (figures read from {finished[experiment]})"
+            run = Orchestrator.resume(finished[experiment])
+            results[experiment] = figures(experiment, run, Path(finished[experiment]))
+            # the run's own record; runs from before it was kept have none
+            results[experiment]["commit"] = ", ".join(dict.fromkeys(run.state.get("commits", []))) or "unknown"
+            if "wall_s" in run.state:
+                results[experiment]["wall_s"] = round(run.state["wall_s"])
         else:
             results[experiment] = run_experiment(args.preset, experiment, args.out_dir / experiment, demos)
             results[experiment]["commit"] = COMMIT

@@ -20,6 +20,7 @@ import json
 import logging
 import os
 import random
+import time
 from dataclasses import replace
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -41,6 +42,7 @@ from workers.learner import LearnerNode, LearnerNodeConfig
 
 from .config import OrchestratorConfig
 from .pools import end_states
+from .provenance import source_commit
 from .reporting import MetricsLog, plot, write_report
 from .stages import Metrics, Stage, StageMachine, switch_row
 
@@ -61,13 +63,15 @@ class Orchestrator:
         self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
                                 reward_weights={}, demos=str(demos) if demos else None,
-                                evaluation=None, evaluation_before_whole=None)
+                                evaluation=None, evaluation_before_whole=None, commits=[], wall_s=0.0)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
         self.node: LearnerNode | None = None
         self.workers: list[BaseProcess] = []
         """the rollout worker processes this run spawned (`--workers`)"""
+        self._wall_mark = time.monotonic()
+        """when the wall time last went into `state["wall_s"]` (at each checkpoint)"""
         (self.run_dir / "config.json").write_text(config.to_json())
 
     # ------------------------------------------------------------------ checkpoints
@@ -76,7 +80,12 @@ class Orchestrator:
         return self.run_dir / "checkpoint.pt"
 
     def save_checkpoint(self) -> None:
-        """Atomic: written beside and renamed, so a kill mid-write leaves the previous one intact."""
+        """Atomic: written beside and renamed, so a kill mid-write leaves the previous one intact.
+        The run's wall time counts up to here: after a kill, the time since the last checkpoint
+        is lost with its work, and the redone work counts once."""
+        now = time.monotonic()
+        self.state["wall_s"] = self.state.get("wall_s", 0.0) + now - self._wall_mark
+        self._wall_mark = now
         data = dict(state=self.state, machines={t: m.state() for t, m in self.machines.items()},
                     task_learners={t: tl.state_dict() for t, tl in self.task_learners.items()},
                     rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()))
@@ -117,6 +126,8 @@ class Orchestrator:
     # ------------------------------------------------------------------ the run
     def run(self) -> Path:
         self.state["launches"] += 1
+        self.state.setdefault("commits", []).append(source_commit())  # absent in checkpoints before it existed
+        self._wall_mark = time.monotonic()
         self.metrics = MetricsLog(self.run_dir, self.config.metrics_every)
         self.metrics.truncate(self.state["total_steps"])  # rows and switches after the checkpoint are redone
         (self.run_dir / "switches.jsonl").write_text("".join(json.dumps(row) + "\n" for row in self.state["switches"]))
@@ -337,10 +348,13 @@ class Orchestrator:
         return e
 
     def _report(self) -> None:
+        commits = ", ".join(dict.fromkeys(self.state.get("commits", []))) or "unknown"
+        provenance = (f"code: {commits}; {self.state['launches']} launch(es), {self.state.get('wall_s', 0.0) / 60:.1f} "
+                      "min of wall time up to the last checkpoint")
         plots = plot(self.run_dir)
         title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"
-        path = write_report(self.run_dir, title, self.state["switches"], self.state["evaluation"], self.state["notes"],
-                            plots, before_whole=self.state.get("evaluation_before_whole"))
+        path = write_report(self.run_dir, title, self.state["switches"], self.state["evaluation"],
+                            [*self.state["notes"], provenance], plots, before_whole=self.state.get("evaluation_before_whole"))
         tqdm.write(f"[orchestrator] report: {path}")
 
     def _note(self, text: str) -> None:

@@ -118,7 +118,11 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
     assert [s["target"] for s in switches if s["task"] == 1] == ["gail+rl", "rl+step", "done"]  # not redone
     assert [s["target"] for s in switches if s["task"] == 3][-1] == "done"
-    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]["phase"] == "done"
+    final = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
+    assert final["phase"] == "done" and final["launches"] == 2 and len(final["commits"]) == 2
+    # the wall time of both launches up to their checkpoints: more than the first one's alone
+    assert final["wall_s"] > saved["state"]["wall_s"] > 0
+    assert "2 launch(es)" in (run_dir / "report.md").read_text()
 
 
 def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_path, recorded_demos, monkeypatch):

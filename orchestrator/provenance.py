@@ -1,0 +1,25 @@
+"""Which code a run ran on: a result is only comparable with another on the same commit, and a
+run resumed after a `git pull` ran on two."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+SOURCE_ROOT = Path(__file__).resolve().parent.parent
+
+
+def source_commit(root: Path = SOURCE_ROOT) -> str:
+    """The checkout's short commit, with `+dirty` when tracked files differ from it; `unknown`
+    outside a git checkout (an installed wheel)."""
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        if head.returncode != 0:
+            return "unknown"
+        dirty = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+    except OSError:  # no git on this machine
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty else "")
