@@ -86,6 +86,8 @@ class Orchestrator:
         now = time.monotonic()
         self.state["wall_s"] = self.state.get("wall_s", 0.0) + now - self._wall_mark
         self._wall_mark = now
+        # mid-phase, the learner's episode window; at a phase's end the next phase counts anew
+        self.state["learner_episodes"] = dict(phase=self.state["phase"], **self.node.learner.episode_state()) if self.node else None
         data = dict(state=self.state, machines={t: m.state() for t, m in self.machines.items()},
                     task_learners={t: tl.state_dict() for t, tl in self.task_learners.items()},
                     rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()))
@@ -235,6 +237,9 @@ class Orchestrator:
             gail = self.config.experiment == "gail-only"
             self.task_learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)
         learner = Learner(config, tasks, task_learners=self.task_learners)
+        saved = self.state.get("learner_episodes")  # absent in checkpoints before it existed
+        if saved and saved["phase"] == phase:
+            learner.load_episode_state(saved)
         node_config = LearnerNodeConfig(run=RUN_NAME, zenoh=ZenohConfig(listen=[self.listen]),
                                         out=str(self.run_dir), log_updates=False)
         self.node = LearnerNode(config, node_config, learner=learner, session=session)

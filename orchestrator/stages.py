@@ -116,8 +116,9 @@ class StageMachine:
         return due
 
     def _follow_counter_restart(self, m: Metrics) -> None:
-        """The learner counts episodes and successes from 0 again after a resume: marks above its
-        counts are from before it, so count from the restart."""
+        """A run resumed from a checkpoint without the learner's episode counts (written before
+        they were kept, or by hand) counts from 0 again: marks above its counts are from before
+        it, so count from the restart."""
         if m.episodes < self.stage_start_episodes:
             self.stage_start_episodes = 0
         if m.successes < self.successes_at_fire:

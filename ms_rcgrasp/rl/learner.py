@@ -103,6 +103,15 @@ class Learner:
                 self.episodes_seen += 1
                 self.successes_seen += bool(episode.get("success"))
 
+    def episode_state(self) -> dict:
+        """The episode counts and the rolling window the stage rules read, for a checkpoint: a
+        resumed run then judges its success rates on the same episodes as before the kill."""
+        return {"window": list(self.episodes), "episodes_seen": self.episodes_seen, "successes_seen": self.successes_seen}
+
+    def load_episode_state(self, state: dict) -> None:
+        self.episodes = deque(state["window"], maxlen=self.episodes.maxlen)
+        self.episodes_seen, self.successes_seen = state["episodes_seen"], state["successes_seen"]
+
     def step(self) -> dict[int, dict[str, float]]:
         """Update every task that has a full batch; returns each updated task's stats."""
         results = {}

@@ -87,6 +87,18 @@ def _checkpoint(run_dir):
         return None
 
 
+def _stats(run_dir, task: int, env_steps: int) -> list[dict]:
+    """The learner's stats lines of `task`'s update that reached `env_steps`, oldest first (a
+    resumed run appends; a line the kill cut short is skipped)."""
+    lines = []
+    for line in (run_dir / "stats.jsonl").read_text().splitlines():
+        try:
+            lines.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return [s for s in lines if s.get("task") == task and s["env_steps"] == env_steps]
+
+
 def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_demos):
     run_dir = tmp_path / "run"
     proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])])
@@ -103,6 +115,9 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
         os.killpg(proc.pid, signal.SIGKILL)  # the orchestrator and everything it started
         proc.wait()
     saved = _checkpoint(run_dir)  # what is on disk after the kill: the last complete checkpoint
+    saved_steps = saved["task_learners"][2]["env_steps"]
+    episodes = saved["state"]["learner_episodes"]  # the success-rate window the stage rules read
+    assert episodes["phase"] == "task2" and episodes["episodes_seen"] == _stats(run_dir, 2, saved_steps)[-1]["episodes"]
     resumed = Orchestrator.resume(run_dir)
     assert resumed.state["phase"] == "task2" and resumed.state["total_steps"] == saved["state"]["total_steps"]
     assert resumed.machines[2].state() == saved["machines"][2]
@@ -118,6 +133,9 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
     assert [s["target"] for s in switches if s["task"] == 1] == ["gail+rl", "rl+step", "done"]  # not redone
     assert [s["target"] for s in switches if s["task"] == 3][-1] == "done"
+    # the resumed learner counts on from the checkpoint's episodes, not from 0
+    first_after = _stats(run_dir, 2, saved_steps + 128)[-1]  # the smoke preset's 128-step batches
+    assert first_after["episodes"] >= episodes["episodes_seen"] > 0
     final = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
     assert final["phase"] == "done" and final["launches"] == 2 and len(final["commits"]) == 2
     # the wall time of both launches up to their checkpoints: more than the first one's alone

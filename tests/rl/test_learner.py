@@ -68,6 +68,16 @@ def test_summary_counts_episodes_and_successes_over_the_run_and_rates_over_the_l
     assert summary["episode/success_rate"] == 0.0  # the 30 successes are older than the last 100
 
 
+def test_the_episode_window_and_counts_round_trip():
+    a = Learner(TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=()), (1,))
+    a.record_episodes([{"return": float(i), "length": 10, "success": i % 3 == 0} for i in range(120)])
+    b = Learner(TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=()), (1,))
+    b.load_episode_state(a.episode_state())
+    assert b.summary()["episodes"] == 120 and b.summary()["successes"] == 40
+    assert b.summary()["episode/success_rate"] == a.summary()["episode/success_rate"]
+    assert len(b.episodes) == 100  # the window's length stays the learner's
+
+
 def test_task_learner_state_round_trips():
     config = TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2)
     a, b = TaskLearner(1, config), TaskLearner(1, config)
