@@ -7,7 +7,8 @@ and re-read the run config at each phase change (a `stop` with `restart`), so wo
 hand elsewhere (`python -m workers.rollout --connect ... --run NAME`) follow the curriculum too.
 
 Per task the stage machine (`stages.py`) decides when GAIL gets the env reward and a lowered
-discriminator learning rate, when the per-step penalty joins, and when the task is done; the
+discriminator learning rate, when RL alone with the per-step penalty takes over (GAIL and the
+demo term off, as the paper's last stage), and when the task is done; the
 paper's adaptive reward schedules (`config.Schedule`) change reward weights on the running envs.
 A checkpoint (every task learner's full state, the stage machines, counters, RNG states) is
 written atomically every `checkpoint_every` env steps and at every phase end; `--resume`
