@@ -27,7 +27,7 @@ from pathlib import Path
 import torch
 
 from orchestrator.config import EXPERIMENTS, OrchestratorConfig
-from orchestrator.provenance import source_commit
+from orchestrator.provenance import commits_label, source_commit
 from orchestrator.reporting import read_rows
 from orchestrator.run import Orchestrator
 
@@ -108,7 +108,7 @@ def main() -> None:
             run = Orchestrator.resume(finished[experiment])
             results[experiment] = figures(experiment, run, Path(finished[experiment]))
             # the run's own record; runs from before it was kept have none
-            results[experiment]["commit"] = ", ".join(dict.fromkeys(run.state.get("commits", []))) or "unknown"
+            results[experiment]["commit"] = commits_label(run.state.get("commits", []))
             if "wall_s" in run.state:
                 results[experiment]["wall_s"] = round(run.state["wall_s"])
         else:

@@ -23,3 +23,9 @@ def source_commit(root: Path = SOURCE_ROOT) -> str:
     except OSError:  # no git on this machine
         return "unknown"
     return head.stdout.strip() + ("+dirty" if dirty else "")
+
+
+def commits_label(commits: list[str]) -> str:
+    """A run's launches' commits, each once in launch order; `unknown` for a run from before they
+    were kept."""
+    return ", ".join(dict.fromkeys(commits)) or "unknown"

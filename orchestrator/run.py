@@ -43,7 +43,7 @@ from workers.learner import LearnerNode, LearnerNodeConfig
 
 from .config import OrchestratorConfig
 from .pools import end_states
-from .provenance import source_commit
+from .provenance import commits_label, source_commit
 from .reporting import MetricsLog, plot, write_report
 from .stages import Metrics, Stage, StageMachine, switch_row
 
@@ -354,9 +354,9 @@ class Orchestrator:
         return e
 
     def _report(self) -> None:
-        commits = ", ".join(dict.fromkeys(self.state.get("commits", []))) or "unknown"
-        provenance = (f"code: {commits}; {self.state['launches']} launch(es), {self.state.get('wall_s', 0.0) / 60:.1f} "
-                      "min of wall time up to the last checkpoint")
+        wall_min = self.state.get("wall_s", 0.0) / 60
+        provenance = (f"code: {commits_label(self.state.get('commits', []))}; {self.state['launches']} launch(es), "
+                      f"{wall_min:.1f} min of wall time up to the last checkpoint")
         plots = plot(self.run_dir)
         title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"
         path = write_report(self.run_dir, title, self.state["switches"], self.state["evaluation"],

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 
-from orchestrator.provenance import source_commit
+from orchestrator.provenance import commits_label, source_commit
 
 
 def _git(root, *args: str) -> str:
@@ -26,3 +26,8 @@ def test_a_clean_checkout_names_its_commit_and_a_changed_one_says_so(tmp_path):
 
 def test_outside_a_checkout_the_commit_is_unknown(tmp_path):
     assert source_commit(tmp_path) == "unknown"
+
+
+def test_a_resumed_runs_commits_read_once_each_in_order():
+    assert commits_label(["a1", "a1", "b2", "a1"]) == "a1, b2"
+    assert commits_label([]) == "unknown"
