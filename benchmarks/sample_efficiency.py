@@ -107,9 +107,9 @@ def main() -> None:
         if experiment in finished:
             run = Orchestrator.resume(finished[experiment])
             results[experiment] = figures(experiment, run, Path(finished[experiment]))
-            # the run's own record; runs from before it was kept have none
-            results[experiment]["commit"] = commits_label(run.state.get("commits", []))
-            if "wall_s" in run.state:
+            # the run's own record; runs from before it was kept have none (and no wall time)
+            results[experiment]["commit"] = commits_label(run.state["commits"])
+            if run.state["commits"]:
                 results[experiment]["wall_s"] = round(run.state["wall_s"])
         else:
             results[experiment] = run_experiment(args.preset, experiment, args.out_dir / experiment, demos)

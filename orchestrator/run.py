@@ -64,7 +64,8 @@ class Orchestrator:
         self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
                                 reward_weights={}, demos=str(demos) if demos else None,
-                                evaluation=None, evaluation_before_whole=None, commits=[], wall_s=0.0)
+                                evaluation=None, evaluation_before_whole=None, commits=[], wall_s=0.0,
+                                learner_episodes=None)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
@@ -85,7 +86,7 @@ class Orchestrator:
         The run's wall time counts up to here: after a kill, the time since the last checkpoint
         is lost with its work, and the redone work counts once."""
         now = time.monotonic()
-        self.state["wall_s"] = self.state.get("wall_s", 0.0) + now - self._wall_mark
+        self.state["wall_s"] += now - self._wall_mark
         self._wall_mark = now
         # mid-phase, the learner's episode window; at a phase's end the next phase counts anew
         self.state["learner_episodes"] = dict(phase=self.state["phase"], **self.node.learner.episode_state()) if self.node else None
@@ -112,7 +113,7 @@ class Orchestrator:
             data = torch.load(path, weights_only=False)
         except Exception as exc:  # a truncated or foreign file: say which, touch nothing
             raise ValueError(f"{path}: not a readable checkpoint ({exc}); the run directory is left as it is") from exc
-        orchestrator.state = data["state"]
+        orchestrator.state = {**orchestrator.state, **data["state"]}  # keys newer than the checkpoint at their start values
         orchestrator.machines = {t: StageMachine.from_state(config.plan(t), s) for t, s in data["machines"].items()}
         for task, state in data["task_learners"].items():
             orchestrator.task_learners[task] = orchestrator._new_task_learner(task)
@@ -129,7 +130,7 @@ class Orchestrator:
     # ------------------------------------------------------------------ the run
     def run(self) -> Path:
         self.state["launches"] += 1
-        self.state.setdefault("commits", []).append(source_commit())  # absent in checkpoints before it existed
+        self.state["commits"].append(source_commit())
         self._wall_mark = time.monotonic()
         self.metrics = MetricsLog(self.run_dir, self.config.metrics_every)
         self.metrics.truncate(self.state["total_steps"])  # rows and switches after the checkpoint are redone
@@ -238,7 +239,7 @@ class Orchestrator:
             gail = self.config.experiment == "gail-only"
             self.task_learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)
         learner = Learner(config, tasks, task_learners=self.task_learners)
-        saved = self.state.get("learner_episodes")  # absent in checkpoints before it existed
+        saved = self.state["learner_episodes"]
         if saved and saved["phase"] == phase:
             learner.load_episode_state(saved)
         node_config = LearnerNodeConfig(run=RUN_NAME, zenoh=ZenohConfig(listen=[self.listen]),
@@ -354,8 +355,8 @@ class Orchestrator:
         return e
 
     def _report(self) -> None:
-        wall_min = self.state.get("wall_s", 0.0) / 60
-        provenance = (f"code: {commits_label(self.state.get('commits', []))}; {self.state['launches']} launch(es), "
+        wall_min = self.state["wall_s"] / 60
+        provenance = (f"code: {commits_label(self.state['commits'])}; {self.state['launches']} launch(es), "
                       f"{wall_min:.1f} min of wall time up to the last checkpoint")
         plots = plot(self.run_dir)
         title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"

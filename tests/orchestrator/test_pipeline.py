@@ -48,8 +48,7 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
     # the step-penalty stage is RL only (the paper): no GAIL, no demo term, and the demo term stays off
     assert all(not tl["demo_term"] for tl in checkpoint["task_learners"].values())
-    stats = [json.loads(line) for line in (run_dir / "stats.jsonl").read_text().splitlines()]
-    assert not any("reward/gail" in s for s in stats if s.get("task") == 1 and s["env_steps"] > _step_stage_start(switches, 1))
+    assert not any("reward/gail" in s for s in _stats_lines(run_dir) if s.get("task") == 1 and s["env_steps"] > _step_stage_start(switches, 1))
     state = checkpoint["state"]
     assert state["phase"] == "done" and state["evaluation"]["episodes"] == 2
     # the per-task policies chained before the whole-motion stage, on the same seeds
@@ -87,16 +86,21 @@ def _checkpoint(run_dir):
         return None
 
 
-def _stats(run_dir, task: int, env_steps: int) -> list[dict]:
-    """The learner's stats lines of `task`'s update that reached `env_steps`, oldest first (a
-    resumed run appends; a line the kill cut short is skipped)."""
+def _stats_lines(run_dir) -> list[dict]:
+    """The learner's per-update stats, oldest first (a resumed run appends; a line a kill cut
+    short is skipped)."""
     lines = []
     for line in (run_dir / "stats.jsonl").read_text().splitlines():
         try:
             lines.append(json.loads(line))
         except json.JSONDecodeError:
             continue
-    return [s for s in lines if s.get("task") == task and s["env_steps"] == env_steps]
+    return lines
+
+
+def _stats(run_dir, task: int, env_steps: int) -> list[dict]:
+    """The stats lines of `task`'s update that reached `env_steps`."""
+    return [s for s in _stats_lines(run_dir) if s.get("task") == task and s["env_steps"] == env_steps]
 
 
 def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_demos):
