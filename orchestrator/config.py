@@ -68,6 +68,13 @@ class TaskPlan:
     term pulls the policy toward the operator's actions, and so toward the operator's pace, which
     is what this stage is meant to improve on (at 0.97 per update it still weighed 0.7 when the
     quick preset's Task 1 entered the stage)"""
+    step_min_std: float | list[float] | None = None
+    """floor on the policy's std, one for every action or a list with one per action (0: that
+    action's std stays), set once when the step-penalty stage begins (None: off). BC fits the std to the demos' residual spread (about 0.06 for the cloned hand of Task 3)
+    and Adam at the PPO learning rate moves log-std by about 0.002 per update, so without it the
+    stage explores only the operator's own jitter and cannot find a faster pace: the cloned Task 3
+    closed the hand in 25 steps through its whole stage, the IK expert in 8. The first update after
+    it learns little (its batch was acted with the old std; PPO's KL stop ends it early)"""
     plateau_points: int = 4
     """the plateau test compares the means of the last two windows of this many updates"""
     plateau_tolerance: float = 0.05
@@ -75,6 +82,12 @@ class TaskPlan:
     max_env_steps: int = 500_000
     """the task moves on when its stages have taken this many env steps (logged as 'budget')"""
     schedules: list[Schedule] = field(default_factory=list)
+
+    def __post_init__(self):
+        floors = self.step_min_std if isinstance(self.step_min_std, list) else [self.step_min_std]
+        if self.step_min_std is not None and not (all(f >= 0 for f in floors) and any(f > 0 for f in floors)):
+            raise ValueError(f"task {self.task}: step_min_std must be a positive std, a list of stds >= 0 (one "
+                             f"above 0) or null, got {self.step_min_std}")
 
 
 @dataclass
@@ -111,6 +124,10 @@ class OrchestratorConfig:
             raise ValueError(f"experiment must be one of {EXPERIMENTS}, got {self.experiment!r}")
         if sorted(p.task for p in self.tasks) != [1, 2, 3]:
             raise ValueError(f"the curriculum needs one plan per task 1, 2, 3, got {[p.task for p in self.tasks]}")
+        actions = self.train.policy.action_dim
+        for p in self.tasks:
+            if isinstance(p.step_min_std, list) and len(p.step_min_std) != actions:
+                raise ValueError(f"task {p.task}: step_min_std lists {len(p.step_min_std)} stds for {actions} actions")
 
     def plan(self, task: int) -> TaskPlan:
         return next(p for p in self.tasks if p.task == task)

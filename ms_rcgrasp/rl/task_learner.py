@@ -8,6 +8,7 @@ chunks; nothing here knows about transport.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -110,6 +111,16 @@ class TaskLearner:
         """Stop adding the demo term for good (the orchestrator's RL-only stage): from here the
         policy is to improve on the demos, not stay near them."""
         self.demo_term = False
+
+    def widen_exploration(self, min_std: float | Sequence[float]) -> float:
+        """Raise the policy's std to at least `min_std`, one floor for every action or one per
+        action (0 leaves that action's std), for the orchestrator's step-penalty stage
+        (`TaskPlan.step_min_std`); returns the new mean std."""
+        log_std = self.policy.log_std
+        floor = torch.as_tensor(min_std, dtype=log_std.dtype, device=log_std.device).log().expand_as(log_std)
+        with torch.no_grad():
+            log_std.copy_(torch.maximum(log_std, floor))
+        return float(log_std.exp().mean())
 
     def set_gail_lr(self, lr: float) -> None:
         if self.gail is not None:

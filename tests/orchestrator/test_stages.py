@@ -117,6 +117,11 @@ def test_presets_load_and_bad_configs_name_the_problem():
         Schedule("sometimes", {})
     with pytest.raises(ValueError, match="gail_sucess"):
         OrchestratorConfig.from_dict({"tasks": [{"task": 1, "gail_sucess": 0.3}, {"task": 2}, {"task": 3}]})
+    for floors in (0.0, [0.0, 0.0], [-0.1, 0.3]):
+        with pytest.raises(ValueError, match="task 3: step_min_std"):
+            TaskPlan(3, step_min_std=floors)
+    with pytest.raises(ValueError, match="task 3: step_min_std lists 2 stds for 7 actions"):
+        OrchestratorConfig(tasks=[TaskPlan(1), TaskPlan(2), TaskPlan(3, step_min_std=[0.0, 0.3])])
 
 
 def test_train_refuses_bad_run_directories_without_touching_them(tmp_path):
