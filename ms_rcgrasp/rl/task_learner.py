@@ -120,7 +120,7 @@ class TaskLearner:
         floor = torch.as_tensor(min_std, dtype=log_std.dtype, device=log_std.device).log().expand_as(log_std)
         with torch.no_grad():
             log_std.copy_(torch.maximum(log_std, floor))
-        return float(log_std.exp().mean())
+        return float(log_std.detach().exp().mean())
 
     def set_gail_lr(self, lr: float) -> None:
         if self.gail is not None:
