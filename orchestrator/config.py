@@ -70,11 +70,12 @@ class TaskPlan:
     quick preset's Task 1 entered the stage)"""
     step_min_std: float | list[float] | None = None
     """floor on the policy's std, one for every action or a list with one per action (0: that
-    action's std stays), set once when the step-penalty stage begins (None: off). BC fits the std to the demos' residual spread (about 0.06 for the cloned hand of Task 3)
-    and Adam at the PPO learning rate moves log-std by about 0.002 per update, so without it the
-    stage explores only the operator's own jitter and cannot find a faster pace: the cloned Task 3
-    closed the hand in 25 steps through its whole stage, the IK expert in 8. The first update after
-    it learns little (its batch was acted with the old std; PPO's KL stop ends it early)"""
+    action's std stays), set once when the step-penalty stage begins (None: off). BC fits the std
+    to the demos' residual spread (0.05-0.15 per action for the cloned policies here) and Adam at
+    the PPO learning rate moves log-std by about 0.002 per update, so without it the stage
+    explores only the operator's jitter: the cloned Task 2 went 128 -> 120 steps in its stage, and
+    with a floor of 0.15 on its arm 115 -> 53 (docs/learning.md). The first update after it learns
+    little (its batch was acted with the old std; PPO's KL stop ends it early)"""
     plateau_points: int = 4
     """the plateau test compares the means of the last two windows of this many updates"""
     plateau_tolerance: float = 0.05
