@@ -85,8 +85,10 @@ class TaskPlan:
     schedules: list[Schedule] = field(default_factory=list)
 
     def __post_init__(self):
+        if self.step_min_std is None:
+            return
         floors = self.step_min_std if isinstance(self.step_min_std, list) else [self.step_min_std]
-        if self.step_min_std is not None and not (all(f >= 0 for f in floors) and any(f > 0 for f in floors)):
+        if not floors or min(floors) < 0 or max(floors) <= 0:
             raise ValueError(f"task {self.task}: step_min_std must be a positive std, a list of stds >= 0 (one "
                              f"above 0) or null, got {self.step_min_std}")
 
