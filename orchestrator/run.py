@@ -65,7 +65,7 @@ class Orchestrator:
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
                                 reward_weights={}, demos=str(demos) if demos else None,
                                 evaluation=None, evaluation_before_whole=None, commits=[], wall_s=0.0,
-                                learner_episodes=None)
+                                learner_episodes=None, stats_bytes=None)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
@@ -90,6 +90,7 @@ class Orchestrator:
         self._wall_mark = now
         # mid-phase, the learner's episode window; at a phase's end the next phase counts anew
         self.state["learner_episodes"] = dict(phase=self.state["phase"], **self.node.learner.episode_state()) if self.node else None
+        self.state["stats_bytes"] = self.stats_path.stat().st_size if self.stats_path.exists() else 0
         data = dict(state=self.state, machines={t: m.state() for t, m in self.machines.items()},
                     task_learners={t: tl.state_dict() for t, tl in self.task_learners.items()},
                     rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()))
@@ -97,6 +98,18 @@ class Orchestrator:
         torch.save(data, tmp)
         os.replace(tmp, self.checkpoint_path)
         log.info("checkpoint at %d env steps (%s)", self.state["total_steps"], self.state["phase"])
+
+    @property
+    def stats_path(self) -> Path:
+        """the learner's per-update stats (`LearnerNode` appends one line per update)"""
+        return self.run_dir / "stats.jsonl"
+
+    def _truncate_stats(self) -> None:
+        """Drop the stats lines written after the checkpoint: that work is redone, and its lines
+        would otherwise appear twice. A checkpoint older than this rule (None) leaves the file."""
+        keep = self.state["stats_bytes"]
+        if keep is not None and self.stats_path.exists() and self.stats_path.stat().st_size > keep:
+            os.truncate(self.stats_path, keep)
 
     @classmethod
     def resume(cls, run_dir: str | Path, **kwargs) -> "Orchestrator":
@@ -133,7 +146,8 @@ class Orchestrator:
         self.state["commits"].append(source_commit())
         self._wall_mark = time.monotonic()
         self.metrics = MetricsLog(self.run_dir, self.config.metrics_every)
-        self.metrics.truncate(self.state["total_steps"])  # rows and switches after the checkpoint are redone
+        self.metrics.truncate(self.state["total_steps"])  # rows, stats and switches after the checkpoint are redone
+        self._truncate_stats()
         (self.run_dir / "switches.jsonl").write_text("".join(json.dumps(row) + "\n" for row in self.state["switches"]))
         session = open_session(ZenohConfig(listen=[self.listen]))
         self.workers = []

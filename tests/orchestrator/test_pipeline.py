@@ -89,8 +89,7 @@ def _checkpoint(run_dir):
 
 
 def _stats_lines(run_dir) -> list[dict]:
-    """The learner's per-update stats, oldest first (a resumed run appends; a line a kill cut
-    short is skipped)."""
+    """The learner's per-update stats, oldest first (a line a kill cut short is skipped)."""
     lines = []
     for line in (run_dir / "stats.jsonl").read_text().splitlines():
         try:
@@ -124,6 +123,8 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     saved_steps = saved["task_learners"][2]["env_steps"]
     episodes = saved["state"]["learner_episodes"]  # the success-rate window the stage rules read
     assert episodes["phase"] == "task2" and episodes["episodes_seen"] == _stats(run_dir, 2, saved_steps)[-1]["episodes"]
+    with open(run_dir / "stats.jsonl", "a") as f:  # as if the killed launch had updated once more
+        f.write(json.dumps(_stats(run_dir, 2, saved_steps)[-1]) + "\n")
     resumed = Orchestrator.resume(run_dir)
     assert resumed.state["phase"] == "task2" and resumed.state["total_steps"] == saved["state"]["total_steps"]
     assert resumed.machines[2].state() == saved["machines"][2]
@@ -142,6 +143,9 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     # the resumed learner counts on from the checkpoint's episodes, not from 0
     first_after = _stats(run_dir, 2, saved_steps + 128)[-1]  # the smoke preset's 128-step batches
     assert first_after["episodes"] >= episodes["episodes_seen"] > 0
+    # the lines the killed launch wrote after its checkpoint went at the resume: each update once
+    updates = [(s["task"], s["env_steps"]) for s in _stats_lines(run_dir)]
+    assert len(updates) == len(set(updates)) and (2, saved_steps) in updates
     final = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
     assert final["phase"] == "done" and final["launches"] == 2 and len(final["commits"]) == 2
     # the wall time of both launches up to their checkpoints: more than the first one's alone
