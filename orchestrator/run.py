@@ -39,7 +39,7 @@ from ms_rcgrasp.tasks.initial_states import InitialStatePool
 from ms_rcgrasp.teleop.demos import DemoSet, record_demos, set_aside_unreadable
 from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
 from workers.launcher import start_worker, stop_processes
-from workers.learner import LearnerNode, LearnerNodeConfig
+from workers.learner import STATS_FILE, LearnerNode, LearnerNodeConfig
 
 from .config import OrchestratorConfig
 from .pools import end_states
@@ -102,7 +102,7 @@ class Orchestrator:
     @property
     def stats_path(self) -> Path:
         """the learner's per-update stats (`LearnerNode` appends one line per update)"""
-        return self.run_dir / "stats.jsonl"
+        return self.run_dir / STATS_FILE
 
     def _truncate_stats(self) -> None:
         """Drop the stats lines written after the checkpoint: that work is redone, and its lines

@@ -34,6 +34,8 @@ from .topics import config_key, control_key, heartbeat_key, stats_key, trajector
 
 log = logging.getLogger("rcgrasp.learner")
 RELIABLE = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+STATS_FILE = "stats.jsonl"
+"""one JSON line per update in `LearnerNodeConfig.out` (the orchestrator cuts it back at a resume)"""
 
 
 @dataclass
@@ -221,7 +223,7 @@ class LearnerNode:
         self.history.append(stats)
         self._stats_pub.put(encode(Stats("learner", stats)))
         if self.node.out:
-            with open(Path(self.node.out) / "stats.jsonl", "a") as f:
+            with open(Path(self.node.out) / STATS_FILE, "a") as f:
                 f.write(json.dumps(stats) + "\n")
         (log.info if self.node.log_updates else log.debug)(
             "task %d v%d: %d env steps (%.0f/s), return %.2f, success %.2f, lag %.2f, workers %d", task,
