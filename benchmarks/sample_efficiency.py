@@ -1,17 +1,21 @@
 """The paper's comparison: fused curriculum vs gail-only vs rl-only, same preset, budget and seeds.
 
 Each experiment is a full orchestrator run in its own run directory (demos recorded once and
-shared). For each: the final evaluation's success rate and mean steps per episode on the same
-seeded episodes, the env steps it used, the env steps at which the chained grasp first reached
-80% success over the last 100 episodes (None if never), and the demos' mean episode length. Beside
-them, as `reference`, the privileged IK expert (`ms_rcgrasp.scripted`: true grasp pose, Jacobian
-IK, no learning) on the same episodes: what the task asks of a controller that knows the grasp.
+shared, or given). Every row says what produced it: the experiment, the policy variant (what the
+network sees and whether a controller acts beside it), the training seed, the demo set, the
+commit(s) of the run, its env steps and wall time; then the run's own evaluation (the
+*evaluation* seed range, which presets may be tuned on) and the *test* evaluation (100 episodes
+of the test seed range, used only here), each with the hold rate of its successes. Beside them,
+as `reference`, the privileged IK expert (`ms_rcgrasp.scripted`) on the same test episodes, and
+the pipeline benchmark's distributed throughput measured in the same command, so each run's
+end-to-end env steps/s reads as a ratio against it.
 
-    python benchmarks/sample_efficiency.py [--preset quick] [--out-dir runs/sample_efficiency]
+    python benchmarks/sample_efficiency.py --preset goal --experiments fused --seed 0 --demos DEMOS
+    python benchmarks/sample_efficiency.py --preset goal --from-run fused-seed0=runs/goal
 
-writes benchmarks/results/sample_efficiency.json; the README's table quotes it. Experiments not
-run this time (`--experiments`) keep their rows from that file when it holds the same preset; each
-row names the commit it was measured on.
+writes benchmarks/results/sample_efficiency_plain.json (`--out`); the README's Results table leads
+with it. Rows not run this time keep their entries from that file; a row that lacks what produced
+it is refused.
 """
 
 from __future__ import annotations
@@ -31,10 +35,26 @@ from orchestrator.provenance import commits_label, source_commit
 from orchestrator.reporting import read_rows
 from orchestrator.run import Orchestrator
 
-from ms_rcgrasp.rl.evaluation import evaluate_expert
+from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
+from ms_rcgrasp.rl.variants import POLICY_VARIANTS, policy_variant, variant_label
+from ms_rcgrasp.seeds import TEST
 
-RESULT = Path(__file__).resolve().parent / "results" / "sample_efficiency.json"
-COMMIT = source_commit()
+RESULT = Path(__file__).resolve().parent / "results" / "sample_efficiency_plain.json"
+TEST_EPISODES = 100
+ROW_FIELDS = ("experiment", "policy_variant", "learned", "seed", "demos", "commit", "env_steps", "evaluation", "test")
+
+
+def check_row(name: str, row: dict) -> dict:
+    """A results row must say what produced it; one that does not is refused, naming what it lacks."""
+    missing = [f for f in ROW_FIELDS if row.get(f) is None]
+    if missing:
+        raise ValueError(f"results row {name!r} lacks {missing}: every row names its experiment, policy variant, "
+                         f"seed, demo set, commit, env steps and test evaluation")
+    if row["policy_variant"] not in POLICY_VARIANTS:
+        raise ValueError(f"results row {name!r}: unknown policy variant {row['policy_variant']!r}")
+    if row["learned"] != policy_variant(row["policy_variant"]).learned:
+        raise ValueError(f"results row {name!r}: 'learned' contradicts its variant {row['policy_variant']!r}")
+    return row
 
 
 def steps_to(rows: list[dict], phases: set[str], success: float) -> int | None:
@@ -45,84 +65,107 @@ def steps_to(rows: list[dict], phases: set[str], success: float) -> int | None:
     return None
 
 
-def run_experiment(preset: str, experiment: str, run_dir: Path, demos: str | None) -> dict:
-    config = OrchestratorConfig.from_dict({**json.loads(OrchestratorConfig.preset_config(preset).to_json()),
-                                           "experiment": experiment})
-    t0 = time.monotonic()
-    orchestrator = Orchestrator(config, run_dir, demos=demos)
+def preset_config(preset: str, experiment: str, variant: str | None, seed: int | None) -> OrchestratorConfig:
+    data = json.loads(OrchestratorConfig.preset_config(preset).to_json())
+    data["experiment"] = experiment
+    if variant:
+        data["train"]["policy_variant"] = variant
+    if seed is not None:
+        data["train"]["seed"] = seed
+    return OrchestratorConfig.from_dict(data)
+
+
+def run_experiment(config: OrchestratorConfig, run_dir: Path, demos: str | None) -> Orchestrator:
+    orchestrator = Orchestrator(config, run_dir, demos=demos) if not (run_dir / "checkpoint.pt").exists() \
+        else Orchestrator.resume(run_dir)  # a benchmark killed mid-run continues its run
     orchestrator.run()
-    return {**figures(experiment, orchestrator, run_dir), "wall_s": round(time.monotonic() - t0)}
+    return orchestrator
 
 
-def figures(experiment: str, orchestrator: Orchestrator, run_dir: Path) -> dict:
-    evaluation = orchestrator.state["evaluation"]
-    if evaluation is None:
+def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
+    """A finished run's row: provenance, budget, speed and both evaluations."""
+    state, config = orchestrator.state, orchestrator.config
+    if state["evaluation"] is None:
         raise ValueError(f"{run_dir}: the run has not been evaluated (finish it with rcgrasp train --resume)")
     rows = read_rows(run_dir / "metrics.csv")
-    # the fused run's chained grasp is trained (and measured) in its whole-motion phase
-    chained = {"whole"} if experiment == "fused" else {"baseline"}
-    return dict(success_rate=evaluation["success_rate"], env_steps=orchestrator.state["total_steps"],
-                steps_to_80pct=steps_to(rows, chained, 0.8), mean_episode_steps=evaluation["mean_steps"],
-                demo_mean_episode_steps=evaluation["demo_mean_steps"], run_dir=str(run_dir),
-                demos=orchestrator.state["demos"],
-                success_rate_before_whole=(orchestrator.state.get("evaluation_before_whole") or {}).get("success_rate"))
+    chained = {"whole"} if config.experiment == "fused" else {"baseline"}  # where the chained grasp is trained
+    policies = {t: tl.policy for t, tl in orchestrator.task_learners.items()}
+    test = evaluate(policies, TEST_EPISODES, single_policy=config.experiment != "fused",
+                    demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=TEST)
+    variant = config.train.policy_variant
+    wall = state["wall_s"]
+    return dict(
+        experiment=config.experiment, policy_variant=variant, variant_label=variant_label(variant),
+        learned=policy_variant(variant).learned, seed=config.train.seed, preset=config.preset,
+        demos=dict(folder=state["demos"], mean_episode_steps=state.get("demo_mean_steps")),
+        commit=commits_label(state["commits"]), launches=state["launches"], env_steps=state["total_steps"],
+        wall_s=round(wall), env_steps_per_s=state["total_steps"] / wall if wall > 0 else None,
+        steps_to_80pct=steps_to(rows, chained, 0.8), evaluation=_brief(state["evaluation"]),
+        before_whole=_brief(state.get("evaluation_before_whole")), test=_brief(test), run_dir=str(run_dir))
 
 
-def kept_rows(out: Path, preset: str, running: list[str]) -> dict:
-    """The rows of an earlier results file of the same preset for the experiments not run now."""
-    if not out.exists():
-        return {}
-    earlier = json.loads(out.read_text())
-    if earlier.get("preset") != preset:
-        return {}
-    # rows written before they carried their own commit take the file's
-    return {name: {"commit": earlier.get("commit", "unknown"), **row}
-            for name, row in earlier.get("experiments", {}).items() if name not in running}
+def _brief(evaluation: dict | None) -> dict | None:
+    keys = ("episodes", "seed_range", "first_seed", "success_rate", "mean_steps", "mean_success_steps", "hold_rate",
+            "held", "hold_tested", "outcomes", "demo_mean_steps")
+    return None if evaluation is None else {k: evaluation.get(k) for k in keys}
 
 
-def expert_reference(preset: str, results: dict) -> dict:
-    """The IK expert on the final evaluation's seeded episodes, in the experiments' figures."""
-    config = OrchestratorConfig.preset_config(preset)
-    demo_mean = next(iter(results.values()))["demo_mean_episode_steps"] if results else 0.0
-    r = evaluate_expert(config.eval_episodes, demo_mean_steps=demo_mean)
-    return dict(success_rate=r["success_rate"], env_steps=0, mean_episode_steps=r["mean_steps"],
-                demo_mean_episode_steps=demo_mean, outcomes=r["outcomes"], episodes=r["episodes"])
+def pipeline_reference() -> dict:
+    """The pipeline benchmark's distributed run (learner + 2 workers, Task 1, 16k steps), now."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from pipeline import distributed
+
+    return distributed(16384, 2)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", default="quick")
-    parser.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS)
+    parser.add_argument("--preset", default="goal")
+    parser.add_argument("--experiments", nargs="*", default=[], choices=EXPERIMENTS)
+    parser.add_argument("--policy", choices=sorted(POLICY_VARIANTS), help="policy variant (default: the preset's)")
+    parser.add_argument("--seed", type=int, help="training seed (default: the preset's)")
+    parser.add_argument("--tag", default="", help="suffix of the rows' names, e.g. '-seedB'")
     parser.add_argument("--out-dir", type=Path, default=Path("runs/sample_efficiency"))
     parser.add_argument("--demos", help="an existing demo set (default: recorded by the first experiment)")
-    parser.add_argument("--from-run", action="append", default=[], metavar="EXPERIMENT=DIR",
-                        help="take an experiment's figures from a finished run of the same preset (e.g. the "
-                             "main job's fused run) instead of running it again")
+    parser.add_argument("--from-run", action="append", default=[], metavar="NAME=DIR",
+                        help="take a row from a finished run directory instead of running it")
+    parser.add_argument("--no-pipeline-reference", action="store_true",
+                        help="skip measuring the pipeline benchmark's throughput beside the rows")
     parser.add_argument("--out", type=Path, default=RESULT)
     args = parser.parse_args()
-    results, demos = kept_rows(args.out, args.preset, args.experiments), args.demos
-    finished = dict(item.split("=", 1) for item in args.from_run)
+    earlier = json.loads(args.out.read_text()) if args.out.exists() else {}
+    results = {name: check_row(name, row) for name, row in earlier.get("rows", {}).items()}
+    demos = args.demos
+    for item in args.from_run:
+        name, _, folder = item.partition("=")
+        print(f"== {name}: from {folder}", flush=True)
+        run = Orchestrator.resume(folder)
+        results[name] = check_row(name, figures(run, Path(folder)))
+        demos = demos or run.state["demos"]
     for experiment in args.experiments:
-        print(f"== {experiment} ({args.preset} preset)", flush=True)
-        if experiment in finished:
-            run = Orchestrator.resume(finished[experiment])
-            results[experiment] = figures(experiment, run, Path(finished[experiment]))
-            # the run's own record; runs from before it was kept have none (and no wall time)
-            results[experiment]["commit"] = commits_label(run.state["commits"])
-            if run.state["commits"]:
-                results[experiment]["wall_s"] = round(run.state["wall_s"])
-        else:
-            results[experiment] = run_experiment(args.preset, experiment, args.out_dir / experiment, demos)
-            results[experiment]["commit"] = COMMIT
-        demos = results[experiment]["demos"]
-        r = results[experiment]
-        print(f"{experiment}: success {r['success_rate']:.1%} after {r['env_steps']} env steps, "
-              f"80% at {r['steps_to_80pct']}, {r['mean_episode_steps']:.1f} steps per episode "
-              f"(demos {r['demo_mean_episode_steps']:.1f})", flush=True)
-    reference = expert_reference(args.preset, results) | {"commit": COMMIT}
-    print(f"IK expert (privileged, no learning): success {reference['success_rate']:.1%}, "
-          f"{reference['mean_episode_steps']:.1f} steps per episode", flush=True)
-    out = dict(preset=args.preset, experiments=results, reference={"ik_expert": reference},
+        config = preset_config(args.preset, experiment, args.policy, args.seed)
+        name = f"{experiment}-{config.train.policy_variant}-seed{config.train.seed}{args.tag}"
+        print(f"== {name} ({args.preset} preset)", flush=True)
+        run_dir = args.out_dir / name
+        orchestrator = run_experiment(config, run_dir, demos)
+        results[name] = check_row(name, figures(orchestrator, run_dir))
+        demos = demos or orchestrator.state["demos"]
+    for name, row in results.items():
+        print(f"{name}: test success {row['test']['success_rate']:.0%} in {row['test']['mean_steps']:.1f} steps "
+              f"(hold {row['test']['hold_rate']}), {row['env_steps']} env steps, commit {row['commit']}", flush=True)
+    reference = dict(earlier.get("reference", {}))
+    demo_mean = next((r["demos"]["mean_episode_steps"] for r in results.values() if r["demos"].get("mean_episode_steps")), 0.0)
+    expert = evaluate_expert(TEST_EPISODES, demo_mean_steps=demo_mean, seeds=TEST)
+    reference["ik_expert"] = dict(_brief(expert), commit=source_commit(),
+                                  note="privileged scripted IK expert, no learning, on the rows' test episodes")
+    if not args.no_pipeline_reference:
+        t0 = time.monotonic()
+        pipe = pipeline_reference()
+        reference["pipeline"] = dict(pipe, commit=source_commit(), measured_s=round(time.monotonic() - t0))
+        for row in results.values():
+            if row.get("env_steps_per_s"):
+                row["env_steps_per_s_vs_pipeline"] = row["env_steps_per_s"] / pipe["steps_per_s"]
+    out = dict(preset=args.preset, rows=results, reference=reference,
                machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
                command=" ".join(["python", *sys.argv]))
     args.out.parent.mkdir(parents=True, exist_ok=True)

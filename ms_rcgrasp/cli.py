@@ -50,18 +50,22 @@ def _learn(args: argparse.Namespace) -> int:
     from workers.launcher import train_distributed
 
     from .rl.config import TrainConfig
+    from .tasks import TASK_ENV_IDS
 
     config = TrainConfig.load(args.config) if args.config else TrainConfig()
     overrides = {k: v for k, v in dict(total_env_steps=args.steps, demos=args.demos, seed=args.seed).items() if v is not None}
     config = replace(config, **overrides)
     if args.env:
         config = replace(config, env=replace(config.env, env_id=args.env))
+    if args.policy:
+        config = replace(config, policy_variant=args.policy)
     if args.bc_steps is not None:
         config = replace(config, bc=replace(config.bc, steps=args.bc_steps))
     if args.gail is not None or args.env_weight is not None:
         mix = {k: v for k, v in dict(gail=args.gail, env=args.env_weight).items() if v is not None}
         config = replace(config, mix=replace(config.mix, **mix))
     config = TrainConfig.from_dict(config.to_dict())  # validate the combination
+    config = config.with_demo_starts(tuple(t for t, env_id in TASK_ENV_IDS.items() if env_id == config.env.env_id))
     summary = train_distributed(config, workers=args.workers, out=args.out, run=args.run, listen=args.listen)
     print(json.dumps({k: v for k, v in summary.items() if not isinstance(v, dict)}, indent=1))
     if args.eval_episodes > 0:
@@ -100,6 +104,7 @@ def _add_learn(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2; 0: remote only)")
     p.add_argument("--demos", help="demo set folder (for GAIL and BC)")
     p.add_argument("--bc-steps", type=int, help="behaviour-cloning warm start steps")
+    p.add_argument("--policy", help="policy variant: pose63, pose63+rel (learned), hint, residual (helpers)")
     p.add_argument("--gail", type=float, help="GAIL reward weight")
     p.add_argument("--env-weight", type=float, help="env reward weight")
     p.add_argument("--seed", type=int)

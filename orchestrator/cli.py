@@ -7,6 +7,8 @@ import json
 import logging
 from pathlib import Path
 
+from ms_rcgrasp.rl.variants import POLICY_VARIANTS
+
 from .config import EXPERIMENTS, OrchestratorConfig
 
 
@@ -21,6 +23,8 @@ def _train_or_resume(args: argparse.Namespace) -> int:
     from .run import Orchestrator
 
     if args.resume:
+        if args.policy:
+            raise SystemExit("rcgrasp train: a run keeps the policy variant it started with; --policy needs a new --run-dir")
         orchestrator = Orchestrator.resume(args.resume, listen=args.listen, workers=args.workers)
     else:
         if not args.run_dir:
@@ -29,8 +33,11 @@ def _train_or_resume(args: argparse.Namespace) -> int:
             raise SystemExit(f"rcgrasp train: {args.run_dir} holds a run already; continue it with --resume "
                              f"{args.run_dir} or pick another --run-dir (nothing was touched)")
         config = OrchestratorConfig.load(args.config) if args.config else OrchestratorConfig.preset_config(args.preset)
-        if args.experiment:
-            config = OrchestratorConfig.from_dict({**json.loads(config.to_json()), "experiment": args.experiment})
+        if args.experiment or args.policy:
+            data = json.loads(config.to_json())
+            data["experiment"] = args.experiment or data["experiment"]
+            data["train"]["policy_variant"] = args.policy or data["train"]["policy_variant"]
+            config = OrchestratorConfig.from_dict(data)
         orchestrator = Orchestrator(config, args.run_dir, demos=args.demos, listen=args.listen, workers=args.workers)
     report = orchestrator.run()
     print(report.read_text())
@@ -40,11 +47,14 @@ def _train_or_resume(args: argparse.Namespace) -> int:
 def add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="the paper's curriculum end to end: demos, Tasks 1-3 in stages, whole motion, "
                                      "evaluation, report (resumable)")
-    p.add_argument("--preset", default="quick", help="quick (the README's main job), paper, smoke")
+    p.add_argument("--preset", default="quick", help="quick (the README's main job), goal, paper, smoke")
     p.add_argument("--config", help="an orchestrator config JSON instead of a preset")
     p.add_argument("--run-dir", help="the run directory (checkpoints, metrics, plots, report)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
     p.add_argument("--experiment", choices=EXPERIMENTS, help="fused (default), or a baseline of the paper")
+    p.add_argument("--policy", choices=sorted(POLICY_VARIANTS),
+                   help="policy variant (default: the preset's): pose63 / pose63+rel are learned policies; hint and "
+                        "residual put the teleop IK law among the inputs or in the action path (labelled helpers)")
     p.add_argument("--workers", type=int, help="local rollout workers (default: the preset's; 0: remote only)")
     p.add_argument("--demos", help="an existing demo set (default: record the preset's with the scripted operator)")
     p.add_argument("--listen", help="learner endpoint for remote workers, e.g. tcp/0.0.0.0:7447 (default: a free "

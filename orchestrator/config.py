@@ -42,6 +42,11 @@ class TaskPlan:
     """GAIL -> GAIL + env reward when the success rate (last 100 episodes) reaches this"""
     rl_success: float = 0.7
     """GAIL + env reward -> + step penalty when the success rate reaches this"""
+    rl_max_env_steps: int | None = None
+    """GAIL + env reward -> + step penalty after this many steps in that stage even below
+    `rl_success` (logged as 'stage budget'): a threshold the policy never reaches otherwise keeps
+    the task in the stage for its whole budget, and the step stage that shortens the motion
+    never comes; None keeps the paper's rule alone"""
     gail_max_env_steps: int | None = None
     """GAIL -> GAIL + env reward after this many steps in the GAIL stage even without the success
     rate (logged as 'stage budget'): from a few human-like demos GAIL alone may never succeed

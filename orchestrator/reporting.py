@@ -12,7 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 CSV_FIELDS = ("total_steps", "phase", "task", "stage", "task_steps", "episodes", "return", "length", "success_rate",
-              "reward_env", "reward_gail", "demo_action_error", "lag_mean", "env_steps_per_s")
+              "reward_env", "reward_gail", "demo_action_error", "lag_mean", "env_steps_per_s", "curriculum_progress",
+              "curriculum_success_rate")
 STAGE_COLOURS = {"gail": "tab:red", "gail+rl": "tab:green", "rl+step": "tab:blue", "whole": "tab:gray",
                  "gail-only": "tab:red", "rl-only": "tab:blue"}
 
@@ -45,7 +46,8 @@ class MetricsLog:
         row = [total_steps, phase, task, stage, task_steps, stats.get("episodes", 0), stats.get("episode/return", ""),
                stats.get("episode/length", ""), stats.get("episode/success_rate", ""), stats.get("reward/env", ""),
                stats.get("reward/gail", ""), stats.get("policy/demo_action_error", ""), stats.get("lag/mean", ""),
-               stats.get("time/env_steps_per_s", "")]
+               stats.get("time/env_steps_per_s", ""), stats.get("curriculum/progress", ""),
+               stats.get("curriculum/success_rate", "")]
         with open(self.path, "a", newline="") as f:
             csv.writer(f).writerow(row)
 
@@ -53,7 +55,7 @@ class MetricsLog:
         """Drop rows after a checkpoint (on resume: that work is redone)."""
         rows = [r for r in read_rows(self.path) if int(r["total_steps"]) <= total_steps]
         with open(self.path, "w", newline="") as f:
-            writer = csv.DictWriter(f, CSV_FIELDS)
+            writer = csv.DictWriter(f, CSV_FIELDS, restval="")  # rows of a file written before a column existed
             writer.writeheader()
             writer.writerows(rows)
         self.next_row = (total_steps // self.every + 1) * self.every
@@ -99,8 +101,10 @@ def plot(run_dir: Path) -> list[Path]:
 
 
 def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: dict | None, notes: list[str],
-                 plots: list[Path], before_whole: dict | None = None) -> Path:
+                 plots: list[Path], before_whole: dict | None = None, variant: str | None = None) -> Path:
     lines = [f"# {title}", ""]
+    if variant:
+        lines += [f"Policy variant: **{variant}**", ""]
     lines += ["## Stage switches", "", "| total env steps | phase | task | from | to | task env steps | metric | value | threshold |",
               "|---|---|---|---|---|---|---|---|---|"]
     for s in switches:
@@ -113,6 +117,9 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
                   f"- mean steps per episode: {evaluation['mean_steps']:.1f} (successful: "
                   f"{evaluation['mean_success_steps']:.1f}); the demos' mean: {evaluation['demo_mean_steps']:.1f}",
                   f"- tasks completed per episode: {evaluation['mean_tasks_completed']:.2f} of 3"]
+        if evaluation.get("hold_rate") is not None:  # the lift after each success (runs before it have none)
+            lines.append(f"- hold rate: {evaluation['hold_rate']:.1%} of the successful grasps carried the cup through "
+                         f"the scripted 5 cm lift ({evaluation['held']} of {evaluation['hold_tested']})")
         if "outcomes" in evaluation:  # runs evaluated before outcomes were tallied have none
             ended = ", ".join(f"{n} {k}" for k, n in evaluation["outcomes"].items() if n)
             lines.append(f"- how the episodes ended: {ended}")

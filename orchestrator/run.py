@@ -34,6 +34,7 @@ from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
+from ms_rcgrasp.rl.variants import variant_label
 from ms_rcgrasp.tasks import CHAINED_ENV_ID, TASK_ENV_IDS
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 from ms_rcgrasp.teleop.demos import DemoSet, record_demos, set_aside_unreadable
@@ -208,6 +209,8 @@ class Orchestrator:
         config = replace(self.config.train, demos=self.state["demos"], single_policy=self.config.experiment != "fused")
         if self.config.experiment == "rl-only":  # the paper's RL baseline sees no demonstrations at all
             config = replace(config, demos=None, bc=replace(config.bc, steps=0))
+        elif self.config.experiment == "fused":
+            config = config.with_demo_starts((task,))
         return Learner(config, (task,)).task_learners[task]
 
     def _phase_config(self, phase: str) -> TrainConfig:
@@ -218,17 +221,18 @@ class Orchestrator:
             if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
                 pool = InitialStatePool.load(self.state["pools"][str(task)])
                 kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
-            weights = self.state["reward_weights"].get(str(task))
+            weights = self._reward_weights(task)
             if weights:
                 kwargs["reward_weights"] = {str(task): weights}
             env = EnvConfig(env_id=TASK_ENV_IDS[task], kwargs=kwargs)
             budget = self.config.plan(task).max_env_steps + base.batch_steps  # the stage machine's budget rule fires first
-            return replace(base, env=env, demos=self.state["demos"], total_env_steps=budget,
-                           seed=base.seed + 7919 * self.state["launches"])
+            config = replace(base, env=env, demos=self.state["demos"], total_env_steps=budget,
+                             seed=base.seed + 7919 * self.state["launches"])
+            return config.with_demo_starts((task,)) if self.config.experiment == "fused" else config
         budget = self._whole_base() + self.config.whole.env_steps if phase == "whole" else self.config.baseline_env_steps
         kwargs = dict(base.env.kwargs)
         if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
-            kwargs["reward_weights"] = {str(t): {**self.state["reward_weights"].get(str(t), {}), "step": 0.0} for t in (1, 2, 3)}
+            kwargs["reward_weights"] = {str(t): {**self._reward_weights(t), "step": 0.0} for t in (1, 2, 3)}
         return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.state["demos"],
                        total_env_steps=budget, single_policy=phase == "baseline",
                        seed=base.seed + 7919 * self.state["launches"])
@@ -331,6 +335,12 @@ class Orchestrator:
         elif stage is Stage.DONE and node is not None:
             node.stop()
 
+    def _reward_weights(self, task: int) -> dict[str, float]:
+        """`task`'s env reward weights now: the preset's (`train.env.kwargs`), then what the
+        schedules and stages changed."""
+        preset = self.config.train.env.kwargs.get("reward_weights", {}).get(str(task), {})
+        return {**preset, **self.state["reward_weights"].get(str(task), {})}
+
     def _set_reward_weights(self, task: int, weights: dict[str, float]) -> None:
         self.state["reward_weights"].setdefault(str(task), {}).update(weights)
         if self.node is not None:
@@ -380,7 +390,8 @@ class Orchestrator:
         plots = plot(self.run_dir)
         title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"
         path = write_report(self.run_dir, title, self.state["switches"], self.state["evaluation"],
-                            [*self.state["notes"], provenance], plots, before_whole=self.state.get("evaluation_before_whole"))
+                            [*self.state["notes"], provenance], plots, before_whole=self.state.get("evaluation_before_whole"),
+                            variant=variant_label(self.config.train.policy_variant))
         tqdm.write(f"[orchestrator] report: {path}")
 
     def _note(self, text: str) -> None:

@@ -86,6 +86,8 @@ class StageMachine:
             return self._switch(Stage.GAIL_RL, m, "stage budget", in_stage, p.gail_max_env_steps)
         if self.stage is Stage.GAIL_RL and enough and m.success_rate >= p.rl_success:
             return self._switch(Stage.RL_STEP, m, "success_rate", m.success_rate, p.rl_success)
+        if self.stage is Stage.GAIL_RL and p.rl_max_env_steps is not None and in_stage >= p.rl_max_env_steps:
+            return self._switch(Stage.RL_STEP, m, "stage budget", in_stage, p.rl_max_env_steps)
         if self.stage is Stage.RL_STEP:
             change = plateau_change(self.points, p.plateau_points)
             if change is not None and change <= p.plateau_tolerance:

@@ -217,6 +217,9 @@ class LearnerNode:
 
     def _after_update(self, task: int, stats: dict, on_update) -> None:
         self.publish_weights(task)
+        curriculum = self.learner.task_learners[task].curriculum
+        if curriculum is not None:  # every update: a worker that joined late catches up at the next one
+            self.send_control("set_start_frontiers", task=task, frontiers=curriculum.frontiers, solved=curriculum.solved)
         stats = {"task": task, "version": self.learner.task_learners[task].version,
                  "workers_alive": sum(r.alive for r in self.workers.values()), **stats,
                  "encode_publish_share": self.encode_publish_share()}

@@ -27,6 +27,7 @@ import zenoh
 from ms_rcgrasp.messages import Control, Heartbeat, MessageError, WeightsMessage, decode, encode
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
+from ms_rcgrasp.rl.reverse_curriculum import sampler_for
 from ms_rcgrasp.rl.rollout import RolloutCollector, env_tasks, make_env
 from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
@@ -127,9 +128,11 @@ class RolloutWorker:
         torch.set_num_threads(run_config.torch_threads)
         env = make_env(run_config.env)
         seed = self.config.seed if self.config.seed is not None else run_config.seed + zlib.crc32(self.config.worker_id.encode()) % 100_000
-        policies = {task: RecurrentPolicy(run_config.policy_for(task)) for task in env_tasks(env, run_config.single_policy)}
+        tasks = env_tasks(env, run_config.single_policy)
+        policies = {task: RecurrentPolicy(run_config.policy_for(task)) for task in tasks}
         collector = RolloutCollector(env, policies, run_config.chunk_steps, self.config.worker_id, seed=seed,
-                                     single_policy=run_config.single_policy)
+                                     single_policy=run_config.single_policy,
+                                     start_sampler=sampler_for(run_config, tasks, seed))
         for task in collector.tasks:
             weights = self._fetch_weights(task)
             collector.set_weights(task, weights.policy_version, weights.arrays)
@@ -145,7 +148,7 @@ class RolloutWorker:
         start = last_beat = time.monotonic()
         try:
             while not self.stop_requested.is_set():
-                self._apply_controls(env)
+                self._apply_controls(env, collector)
                 self._apply_weights(collector)
                 collector.step()
                 chunks = collector.take_chunks()
@@ -204,7 +207,7 @@ class RolloutWorker:
             except (MessageError, ValueError) as exc:
                 self.rate_log.warning("weights", "ignored weights on %s (keeping the current ones): %s", key, exc)
 
-    def _apply_controls(self, env) -> None:
+    def _apply_controls(self, env, collector: RolloutCollector) -> None:
         with self._lock:
             pending, self._controls = self._controls, []
         for payload in pending:
@@ -220,6 +223,8 @@ class RolloutWorker:
                 self.stop_requested.set()
             elif message.command == "set_reward_weights":
                 self._set_reward_weights(env, message)
+            elif message.command == "set_start_frontiers":
+                self._set_start_frontiers(collector, message)
 
     def _set_reward_weights(self, env, message: Control) -> None:
         try:
@@ -228,6 +233,16 @@ class RolloutWorker:
             log.info("worker %s: task %d reward weights now %s", self.config.worker_id, task, new)
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             self.rate_log.warning("reward weights", "ignored set_reward_weights %s: %s", message.args, exc)
+
+    def _set_start_frontiers(self, collector: RolloutCollector, message: Control) -> None:
+        sampler = collector.start_sampler
+        try:
+            task = int(message.args["task"])
+            if sampler is None or sampler.task != task:
+                return  # another phase's task, or this worker's env has no curriculum
+            sampler.update(list(message.args["frontiers"]), list(message.args["solved"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            self.rate_log.warning("start frontiers", "ignored set_start_frontiers: %s", exc)
 
     def close(self) -> None:
         self.session.close()

@@ -13,9 +13,8 @@ from pathlib import Path
 
 from ..config_dicts import strict_from_dict
 from .policy import PolicyConfig
-
-IK_HINT_GOALS = {1: "pregrasp", 2: "grasp", 3: "grasp"}
-"""the pose each task's IK hint steers toward"""
+from .reverse_curriculum import ReverseCurriculumConfig
+from .variants import IK_HINT_GOALS, policy_variant
 
 
 @dataclass
@@ -73,8 +72,11 @@ class GAILConfig:
     """divide the GAIL reward by its running standard deviation (floored at 0.1; no mean shift,
     which would change the survival bias). Off by default: -log(1 - D) has a natural scale
     (0.69 at D = 0.5) and dividing by the small spread of an undecided discriminator blows it up."""
-    absorbing_steps: float = 20.0
-    """terminal steps bootstrap from their absorbing state's reward for this many steps (DAC, capped)"""
+    absorbing_steps: float | None = None
+    """terminal steps bootstrap from their absorbing state's reward for this many steps; None: the
+    absorbing state's real horizon 1 / (1 - gamma), as in DAC. A shorter cap (20 steps, ours once)
+    made finishing pay less than hovering: at gamma 0.99 a 150-step timeout collects about 78 steps
+    of GAIL reward, the success state 20"""
     obs_min_std: float = 0.01
     """floor of the discriminator's input normaliser's std, as the policy's (`PolicyConfig.obs_min_std`).
     The demos hold some inputs nearly constant (the cup's height and tilt: std 1e-5 to 5e-5 while it
@@ -88,7 +90,7 @@ class BCConfig:
     """gradient steps of the behaviour-cloning warm start from the task's demo segments (0: off)"""
     tasks: tuple[int, ...] = (1, 2, 3)
     """the tasks whose policies are warm-started (a single policy always is). A residual
-    policy (`TrainConfig.hint_residual_tasks`) starts as the IK controller; cloned, it learns the
+    policy (the `residual` variant) starts as the IK controller; cloned, it learns the
     operator's detours and pace too: Task 1 reached its goal in 31 of 50 seeded episodes after BC
     1000 and in 50 of 50 before (docs/learning.md)"""
     lr: float = 1e-3
@@ -140,29 +142,22 @@ class TrainConfig:
     mix: RewardMix = field(default_factory=RewardMix)
     demos: str | None = None
     """folder of a demo set (`rcgrasp demos record`); needed when `mix.gail` > 0 or `bc.steps` > 0"""
+    curriculum: ReverseCurriculumConfig = field(default_factory=ReverseCurriculumConfig)
+    demo_starts: dict[str, dict] = field(default_factory=dict)
+    """per task ("1", "2", ...), the demo frames its reverse curriculum starts from
+    (`DemoStarts.to_dict`), inlined from `demos` by `with_demo_starts` so that workers on other
+    machines need no demo files"""
     chunk_steps: int = 64
     batch_chunks: int = 16
     """chunks per PPO update of one task's policy"""
     total_env_steps: int = 100_000
     max_policy_lag: int = 2
     """chunks acted by a policy more than this many versions old are dropped by the learner"""
-    grasp_feature_tasks: tuple[int, ...] = (1,)
-    """tasks whose policies see the grasp-relative inputs (`PolicyConfig.grasp_features`): cloned
-    from 50 demos with recordings still paired one step late, Task 1 reached its goal in 14 of 50
-    seeded episodes with them and 5 without, Task 2 in 2 with and 12 without; paired right, Task 2
-    in 5 with and 26 without. Task 2's demos hold the facing error nearly constant, so the inputs
-    that show it are what a new start differs in (docs/learning.md). A single policy
-    (`single_policy`) counts as Task 1's"""
-    ik_hint_tasks: tuple[int, ...] = (1,)
-    """tasks whose policies see the IK hint (`PolicyConfig.ik_hint`: the Jacobian IK's joint
-    velocities toward Task 1's pre-grasp pose, or the grasp pose for Tasks 2 and 3). Cloned from
-    50 demos with the grasp-relative inputs, Task 1 reached its goal in 26 of 50 seeded episodes
-    with it and 18 without; Task 2 in 13 with it and 26 without (docs/learning.md). A single
-    policy counts as Task 1's"""
-    hint_residual_tasks: tuple[int, ...] = ()
-    """tasks whose policies add the IK hint to their action (`PolicyConfig.hint_residual`): the
-    network learns a correction to the IK controller. Each must also be in `ik_hint_tasks`. Not for
-    a single policy (`single_policy`): one goal's hint is the wrong prior for the whole motion"""
+    policy_variant: str = "pose63+rel"
+    """what every task's network sees and whether a controller acts beside it (`variants.py`):
+    `pose63` and `pose63+rel` are learned policies (the network's output is the action), `hint`
+    and `residual` are helpers that put the teleop IK law among the inputs or in the action path.
+    Recorded in every run's config, report and results row"""
     single_policy: bool = False
     """one policy for the whole motion of a chained env (the paper's gail-only and rl-only
     baselines): task switches do not end its episodes and its demos are whole episodes"""
@@ -174,20 +169,38 @@ class TrainConfig:
         if self.chunk_steps < 2 or self.batch_chunks < 1 or self.ppo.minibatches > self.batch_chunks:
             raise ValueError(f"need chunk_steps >= 2 and 1 <= ppo.minibatches <= batch_chunks, got chunk_steps="
                              f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
-        for name in ("grasp_feature_tasks", "ik_hint_tasks", "hint_residual_tasks"):
-            if not set(getattr(self, name)) <= {1, 2, 3}:
-                raise ValueError(f"{name} must name tasks 1-3, got {list(getattr(self, name))}")
-        if not set(self.hint_residual_tasks) <= set(self.ik_hint_tasks):
-            raise ValueError(f"hint_residual_tasks {list(self.hint_residual_tasks)} must be in ik_hint_tasks "
-                             f"{list(self.ik_hint_tasks)}: the residual is added to the IK hint")
+        policy_variant(self.policy_variant)  # an unknown name is an error here, not in a worker
         if self.ppo.lr_schedule not in ("linear", "constant"):
             raise ValueError(f"ppo.lr_schedule must be 'linear' or 'constant', got {self.ppo.lr_schedule!r}")
 
+    def with_demo_starts(self, tasks: tuple[int, ...]) -> "TrainConfig":
+        """This config with the demo frames of `tasks`' curricula inlined (those in
+        `curriculum.tasks`), read from the demo set `demos`."""
+        wanted = [t for t in tasks if t in self.curriculum.tasks]
+        if not wanted:
+            return self
+        if not self.demos:
+            raise ValueError(f"curriculum.tasks {list(self.curriculum.tasks)} start episodes at demo frames: set `demos`")
+        from ..teleop.demos import DemoSet
+
+        demos = DemoSet(self.demos)
+        return replace(self, demo_starts={**self.demo_starts,
+                                          **{str(t): demos.start_states(t - 1).to_dict() for t in wanted}})
+
+    @property
+    def absorbing_horizon(self) -> float:
+        """How many steps of its reward a GAIL absorbing state is worth (`GAILConfig.absorbing_steps`)."""
+        steps = self.gail.absorbing_steps
+        return 1.0 / (1.0 - self.ppo.gamma) if steps is None else steps
+
     def policy_for(self, task: int) -> PolicyConfig:
-        """The network of `task`'s policy: `policy` with the derived inputs configured for it."""
-        return replace(self.policy, grasp_features=task in self.grasp_feature_tasks,
-                       ik_hint=IK_HINT_GOALS[task] if task in self.ik_hint_tasks else None,
-                       hint_residual=task in self.hint_residual_tasks and not self.single_policy)
+        """The network of `task`'s policy: `policy` with the derived inputs its variant gives it.
+        A single policy (the baselines) counts as Task 1's and is never a residual: one goal's
+        hint is the wrong prior for the whole motion."""
+        variant = policy_variant(self.policy_variant)
+        return replace(self.policy, grasp_features=task in variant.grasp_feature_tasks,
+                       ik_hint=IK_HINT_GOALS[task] if task in variant.ik_hint_tasks else None,
+                       hint_residual=task in variant.hint_residual_tasks and not self.single_policy)
 
     @property
     def batch_steps(self) -> int:

@@ -1,10 +1,13 @@
 """Seeded evaluation of learned policies, optionally with a video.
 
 Deterministic actions (the Gaussian's mean), each task's policy acting while the env's task index
-says so (or the single policy of a baseline), seeds 100000 + i so every run is judged on the same
-episodes: the chained env for `rcgrasp eval`, a single task's env for `rcgrasp learn
---eval-episodes` (the 100-episode success window of training is too noisy to rank two runs by).
-The video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privileged IK expert
+says so (or the single policy of a baseline), on the seeds of a named range (`seeds.py`): the
+*evaluation* range judges runs while presets are tuned, the *test* range only the final benchmark
+rows, so every run is judged on the same episodes: the chained env for `rcgrasp eval`, a single
+task's env for `rcgrasp learn --eval-episodes` (the 100-episode success window of training is too
+noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
+(`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it. The
+video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privileged IK expert
 (`ms_rcgrasp.scripted`) on the same episodes: the reference a learned policy is read against.
 """
 
@@ -17,12 +20,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from ..hold import HoldTest, lift_and_check
 from ..scripted import IKExpert
+from ..seeds import EVALUATION, SeedRange
 from ..tasks import CHAINED_ENV_ID
 from ..tasks.grasp_env import TASK_FAILURES, with_time_limit
 from .policy import RecurrentPolicy
-
-EVAL_SEED = 100_000
 OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away", "timeout")
 """how an episode ended: success, the failure that ended the task it was in, or the step limit"""
 
@@ -51,8 +54,9 @@ Actor = Callable[[np.ndarray, int, bool], np.ndarray]
 """(observation, the task it serves, whether it starts that task's episode) -> action"""
 
 
-def _episode(env, act: Actor, seed: int, single_policy: bool = False) -> dict:
-    """One seeded episode of `act`: the bookkeeping the learned policies and the expert share."""
+def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: HoldTest | None = None) -> dict:
+    """One seeded episode of `act`: the bookkeeping the learned policies and the expert share.
+    With `hold`, a success of an env that ends with Task 3 is followed by the hold test."""
     obs, info = env.reset(seed=seed)
     task = 1 if single_policy else int(info["next_task"])
     start, steps, completed = True, 0, 0
@@ -62,7 +66,11 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False) -> dict:
         next_task = 1 if single_policy else int(info["next_task"])
         completed += int(bool(info.get("task_success", False)))
         if terminated or truncated:
-            return dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info))
+            result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
+                          seed=seed)
+            if hold is not None and result["success"] and env.unwrapped.task_sequence[-1] == 3:
+                result["hold"] = lift_and_check(env, hold)
+            return result
         start, task = next_task != task, next_task
 
 
@@ -80,15 +88,17 @@ def _policy_actor(policies: dict[int, RecurrentPolicy]) -> Actor:
 
 def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_policy: bool = False,
              demo_mean_steps: float = 0.0, video_dir: str | Path | None = None, video_episodes: int = 3,
-             env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None) -> dict:
+             env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None, seeds: SeedRange = EVALUATION,
+             first: int = 0, hold: HoldTest | None = HoldTest()) -> dict:
     """`policies` by task (1, 2, 3; only the env's tasks are needed); `env_kwargs` as for `gym.make`
-    (e.g. a run's `thresholds`)."""
+    (e.g. a run's `thresholds`); episodes `first` .. `first + episodes - 1` of the range `seeds`."""
     env_kwargs = dict(env_kwargs or {})
     for policy in policies.values():
         policy.eval()
     env = _make(None, env_id, env_kwargs)
     try:
-        results = [_episode(env, _policy_actor(policies), EVAL_SEED + i, single_policy) for i in range(episodes)]
+        results = [_episode(env, _policy_actor(policies), seeds.seed(first + i), single_policy, hold)
+                   for i in range(episodes)]
     finally:
         env.close()
     videos = []
@@ -96,31 +106,36 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
         video_env = _make(Path(video_dir), env_id, env_kwargs)
         try:
             for i in range(min(video_episodes, episodes)):
-                _episode(video_env, _policy_actor(policies), EVAL_SEED + i, single_policy)
+                _episode(video_env, _policy_actor(policies), seeds.seed(first + i), single_policy)
         finally:
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
-    return _summary(results, env_id, demo_mean_steps) | {"videos": videos}
+    return _summary(results, env_id, demo_mean_steps, seeds, first) | {"videos": videos}
 
 
 def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: str = CHAINED_ENV_ID,
-                    env_kwargs: dict | None = None) -> dict:
+                    env_kwargs: dict | None = None, seeds: SeedRange = EVALUATION,
+                    hold: HoldTest | None = HoldTest()) -> dict:
     """`evaluate`'s figures for the privileged IK expert: it reads the true grasp pose and steers
     with the teleop client's Jacobian IK, with no learning and no demos."""
     env = _make(None, env_id, dict(env_kwargs or {}))
     try:
         expert = IKExpert(env)
-        results = [_episode(env, lambda obs, task, start: expert.act(task).numpy(), EVAL_SEED + i)
+        results = [_episode(env, lambda obs, task, start: expert.act(task).numpy(), seeds.seed(i), hold=hold)
                    for i in range(episodes)]
     finally:
         env.close()
-    return _summary(results, env_id, demo_mean_steps)
+    return _summary(results, env_id, demo_mean_steps, seeds, 0)
 
 
-def _summary(results: list[dict], env_id: str, demo_mean_steps: float) -> dict:
+def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: SeedRange, first: int) -> dict:
     successes = [r for r in results if r["success"]]
     outcomes = {k: sum(r["outcome"] == k for r in results) for k in OUTCOMES}
-    return dict(env=env_id, episodes=len(results), success_rate=len(successes) / max(1, len(results)),
+    tested = [r["hold"] for r in successes if "hold" in r]
+    hold = dict(held=sum(h["held"] for h in tested), hold_tested=len(tested),
+                hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None)
+    return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
+                success_rate=len(successes) / max(1, len(results)), **hold,
                 outcomes=outcomes, mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,

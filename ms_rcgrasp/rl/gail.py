@@ -10,9 +10,9 @@ Choices made on purpose (issue 5's GAIL pitfalls):
   learning two points from a handful of samples per batch (learned, they stayed near their initial
   score for thousands of steps and GAIL alone learned to crash). The failure state scores 0 (demos
   never fail), so crashing forfeits the per-step reward; the success state scores high while the
-  policy succeeds less often than the demos. The learner bootstraps a terminal step from
-  `absorbing_steps` steps of that reward (DAC uses an infinite horizon; the cap keeps one terminal
-  from outweighing a whole episode).
+  policy succeeds less often than the demos. The learner bootstraps a terminal step from the
+  absorbing state's value, its reward for 1 / (1 - gamma) steps as in DAC (`TrainConfig.absorbing_horizon`;
+  a cap of 20 steps made a 150-step timeout pay more GAIL reward than finishing).
 - **Reward scale.** The reward is clipped (and optionally divided by its running standard deviation), so the stage weight that mixes it with the
   env reward means the same thing throughout; both are logged.
 - **Overfitting.** A gradient penalty on interpolated inputs keeps the discriminator smooth; it has

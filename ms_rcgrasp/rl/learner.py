@@ -46,6 +46,9 @@ class Learner:
         self.task_learners = {task: task_learners[task] for task in tasks}
         self.queues: dict[int, list[TrajectoryChunk]] = {task: [] for task in tasks}
         self.episodes: deque[dict] = deque(maxlen=100)
+        """the last 100 episodes from the env's own starts: what the stage rules judge"""
+        self.curriculum_episodes: deque[dict] = deque(maxlen=100)
+        """the last 100 episodes started at demo frames (the reverse curriculum's, easier by design)"""
         self.episodes_seen = 0
         self.successes_seen = 0
         self.dropped: Counter[str] = Counter()
@@ -97,19 +100,42 @@ class Learner:
         return None
 
     def record_episodes(self, stats: list) -> None:
+        """Book finished episodes: those from the env's own starts in the window the stage rules
+        read, those from demo frames in their own window and in their task's curriculum."""
         for episode in stats:
-            if isinstance(episode, dict) and isinstance(episode.get("return"), (int, float)):
+            if not (isinstance(episode, dict) and isinstance(episode.get("return"), (int, float))):
+                continue
+            start = episode.get("start")
+            if start is None:
                 self.episodes.append(episode)
                 self.episodes_seen += 1
                 self.successes_seen += bool(episode.get("success"))
+            elif self._curriculum_record(start, bool(episode.get("success"))):
+                self.curriculum_episodes.append(episode)
+
+    def _curriculum_record(self, start, success: bool) -> bool:
+        """Feed a curriculum episode to its task's curriculum; False for a malformed or foreign start."""
+        try:
+            task, demo, step = int(start["task"]), int(start["demo"]), int(start["step"])
+        except (TypeError, KeyError, ValueError):
+            self.dropped["malformed episode start"] += 1
+            return False
+        learner = self.task_learners.get(task)
+        if learner is None or learner.curriculum is None:
+            self.dropped["episode start for a task without a curriculum"] += 1
+            return False
+        learner.curriculum.record(demo, step, success)
+        return True
 
     def episode_state(self) -> dict:
         """The episode counts and the rolling window the stage rules read, for a checkpoint: a
         resumed run then judges its success rates on the same episodes as before the kill."""
-        return {"window": list(self.episodes), "episodes_seen": self.episodes_seen, "successes_seen": self.successes_seen}
+        return {"window": list(self.episodes), "episodes_seen": self.episodes_seen, "successes_seen": self.successes_seen,
+                "curriculum_window": list(self.curriculum_episodes)}
 
     def load_episode_state(self, state: dict) -> None:
         self.episodes = deque(state["window"], maxlen=self.episodes.maxlen)
+        self.curriculum_episodes = deque(state.get("curriculum_window", []), maxlen=self.curriculum_episodes.maxlen)
         self.episodes_seen, self.successes_seen = state["episodes_seen"], state["successes_seen"]
 
     def step(self) -> dict[int, dict[str, float]]:
@@ -138,8 +164,9 @@ class Learner:
                "lag/mean": float(np.mean(lags)) if lags else 0.0, "lag/max": float(max(lags)) if lags else 0.0,
                "dropped_chunks": float(sum(self.dropped.values())), "time/elapsed_s": elapsed,
                "time/env_steps_per_s": self.env_steps / elapsed if elapsed > 0 else 0.0}
-        if episodes:
-            out.update({"episode/return": float(np.mean([e["return"] for e in episodes])),
-                        "episode/length": float(np.mean([e.get("length", 0) for e in episodes])),
-                        "episode/success_rate": float(np.mean([bool(e.get("success")) for e in episodes]))})
+        for prefix, window in (("episode", episodes), ("curriculum", list(self.curriculum_episodes))):
+            if window:
+                out.update({f"{prefix}/return": float(np.mean([e["return"] for e in window])),
+                            f"{prefix}/length": float(np.mean([e.get("length", 0) for e in window])),
+                            f"{prefix}/success_rate": float(np.mean([bool(e.get("success")) for e in window]))})
         return out

@@ -22,6 +22,9 @@ from .grasp_features import GRASP_FEATURE_DIM, GraspFeatures
 from .ik_hint import IK_HINT_DIM, IKHint
 
 
+_HALF_LOG_2PI = 0.5 * float(np.log(2 * np.pi))
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     obs_dim: int = 63
@@ -36,16 +39,16 @@ class PolicyConfig:
     new start into a clipped 10-sigma input, and the cloned Task 2 policy dove into the table"""
     grasp_features: bool = False
     """append the grasp-relative features (`GraspFeatures`) to the 63-dim pose state before the
-    LSTM; which tasks' policies get them is `TrainConfig.grasp_feature_tasks`"""
+    LSTM; which tasks' policies get them is their `TrainConfig.policy_variant`'s"""
     ik_hint: str | None = None
     """append the IK hint (`IKHint`: the Jacobian IK's joint velocities toward the goal) with this
-    goal, 'pregrasp' or 'grasp'; None: no hint. Set per task by `TrainConfig.ik_hint_tasks`"""
+    goal, 'pregrasp' or 'grasp'; None: no hint. Set per task by `TrainConfig.policy_variant`"""
     hint_residual: bool = False
     """add the IK hint to the action mean's arm joints, so the network learns a correction to the
     IK controller (residual policy learning, Silver et al. 2018) instead of reproducing it: fed the
     hint as an input, cloned and then PPO-trained Task 1 policies plateaued at 53-60% of seeded
     episodes, while the hint alone reaches Task 1's goal in all of them (docs/learning.md). Needs
-    `ik_hint`; set per task by `TrainConfig.hint_residual_tasks`"""
+    `ik_hint`; set per task by `TrainConfig.policy_variant`"""
 
     def __post_init__(self):
         if self.hint_residual and not self.ik_hint:
@@ -96,8 +99,7 @@ class PolicyInputs(nn.Module):
         derived = config.grasp_features or config.ik_hint is not None
         if derived and config.obs_dim != POSE_STATE_DIM:
             raise ValueError(f"grasp features and the IK hint need obs_dim {POSE_STATE_DIM} (the pose state), got "
-                             f"{config.obs_dim}; leave the task out of TrainConfig.grasp_feature_tasks and "
-                             "ik_hint_tasks for other observations")
+                             f"{config.obs_dim}; use TrainConfig.policy_variant 'pose63' for other observations")
         spec = load_cup_spec() if derived else None
         self.blocks = nn.ModuleList([*([GraspFeatures(spec)] if config.grasp_features else []),
                                      *([IKHint(spec, config.ik_hint)] if config.ik_hint else [])])
@@ -190,8 +192,32 @@ class RecurrentPolicy(nn.Module):
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, episode_start: torch.Tensor, state, deterministic: bool = False):
-        """One step for B envs: obs [B, D] -> (action [B, A], logprob [B], value [B], new state)."""
-        mean, value, state = self.forward(obs[None], episode_start[None], state)
-        dist = self.distribution(mean[0])
-        action = mean[0] if deterministic else dist.sample()
-        return action, dist.log_prob(action).sum(-1), value[0], state
+        """One step for B envs: obs [B, D] -> (action [B, A], logprob [B], value [B], new state).
+        The same function as `forward` on one step (the tests pin them together), computed by
+        `_lstm_step`: acting is half of a worker's time, and `nn.LSTM` on a single step took 2.6x
+        as long as the cell's own arithmetic on this machine's CPU."""
+        inputs = self.inputs(obs)
+        keep = (1.0 - episode_start.float()).view(1, -1, 1)
+        features, state = self._lstm_step(self.obs_norm(inputs), (state[0] * keep, state[1] * keep))
+        mean = self.mean_head(features)
+        if self.config.hint_residual:
+            mean = mean + nn.functional.pad(inputs[..., -IK_HINT_DIM:], (0, self.config.action_dim - IK_HINT_DIM))
+        std = self.log_std.exp()
+        action = mean if deterministic else mean + std * torch.randn_like(mean)
+        logprob = (-0.5 * ((action - mean) / std) ** 2 - self.log_std - _HALF_LOG_2PI).sum(-1)  # Normal's, inlined
+        return action, logprob, self.value_head(features).squeeze(-1), state
+
+    def _lstm_step(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
+        """`self.lstm` on one step, x [B, D] -> (last layer's output [B, H], (h, c) [L, B, H]);
+        PyTorch's gate order (input, forget, cell, output)."""
+        h, c = state
+        hs, cs = [], []
+        for layer in range(self.config.layers):
+            gates = (torch.addmm(getattr(self.lstm, f"bias_ih_l{layer}"), x, getattr(self.lstm, f"weight_ih_l{layer}").t())
+                     + torch.addmm(getattr(self.lstm, f"bias_hh_l{layer}"), h[layer], getattr(self.lstm, f"weight_hh_l{layer}").t()))
+            i, f, g, o = gates.chunk(4, dim=-1)
+            cell = torch.sigmoid(f) * c[layer] + torch.sigmoid(i) * torch.tanh(g)
+            x = torch.sigmoid(o) * torch.tanh(cell)
+            hs.append(x)
+            cs.append(cell)
+        return x, (torch.stack(hs), torch.stack(cs))

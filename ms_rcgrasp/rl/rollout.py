@@ -18,8 +18,10 @@ import numpy as np
 import torch
 
 from ..messages import TrajectoryChunk
+from ..seeds import training_seed
 from .config import EnvConfig
 from .policy import RecurrentPolicy
+from .reverse_curriculum import Start, StartSampler
 
 STEP_ARRAYS = ("obs", "actions", "logprobs", "values", "rewards", "next_task_rewards", "episode_starts", "terminated",
                "truncated", "success", "truncation_values")
@@ -79,8 +81,11 @@ class RolloutCollector:
     """Steps one env with per-task policies and cuts each policy's experience into chunks."""
 
     def __init__(self, env: gym.Env, policies: dict[int, RecurrentPolicy], chunk_steps: int, worker_id: str,
-                 seed: int = 0, single_policy: bool = False):
+                 seed: int = 0, single_policy: bool = False, start_sampler: StartSampler | None = None):
+        """`seed` names this collector's stream of training episodes (`seeds.training_seed`);
+        `start_sampler` starts episodes along demo segments (the reverse curriculum)."""
         self.env, self.policies, self.chunk_steps, self.worker_id = env, policies, chunk_steps, worker_id
+        self.start_sampler = start_sampler
         self.single_policy = single_policy
         self.tasks = env_tasks(env, single_policy)
         if set(self.tasks) != set(policies):
@@ -96,7 +101,8 @@ class RolloutCollector:
         self.finished_episodes: list[dict] = []
         self.timing = CollectorTiming()
         self.env_steps = 0
-        self._seed = seed
+        self._stream, self._episodes_started = seed, 0
+        self._start: Start | None = None
         self._credit: dict[int, tuple[_Stream, int]] = {}
         """task k+1 -> (task k's stream, index of task k's last step) awaiting U(k+1)"""
         self._ready: list[TrajectoryChunk] = []
@@ -120,8 +126,12 @@ class RolloutCollector:
 
     # ------------------------------------------------------------------ stepping
     def _reset(self) -> None:
-        seed, self._seed = self._seed, None  # seed the first episode; later ones continue its RNG
-        self.obs, info = self.env.reset(seed=seed)
+        """Every episode gets its own seed from the training range (never an evaluation, test,
+        demo or pool episode) and, with a curriculum, its start."""
+        seed = training_seed(self._stream, self._episodes_started)
+        self._episodes_started += 1
+        self._start = self.start_sampler.sample() if self.start_sampler is not None else None
+        self.obs, info = self.env.reset(seed=seed, options=self._start.options if self._start else None)
         self.task = self._acting(info)
         self._episode = dict(ret=0.0, length=0, completed=0)
         for stream in self.streams.values():
@@ -154,7 +164,8 @@ class RolloutCollector:
         self.timing.env_s += time.perf_counter() - t1
         self.timing.policy_s += t1 - t0
         self.env_steps += 1
-        terminated, truncated = bool(terminated), bool(truncated) and not bool(terminated)
+        curriculum_limit = self._start is not None and self._episode["length"] + 1 >= self._start.step_limit
+        terminated, truncated = bool(terminated), (bool(truncated) or curriculum_limit) and not bool(terminated)
         next_task = self._acting(info)
         switched = next_task != self.task and not (terminated or truncated)
         task_done = switched or bool(info.get("success" if self.single_policy else "task_success", info.get("success", False)))
@@ -184,7 +195,8 @@ class RolloutCollector:
             self.finished_episodes.append({"return": self._episode["ret"], "length": self._episode["length"],
                                            "success": bool(info.get("success", False)),
                                            "fail": bool(info.get("fail", False)),
-                                           "tasks_completed": self._episode["completed"]})
+                                           "tasks_completed": self._episode["completed"],
+                                           **({"start": self._start.meta()} if self._start else {})})
             self._release_held()
             self._reset()
 

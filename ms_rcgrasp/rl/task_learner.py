@@ -22,6 +22,7 @@ from .gae import compute_gae
 from .gail import GAIL
 from .policy import RecurrentPolicy
 from .ppo_loss import PPOLossConfig, ppo_loss
+from .reverse_curriculum import DemoStarts, ReverseCurriculum
 
 
 @dataclass
@@ -58,6 +59,9 @@ class Batch:
         return self.rewards.numel()
 
 
+DEMO_PROBE_SEGMENTS = 10
+
+
 class TaskLearner:
     def __init__(self, task: int, config: TrainConfig, demos: TaskSegments | None = None):
         self.task, self.config, self.device = task, config, config.device
@@ -79,10 +83,24 @@ class TaskLearner:
         """whether PPO adds the DAPG demo term (`BCConfig.demo_loss_weight`); `end_demo_term` stops it"""
         self._critic_optimizer = torch.optim.Adam(self.policy.value_head.parameters(), lr=config.ppo.lr, eps=1e-5)
         self._demo_windows = demo_windows(demos, config.bc.sequence_steps) if demos is not None else []
+        self._demo_probe = demos.first(DEMO_PROBE_SEGMENTS) if demos is not None else None
+        """the segments the per-update demo action error is measured on (a diagnostic: on all 50 it
+        took half a second of every update)"""
         self._demo_rng = np.random.default_rng(config.seed + 7 * task)
         self.version = 0
         self.env_steps = 0
         self.updates = 0
+        self.curriculum = self._curriculum(task, config)
+
+    @staticmethod
+    def _curriculum(task: int, config: TrainConfig) -> ReverseCurriculum | None:
+        """The task's reverse curriculum, if the config gives it one (frontiers over the inlined demo frames)."""
+        if task not in config.curriculum.tasks or config.single_policy:
+            return None
+        if str(task) not in config.demo_starts:
+            raise ValueError(f"task {task}: curriculum.tasks names it but the config carries no demo frames for it "
+                             "(build the config with TrainConfig.with_demo_starts)")
+        return ReverseCurriculum(DemoStarts.from_dict(config.demo_starts[str(task)]).lengths, config.curriculum)
 
     # ------------------------------------------------------------------ stage controls
     def set_mix(self, **weights: float) -> RewardMix:
@@ -158,7 +176,7 @@ class TaskLearner:
             return env, terminal, stats
         stats.update(self.gail.update(batch.obs, batch.actions, batch.terminated, batch.success))
         gail, absorbing = self.gail.rewards(batch.obs, batch.actions)
-        absorbing_value = torch.where(batch.success, absorbing[0], absorbing[1]) * self.config.gail.absorbing_steps
+        absorbing_value = torch.where(batch.success, absorbing[0], absorbing[1]) * self.config.absorbing_horizon
         terminal = torch.where(batch.terminated, mix.gail * absorbing_value, terminal)
         stats.update({"reward/gail": float(gail.mean()), "reward/gail_absorbing_success": float(absorbing[0]),
                       "reward/gail_absorbing_failure": float(absorbing[1])})
@@ -176,6 +194,7 @@ class TaskLearner:
         advantages, returns = compute_gae(rewards, values, batch.terminated, batch.truncated, truncation_values,
                                           last_value, ppo.gamma, ppo.gae_lambda, terminal_values=terminal_values)
         stats["ppo/explained_variance"] = _explained_variance(values, returns)
+        stats.update(_ending_values(values, batch))
         if ppo.normalize_values:
             self.policy.value_norm.update(returns.reshape(-1, 1))
             targets = self.policy.normalize_returns(returns)
@@ -200,7 +219,9 @@ class TaskLearner:
         self.version += 1
         stats.update({"ppo/lr": lr, "policy/log_std": float(self.policy.log_std.detach().mean()), "reward/mixed": float(rewards.mean())})
         if self.demos is not None:
-            stats["policy/demo_action_error"] = action_error(self.policy, self.demos, self.device)
+            stats["policy/demo_action_error"] = action_error(self.policy, self._demo_probe, self.device)
+        if self.curriculum is not None:
+            stats.update(self.curriculum.stats())
         return stats
 
     def _ppo_epochs(self, batch: Batch, advantages: torch.Tensor, returns: torch.Tensor,
@@ -266,7 +287,8 @@ class TaskLearner:
                 "warm_started": self.warm_started, "warm_start_update": self.warm_start_update,
                 "critic_only_until": self.critic_only_until, "demo_term": self.demo_term,
                 "critic_optimizer": self._critic_optimizer.state_dict(), "version": self.version,
-                "env_steps": self.env_steps, "updates": self.updates}
+                "env_steps": self.env_steps, "updates": self.updates,
+                "curriculum": self.curriculum.state_dict() if self.curriculum else None}
 
     def load_state_dict(self, state: dict) -> None:
         self.policy.load_state_dict(state["policy"])
@@ -281,11 +303,23 @@ class TaskLearner:
         self.demo_term = state.get("demo_term", True)
         if "critic_optimizer" in state:
             self._critic_optimizer.load_state_dict(state["critic_optimizer"])
+        if self.curriculum is not None and state.get("curriculum"):
+            self.curriculum.load_state_dict(state["curriculum"])
 
 
 def _accumulate(totals: dict[str, float], parts: dict[str, torch.Tensor]) -> None:
     for name, value in parts.items():
         totals[name] = totals.get(name, 0.0) + float(value.detach())
+
+
+def _ending_values(values: torch.Tensor, batch: Batch) -> dict[str, float]:
+    """The critic's value at the last step of episodes that succeeded and of those cut by the time
+    limit: finishing must be worth more than hovering until the timeout, or the policy learns to hover."""
+    out = {}
+    for name, mask in (("success", batch.terminated & batch.success), ("timeout", batch.truncated)):
+        if bool(mask.any()):
+            out[f"value/at_{name}"] = float(values[mask].mean())
+    return out
 
 
 def _explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:

@@ -16,6 +16,7 @@ from ..teleop.demos import TaskSegments
 from .config import TrainConfig
 from .learner import Learner
 from .policy import RecurrentPolicy
+from .reverse_curriculum import sampler_for
 from .rollout import RolloutCollector, env_tasks, make_env
 
 log = logging.getLogger("rcgrasp.trainer")
@@ -32,7 +33,8 @@ class SyncTrainer:
         self.learner = Learner(config, tasks, demos)
         policies = {task: RecurrentPolicy(config.policy_for(task)) for task in tasks}
         self.collector = RolloutCollector(self.env, policies, config.chunk_steps, worker_id, seed=config.seed,
-                                          single_policy=config.single_policy)
+                                          single_policy=config.single_policy,
+                                          start_sampler=sampler_for(config, tasks, config.seed))
         for task, task_learner in self.learner.task_learners.items():
             stats = task_learner.warm_start()
             if stats:
@@ -40,8 +42,13 @@ class SyncTrainer:
             self._publish(task)
 
     def _publish(self, task: int) -> None:
-        weights = self.learner.task_learners[task].weights()
+        """New weights, and the curriculum's frontiers, as the learner node publishes them."""
+        task_learner = self.learner.task_learners[task]
+        weights = task_learner.weights()
         self.collector.set_weights(task, weights.policy_version, weights.arrays)
+        sampler = self.collector.start_sampler
+        if task_learner.curriculum is not None and sampler is not None and sampler.task == task:
+            sampler.update(task_learner.curriculum.frontiers, task_learner.curriculum.solved)
 
     def run(self, on_update: UpdateCallback | None = None) -> list[dict]:
         """Train until `total_env_steps` are learned from; returns every update's stats."""

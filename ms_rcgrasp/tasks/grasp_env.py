@@ -133,12 +133,12 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         super()._initialize_episode(env_idx, options)
         with torch.device(self.device):
             first = self.task_sequence[0]
-            if first > 1:
-                pool = options.get("initial_states", self.initial_state_pool)
-                if pool is not None:
-                    self._start_from_pool(env_idx, InitialStatePool.coerce(pool))
-                else:
-                    self._start_scripted(env_idx, first)
+            pool = options.get("initial_states", self.initial_state_pool)
+            if pool is not None:  # any task: Tasks 2-3 from the previous ones' ends, Task 1 from demo frames too
+                self._start_from_pool(env_idx, InitialStatePool.coerce(pool))
+            elif first > 1:
+                self._start_scripted(env_idx, first)
+            if pool is not None or first > 1:
                 self._update_grasp_marker()
             self._reset_bookkeeping(env_idx)
         if self.perceived_target is not None:

@@ -18,6 +18,10 @@ import torch
 
 from .geometry import GraspGeometry
 
+PRECISION_LENGTH = 0.02
+"""length scale (m) of the precision terms' potential 1 - tanh(d / PRECISION_LENGTH): most of its
+rise lies in the last few centimetres, where the linear progress terms pay almost nothing"""
+
 
 @dataclass(frozen=True)
 class FaceGraspDirectionRewards:
@@ -27,6 +31,9 @@ class FaceGraspDirectionRewards:
     """per rad the hand's direction error shrank this step"""
     position_progress: float = 50.0
     """per m the TCP came closer to the pre-grasp segment of the grasp axis"""
+    position_precision: float = 0.0
+    """per unit the potential 1 - tanh(d / PRECISION_LENGTH) of that distance rose this step (a
+    telescoping term whose slope is steepest within a few cm of the segment)"""
     success: float = 10.0
     """reached the grasp direction (and the pre-grasp position)"""
     timeout: float = -5.0
@@ -51,6 +58,8 @@ class ApproachGraspPointRewards:
     the learned approach slid past the point beside it into the handle. Task 2 alone, 70k steps
     from the learned Task 1's end states, 100 seeded episodes: 24% success at 0, 37% at 200, 47%
     at 500, 61% at 1000 (docs/learning.md)"""
+    grasp_precision: float = 0.0
+    """per unit the potential 1 - tanh(d / PRECISION_LENGTH) of the distance to the grasp point rose"""
     not_facing: float = -0.5
     """each step the hand does not face the grasp direction"""
     success: float = 10.0
@@ -103,6 +112,7 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
         return dict(
             direction_progress=before.direction_error - now.direction_error,
             position_progress=before.pregrasp_distance - now.pregrasp_distance,
+            position_precision=_precision(before.pregrasp_distance, now.pregrasp_distance),
             success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
             collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,
         )
@@ -110,6 +120,7 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
         return dict(
             approach_progress=before.grasp_distance - now.grasp_distance,
             axis_progress=before.off_axis - now.off_axis,
+            grasp_precision=_precision(before.grasp_distance, now.grasp_distance),
             not_facing=f(~events.facing),
             success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
             collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,
@@ -121,6 +132,11 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
             moved_away=f(events.moved_away), step=step,
         )
     raise ValueError(f"unknown task {task}: tasks are 1, 2 and 3")
+
+
+def _precision(before: torch.Tensor, now: torch.Tensor) -> torch.Tensor:
+    """Rise of the potential 1 - tanh(d / PRECISION_LENGTH) from distance `before` to `now`."""
+    return torch.tanh(before / PRECISION_LENGTH) - torch.tanh(now / PRECISION_LENGTH)
 
 
 def weighted(weights: TaskRewards, terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -12,12 +12,16 @@ import multiprocessing as mp
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..objects.cup import load_cup_spec
 from ..transport import ZenohConfig
 from .recording import Episode, RecordingError, read_episode
+
+if TYPE_CHECKING:
+    from ..rl.reverse_curriculum import DemoStarts
 
 log = logging.getLogger("rcgrasp.demos")
 TASK_NAMES = {0: "face grasp direction", 1: "approach grasp point", 2: "close hand"}
@@ -33,6 +37,15 @@ class TaskSegments:
     actions: np.ndarray
     episode_starts: np.ndarray
     lengths: list[int]
+    """frames per episode"""
+
+    def first(self, n: int) -> "TaskSegments":
+        """The frames of the first `n` episodes (all of them if there are fewer)."""
+        if n >= len(self.lengths):
+            return self
+        end = int(np.sum(self.lengths[:n]))
+        return TaskSegments(self.task_index, self.obs[:end], self.actions[:end], self.episode_starts[:end],
+                            self.lengths[:n])
 
 
 class DemoSet:
@@ -82,6 +95,30 @@ class DemoSet:
             raise ValueError(f"{self.folder}: no frames labelled task {task_index + 1}")
         return TaskSegments(task_index, np.concatenate(obs).astype(np.float32), np.concatenate(actions).astype(np.float32),
                             np.concatenate(starts), lengths)
+
+    def start_states(self, task_index: int) -> "DemoStarts":
+        """The arm configuration and the cup's world pose at every frame labelled `task_index`, one
+        segment per successful episode: the reverse curriculum's start states. The cup's pose is
+        the pose state's target frame (robot base frame) moved to the world by the base's pose."""
+        from ..rl.reverse_curriculum import DemoStarts
+        from ..tasks.base_env import Workspace
+        from ..tasks.pose_state import frame_slice
+
+        base = np.asarray(Workspace().robot_base, dtype=np.float32)
+        qpos, cup = [], []
+        for episode in self.successful():
+            rows = np.flatnonzero(episode.array("task_index") == task_index)
+            if len(rows) == 0:
+                continue
+            steps = [episode.steps[i] for i in rows]
+            if any("qpos" not in step for step in steps):
+                raise ValueError(f"{episode.path}: frames without joint positions; record the set again")
+            target = np.asarray([step["pose_state"] for step in steps], dtype=np.float32)[:, frame_slice("target")]
+            qpos.append(np.asarray([step["qpos"] for step in steps], dtype=np.float32))
+            cup.append(np.concatenate([target[:, :3] + base, target[:, 3:]], axis=1))
+        if not qpos:
+            raise ValueError(f"{self.folder}: no successful episode has frames labelled task {task_index + 1}")
+        return DemoStarts(tuple(qpos), tuple(cup))
 
     def whole_episodes(self) -> TaskSegments:
         """Every frame of the successful episodes, one segment per episode (task_index -1): the

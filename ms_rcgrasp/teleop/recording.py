@@ -42,6 +42,7 @@ dropping the first step, whose state was never recorded"""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ACTION_DIM = 7
 STEP_TOPIC = "/rcgrasp/step"
+JOINT_STATE_TOPIC = "/rcgrasp/joint_states"
 FRAME = "robot_base"
 
 STEP_FIELDS = {
@@ -74,7 +75,7 @@ SCHEMAS = {
 }
 TOPICS = {
     STEP_TOPIC: "rcgrasp.Step",
-    "/rcgrasp/joint_states": "rcgrasp.JointState",
+    JOINT_STATE_TOPIC: "rcgrasp.JointState",
     "/rcgrasp/tcp": "foxglove.PoseInFrame",
     "/rcgrasp/cup": "foxglove.PoseInFrame",
     "/rcgrasp/operator_target": "foxglove.PoseInFrame",
@@ -152,9 +153,9 @@ class EpisodeRecorder:
         clean = {k: (np.asarray(v, dtype=float).tolist() if isinstance(STEP_FIELDS[k], int)
                      and not isinstance(STEP_FIELDS[k], bool) else v) for k, v in frame.items()}
         self._put(STEP_TOPIC, step, clean)
-        self._put("/rcgrasp/joint_states", step, {"timestamp": stamp, "name": list(joint_names),
-                                                  "position": np.asarray(qpos, float).tolist(),
-                                                  "velocity": np.asarray(qvel, float).tolist()})
+        self._put(JOINT_STATE_TOPIC, step, {"timestamp": stamp, "name": list(joint_names),
+                                            "position": np.asarray(qpos, float).tolist(),
+                                            "velocity": np.asarray(qvel, float).tolist()})
         for topic, pose in (("/rcgrasp/tcp", tcp_pose), ("/rcgrasp/cup", cup_pose),
                             ("/rcgrasp/operator_target", (frame["target_position"], frame["target_orientation"]))):
             self._put(topic, step, {"timestamp": stamp, "frame_id": FRAME, "pose": _pose(*pose)})
@@ -225,7 +226,7 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise RecordingError(f"{path}: not an MCAP file (bad magic bytes)")
         f.seek(0)
-        start, end, steps, channels, pointclouds, estimates = None, None, [], {}, {}, {}
+        start, end, steps, channels, pointclouds, estimates, qpos = None, None, [], {}, {}, {}, {}
         truncated = False
         try:
             for record in StreamReader(f, validate_crcs=True).records:
@@ -233,6 +234,8 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                     channels[record.id] = record.topic
                 elif isinstance(record, Message) and channels.get(record.channel_id) == STEP_TOPIC:
                     steps.append(json.loads(record.data))
+                elif isinstance(record, Message) and channels.get(record.channel_id) == JOINT_STATE_TOPIC:
+                    qpos[record.sequence] = json.loads(record.data)["position"]
                 elif isinstance(record, Message) and channels.get(record.channel_id) == POINTCLOUD_TOPIC:
                     cloud = json.loads(record.data)
                     pointclouds[record.sequence] = np.frombuffer(base64.b64decode(cloud["data"]), "<f4").reshape(-1, 3)
@@ -257,6 +260,9 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                 f"{path}: truncated recording ({len(steps)} complete steps readable"
                 f"{'; ' + reason if truncated else ', no episode_end record'}); the client stopped mid-episode")
         truncated = True
+    for step in steps:  # the arm's joint positions of the same frame (its own topic in the file)
+        if step["step"] in qpos:
+            step["qpos"] = qpos[step["step"]]
     realigned = start.get("format", 1) == 1
     if realigned:
         steps = _pair_actions_with_prior_states(steps)
@@ -268,4 +274,5 @@ def _pair_actions_with_prior_states(steps: list[dict]) -> list[dict]:
     """Format 1 stored each action with the state it led to: learning from such pairs maps a
     state to the action taken one step before it (a cloned Task 2 policy reached its goal in 11 of
     50 episodes from them, 26 from the re-paired steps: docs/learning.md)."""
-    return [{**step, "pose_state": before["pose_state"]} for before, step in zip(steps[:-1], steps[1:])]
+    return [{**step, "pose_state": before["pose_state"], **({"qpos": before["qpos"]} if "qpos" in before else {})}
+            for before, step in zip(steps[:-1], steps[1:])]

@@ -14,6 +14,7 @@ import time
 import pytest
 import torch
 
+from ms_rcgrasp.rl.variants import LEARNED_VARIANTS
 from orchestrator.reporting import read_rows
 from orchestrator.run import Orchestrator
 
@@ -37,10 +38,20 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     rows = read_rows(run_dir / "metrics.csv")
     assert {r["phase"] for r in rows} == {"task1", "task2", "task3", "whole"}
     assert {r["task"] for r in rows if r["phase"] == "whole"} >= {"1"}
-    # the workers act the residual on the IK hint (the quick preset's Tasks 1 and 2): even a
-    # barely trained one reaches the pre-grasp pose, which the same small plain network does not
-    assert max(float(r["success_rate"] or 0) for r in rows if r["phase"] == "task1") > 0.3
+    # a learned policy acted (no IK law among its inputs or in its action path), and the learner
+    # did its work: updates applied to every task, the versions the workers acted advanced
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["train"]["policy_variant"] in LEARNED_VARIANTS
+    stats = _stats_lines(run_dir)
+    for task in (1, 2, 3):
+        versions = [s["version"] for s in stats if s.get("task") == task]
+        assert len(versions) >= 4 and versions == sorted(versions) and versions[-1] > versions[0]
+        assert any(s.get("ppo/minibatch_steps", 0) > 0 for s in stats if s.get("task") == task)
+    # Task 1's episodes also started at demo frames (the smoke preset's reverse curriculum), and
+    # those episodes were counted apart from the stage rules' window
+    assert any("curriculum/success_rate" in s and "curriculum/progress" in s for s in stats if s.get("task") == 1)
     report = (run_dir / "report.md").read_text()
+    assert "Policy variant: **pose63+rel (learned" in report
     assert "## Stage switches" in report and "success rate" in report
     for name in ("reward.png", "steps.png", "success.png", "checkpoint.pt"):
         assert (run_dir / name).stat().st_size > 1000

@@ -56,6 +56,15 @@ def test_a_gail_stage_budget_brings_the_env_reward_in_without_success():
     assert machine.observe(m(50_000, 100, 0.0)) is None  # the success rule alone from here
 
 
+def test_a_gail_rl_stage_budget_hands_over_to_the_step_stage_below_its_threshold():
+    machine = StageMachine(TaskPlan(1, gail_max_env_steps=1000, rl_success=0.9, rl_max_env_steps=4000, min_episodes=0,
+                                    max_env_steps=100_000))
+    assert machine.observe(m(1000, 10, 0.0)).target == "gail+rl"
+    assert machine.observe(m(4999, 50, 0.5)) is None  # 3999 steps into the stage, 50% < 90%
+    switch = machine.observe(m(5000, 60, 0.5))
+    assert (switch.source, switch.target, switch.metric, switch.value) == ("gail+rl", "rl+step", "stage budget", 4000)
+
+
 def test_budget_ends_the_task_in_any_stage():
     machine = StageMachine(PLAN)
     assert machine.observe(m(9_999, 0, 0.0)) is None

@@ -6,6 +6,7 @@ import torch
 
 from ms_rcgrasp.rl.evaluation import OUTCOMES, _outcome, evaluate, evaluate_expert
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
+from ms_rcgrasp.seeds import EVALUATION, TEST
 
 
 def _info(task: int, success=False, fail=False, **flags) -> dict:
@@ -40,3 +41,20 @@ def test_the_ik_expert_is_scored_on_the_same_episodes_and_reaches_the_pregrasp_p
     assert result["outcomes"]["success"] == 2 and result["success_rate"] == 1.0
     assert 0 < result["mean_steps"] < 150 and result["demo_mean_steps"] == 80.0
     assert evaluate_expert(episodes=2, env_id="RCGrasp-FaceGraspDirection-v1")["mean_steps"] == result["mean_steps"]
+
+
+def test_evaluation_seeds_come_from_the_named_range():
+    torch.manual_seed(0)
+    policy = RecurrentPolicy(PolicyConfig(hidden=16, layers=1))
+    kwargs = dict(episodes=1, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs={"max_episode_steps": 3})
+    assert evaluate({1: policy}, **kwargs)["first_seed"] == EVALUATION.start
+    test = evaluate({1: policy}, seeds=TEST, first=5, **kwargs)
+    assert test["seed_range"] == "test" and test["first_seed"] == TEST.start + 5
+
+
+def test_the_expert_grasps_are_lift_tested_and_hold():
+    result = evaluate_expert(episodes=2, env_id="RCGrasp-CloseHand-v1")
+    assert result["success_rate"] == 1.0
+    assert result["hold_tested"] == 2 and result["hold_rate"] == 1.0
+    task1 = evaluate_expert(episodes=1, env_id="RCGrasp-FaceGraspDirection-v1")
+    assert task1["hold_tested"] == 0 and task1["hold_rate"] is None  # no grasp to lift before Task 3

@@ -39,10 +39,9 @@ def test_features_need_the_pose_state():
         GraspFeatures(load_cup_spec())(torch.zeros(2, 10))
 
 
-def test_the_configured_tasks_get_the_features():
-    config = TrainConfig()
-    assert config.policy_for(1).grasp_features and not config.policy_for(2).grasp_features
-    assert RecurrentPolicy(config.policy_for(2)).lstm.input_size == 63
-    assert TrainConfig.from_dict({"grasp_feature_tasks": [1, 2]}).policy_for(2).grasp_features
-    with pytest.raises(ValueError, match="tasks 1-3"):
-        TrainConfig(grasp_feature_tasks=(4,))
+def test_the_variant_decides_which_tasks_get_the_features():
+    rel = TrainConfig(policy_variant="pose63+rel")
+    assert all(rel.policy_for(task).grasp_features for task in (1, 2, 3))
+    assert RecurrentPolicy(rel.policy_for(2)).lstm.input_size == 63 + GRASP_FEATURE_DIM
+    bare = TrainConfig(policy_variant="pose63")
+    assert RecurrentPolicy(bare.policy_for(1)).lstm.input_size == 63

@@ -58,13 +58,13 @@ def test_the_hint_needs_the_pose_state_and_a_known_goal():
         RecurrentPolicy(PolicyConfig(obs_dim=10, ik_hint="grasp"))
 
 
-def test_the_configured_tasks_get_the_hint_toward_their_goal():
-    config = TrainConfig()
+def test_only_helper_variants_get_the_hint_toward_their_goal():
+    config = TrainConfig(policy_variant="hint")
     assert config.policy_for(1).ik_hint == "pregrasp" and config.policy_for(2).ik_hint is None
     assert RecurrentPolicy(config.policy_for(1)).lstm.input_size == 63 + GRASP_FEATURE_DIM + IK_HINT_DIM
-    assert TrainConfig.from_dict({"ik_hint_tasks": [3]}).policy_for(3).ik_hint == "grasp"
-    with pytest.raises(ValueError, match="ik_hint_tasks must name tasks 1-3"):
-        TrainConfig(ik_hint_tasks=(0,))
+    assert TrainConfig(policy_variant="residual").policy_for(2).ik_hint == "grasp"
+    for learned in ("pose63", "pose63+rel"):
+        assert all(TrainConfig(policy_variant=learned).policy_for(t).ik_hint is None for t in (1, 2, 3))
 
 
 def test_a_residual_policy_adds_its_network_output_to_the_hint_on_the_arm_joints():
@@ -88,9 +88,8 @@ def test_a_residual_policy_adds_its_network_output_to_the_hint_on_the_arm_joints
 def test_the_residual_needs_a_hint():
     with pytest.raises(ValueError, match="hint_residual needs an IK hint"):
         PolicyConfig(hint_residual=True)
-    with pytest.raises(ValueError, match="must be in ik_hint_tasks"):
-        TrainConfig(ik_hint_tasks=(1,), hint_residual_tasks=(2,))
-    config = TrainConfig(ik_hint_tasks=(1, 2), hint_residual_tasks=(2,))
-    assert config.policy_for(2).hint_residual and not config.policy_for(1).hint_residual
-    single = TrainConfig(ik_hint_tasks=(1,), hint_residual_tasks=(1,), single_policy=True)
+    config = TrainConfig(policy_variant="residual")
+    assert config.policy_for(2).hint_residual and config.policy_for(1).hint_residual
+    assert not config.policy_for(3).hint_residual
+    single = TrainConfig(policy_variant="residual", single_policy=True)
     assert single.policy_for(1).ik_hint == "pregrasp" and not single.policy_for(1).hint_residual

@@ -21,7 +21,7 @@ SMALL = PolicyConfig(obs_dim=3, action_dim=2, hidden=8, layers=2)
 
 
 def _setup(max_lag: int = 1, batch_chunks: int = 2):
-    config = TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=batch_chunks,
+    config = TrainConfig(policy=SMALL, policy_variant="pose63", ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=batch_chunks,
                          max_policy_lag=max_lag, total_env_steps=10_000)
     torch.manual_seed(0)
     collector = RolloutCollector(ChainEnv(task_steps=(20, 1, 1)), {t: RecurrentPolicy(SMALL) for t in (1, 2, 3)}, 4, "w")
@@ -69,9 +69,9 @@ def test_summary_counts_episodes_and_successes_over_the_run_and_rates_over_the_l
 
 
 def test_the_episode_window_and_counts_round_trip():
-    a = Learner(TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=()), (1,))
+    a = Learner(TrainConfig(policy=SMALL, policy_variant="pose63"), (1,))
     a.record_episodes([{"return": float(i), "length": 10, "success": i % 3 == 0} for i in range(120)])
-    b = Learner(TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=()), (1,))
+    b = Learner(TrainConfig(policy=SMALL, policy_variant="pose63"), (1,))
     b.load_episode_state(a.episode_state())
     assert b.summary()["episodes"] == 120 and b.summary()["successes"] == 40
     assert b.summary()["episode/success_rate"] == a.summary()["episode/success_rate"]
@@ -79,7 +79,7 @@ def test_the_episode_window_and_counts_round_trip():
 
 
 def test_task_learner_state_round_trips():
-    config = TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2)
+    config = TrainConfig(policy=SMALL, policy_variant="pose63", ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2)
     a, b = TaskLearner(1, config), TaskLearner(1, config)
     _, learner, collector = _setup()
     a.update(collector.collect(8)[:2])
@@ -90,7 +90,7 @@ def test_task_learner_state_round_trips():
 
 
 def test_config_round_trips_through_json_and_rejects_typos():
-    config = TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), chunk_steps=8)
+    config = TrainConfig(policy=SMALL, policy_variant="pose63", chunk_steps=8)
     assert TrainConfig.from_json(config.to_json()) == config
     data = json.loads(config.to_json())
     data["ppo"]["learning_rate"] = 1e-3
@@ -116,7 +116,7 @@ def _warm_started(**bc) -> tuple[TaskLearner, RolloutCollector]:
                          np.arange(40) % 20 == 0, [20, 20])
     # no KL target: the collector's chunks were acted by another policy, and a KL stop before the first
     # step would leave the actor where it is for reasons these tests are not about
-    config = TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), ppo=PPOConfig(minibatches=1, critic_warmup_updates=2, target_kl=None), chunk_steps=4,
+    config = TrainConfig(policy=SMALL, policy_variant="pose63", ppo=PPOConfig(minibatches=1, critic_warmup_updates=2, target_kl=None), chunk_steps=4,
                          batch_chunks=2, bc=BCConfig(steps=5, sequence_steps=8, batch_sequences=2, **bc))
     learner = TaskLearner(1, config, demos)
     learner.warm_start()
@@ -171,7 +171,7 @@ def test_an_update_stops_its_epochs_once_the_policy_strays_past_the_kl_target():
     chunks = collector.collect(8)[:2]
     results = {}
     for target in (None, 1e-7):
-        config = TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), ppo=PPOConfig(minibatches=1, epochs=4, target_kl=target), chunk_steps=4,
+        config = TrainConfig(policy=SMALL, policy_variant="pose63", ppo=PPOConfig(minibatches=1, epochs=4, target_kl=target), chunk_steps=4,
                              batch_chunks=2)
         learner = TaskLearner(1, config)
         learner.policy.load_arrays(collector.policies[1].arrays())  # the policy that acted: KL 0 at the start
@@ -186,7 +186,7 @@ def test_the_observation_normaliser_bc_fitted_stays_fixed_while_ppo_fine_tunes()
     for _ in range(3):
         learner.update(collector.collect(8)[:2])
     torch.testing.assert_close(learner.policy.obs_norm.mean, fitted)
-    plain = TaskLearner(1, TrainConfig(policy=SMALL, grasp_feature_tasks=(), ik_hint_tasks=(), ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2))
+    plain = TaskLearner(1, TrainConfig(policy=SMALL, policy_variant="pose63", ppo=PPOConfig(minibatches=1), chunk_steps=4, batch_chunks=2))
     before = plain.policy.obs_norm.mean.clone()
     plain.update(collector.collect(8)[:2])
     assert not torch.equal(plain.policy.obs_norm.mean, before)  # without BC it follows the rollouts
@@ -211,3 +211,9 @@ def test_a_new_task_learners_first_mix_does_not_count_as_a_change():
     learner, _ = _warm_started()
     learner.set_mix(env=0.0, gail=1.0)
     assert learner.critic_only_until == 2  # the warm start's warm-up, not a restart
+
+
+def test_the_gail_absorbing_state_is_worth_its_real_horizon_unless_capped():
+    assert TrainConfig(ppo=PPOConfig(gamma=0.99)).absorbing_horizon == pytest.approx(100.0)
+    assert TrainConfig(ppo=PPOConfig(gamma=0.9)).absorbing_horizon == pytest.approx(10.0)
+    assert TrainConfig.from_dict({"gail": {"absorbing_steps": 20.0}}).absorbing_horizon == 20.0

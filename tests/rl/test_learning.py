@@ -30,7 +30,7 @@ def _train(config: TrainConfig, demos=None) -> list[dict]:
 
 def test_recurrent_ppo_learns_a_task_that_needs_memory():
     config = TrainConfig(env=EnvConfig(env_id=memory_env.ENV_ID),
-                         policy=PolicyConfig(obs_dim=2, action_dim=1, hidden=32, layers=1), grasp_feature_tasks=(), ik_hint_tasks=(),
+                         policy=PolicyConfig(obs_dim=2, action_dim=1, hidden=32, layers=1), policy_variant="pose63",
                          ppo=PPOConfig(lr=3e-3, minibatches=2, lr_schedule="constant"),
                          chunk_steps=20, batch_chunks=8, total_env_steps=6000)
     history = _train(config)
@@ -92,7 +92,7 @@ def test_the_discriminator_does_not_blow_up_inputs_the_demos_hold_constant(recor
 def test_gail_alone_moves_the_policy_toward_the_demos():
     demos = reach_env.expert_segments(20)
     config = TrainConfig(env=EnvConfig(env_id=reach_env.ENV_ID),
-                         policy=PolicyConfig(obs_dim=4, action_dim=2, hidden=32, layers=1, init_log_std=-1.0), grasp_feature_tasks=(), ik_hint_tasks=(),
+                         policy=PolicyConfig(obs_dim=4, action_dim=2, hidden=32, layers=1, init_log_std=-1.0), policy_variant="pose63",
                          ppo=PPOConfig(lr=1e-3, minibatches=2, lr_schedule="constant"),
                          gail=GAILConfig(hidden=64, gradient_penalty=0.1, updates_per_batch=50),
                          mix=RewardMix(env=0.0, gail=1.0), chunk_steps=32, batch_chunks=8, total_env_steps=14_000)
@@ -115,7 +115,7 @@ def test_bc_warm_starts_only_the_configured_tasks(recorded_demos):
     from ms_rcgrasp.rl.task_learner import TaskLearner
 
     demos = DemoSet(recorded_demos[0])
-    config = TrainConfig(policy=PolicyConfig(hidden=32, layers=1), grasp_feature_tasks=(), ik_hint_tasks=(),
+    config = TrainConfig(policy=PolicyConfig(hidden=32, layers=1), policy_variant="pose63",
                          bc=BCConfig(steps=5, tasks=(1,)))
     skipped = TaskLearner(2, config, demos.segments(1))
     before = {k: v.clone() for k, v in skipped.policy.state_dict().items()}

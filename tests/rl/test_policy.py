@@ -32,6 +32,26 @@ def test_episode_start_resets_the_hidden_state_mid_sequence():
     assert not torch.allclose(no_reset[3:], fresh)
 
 
+@pytest.mark.parametrize("config", [PolicyConfig(hidden=16), PolicyConfig(hidden=16, grasp_features=True),
+                                    PolicyConfig(hidden=16, ik_hint="pregrasp", hint_residual=True)])
+def test_acting_one_step_is_the_forward_pass_on_that_step(config):
+    """`act` computes the LSTM cells itself (faster on one step): same means, values, states and
+    log-probabilities as `forward`, with episode starts resetting the state in some envs."""
+    torch.manual_seed(2)
+    policy = RecurrentPolicy(config)
+    obs = torch.randn(4, 63)
+    obs[:, 3::7] += 1.0
+    policy.update_obs_norm(obs + 0.1 * torch.randn(4, 63))
+    starts = torch.tensor([True, False, False, True])
+    state = tuple(torch.randn(3, 4, 16) for _ in range(2))
+    mean, value, (h, c) = policy(obs[None], starts[None], state)
+    action, logprob, v, (h1, c1) = policy.act(obs, starts, state, deterministic=True)
+    torch.testing.assert_close(action, mean[0])
+    torch.testing.assert_close(v, value[0])
+    torch.testing.assert_close((h1, c1), (h, c))
+    torch.testing.assert_close(logprob, policy.distribution(mean[0]).log_prob(mean[0]).sum(-1))
+
+
 def test_running_norm_matches_batch_statistics():
     norm = RunningNorm(3, clip=100.0)
     data = torch.randn(1000, 3) * torch.tensor([1.0, 5.0, 0.1]) + torch.tensor([2.0, -1.0, 0.0])
@@ -81,3 +101,13 @@ def test_the_normaliser_floor_keeps_a_nearly_constant_input_from_exploding():
     assert floored(probe)[0, 0] == pytest.approx(5.0, rel=1e-3)  # 0.05 / the floor
     assert bare(probe)[0, 0] == 10.0  # clipped: any deviation is "10 sigma"
     assert floored(probe)[0, 1] == pytest.approx(bare(probe)[0, 1])  # a varying input is untouched
+
+
+def test_a_sampled_action_gets_the_gaussians_log_probability():
+    torch.manual_seed(3)
+    policy = RecurrentPolicy(PolicyConfig(hidden=16, init_log_std=-1.0))
+    obs, starts = torch.randn(5, 63), torch.ones(5, dtype=torch.bool)
+    action, logprob, _, _ = policy.act(obs, starts, policy.initial_state(5))
+    mean, _, _ = policy(obs[None], starts[None], policy.initial_state(5))
+    torch.testing.assert_close(logprob, policy.distribution(mean[0]).log_prob(action).sum(-1))
+    assert not torch.allclose(action, mean[0])  # sampled, not the mean

@@ -4,9 +4,13 @@ ignored with a log line, and late joiners get the changed weights with the run c
 from __future__ import annotations
 
 import logging
+from types import SimpleNamespace
+
+import numpy as np
 
 from ms_rcgrasp.messages import Control, encode
 from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
+from ms_rcgrasp.rl.reverse_curriculum import DemoStarts, ReverseCurriculumConfig, StartSampler
 from ms_rcgrasp.rl.rollout import make_env
 from ms_rcgrasp.transport import ZenohConfig
 from workers.learner import LearnerNode, LearnerNodeConfig
@@ -14,20 +18,23 @@ from workers.rollout import RolloutWorker, WorkerConfig
 
 from ..net import free_endpoint
 
+NO_CURRICULUM = SimpleNamespace(start_sampler=None)
+"""the collector's part `_apply_controls` reads (a worker without a reverse curriculum)"""
+
 
 def test_reward_weight_commands_apply_to_the_workers_env(caplog):
     worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
     env = make_env(EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
     try:
         worker._controls = [encode(Control("set_reward_weights", {"task": 2, "weights": {"collision_target": -2.0}}))]
-        worker._apply_controls(env)
+        worker._apply_controls(env, NO_CURRICULUM)
         assert env.unwrapped.get_reward_weights()[2]["collision_target"] == -2.0
         with caplog.at_level(logging.WARNING):
             worker._controls = [encode(Control("set_reward_weights", {"task": 2, "weights": {"no_such_term": 1.0}}))]
-            worker._apply_controls(env)
+            worker._apply_controls(env, NO_CURRICULUM)
         assert "no_such_term" in caplog.text and not worker.stop_requested.is_set()
         worker._controls = [encode(Control("stop", {"reason": "test"}))]
-        worker._apply_controls(env)
+        worker._apply_controls(env, NO_CURRICULUM)
         assert worker.stop_requested.is_set()
     finally:
         env.close()
@@ -47,3 +54,23 @@ def test_late_workers_get_changed_reward_weights_with_the_config():
         assert env.unwrapped.get_reward_weights()[2]["step"] == -0.1
     finally:
         env.close()
+
+
+def test_start_frontier_commands_reach_the_workers_sampler_and_bad_ones_are_ignored(caplog):
+    cup = np.tile(np.array([0.0, 0.1, 0.0, 1.0, 0.0, 0.0, 0.0], np.float32), (10, 1))
+    starts = DemoStarts((np.zeros((10, 8), np.float32),), (cup,))
+    collector = SimpleNamespace(start_sampler=StartSampler(1, starts, ReverseCurriculumConfig(tasks=(1,)), seed=0))
+    worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
+    try:
+        worker._controls = [encode(Control("set_start_frontiers", {"task": 1, "frontiers": [4], "solved": [False]}))]
+        worker._apply_controls(None, collector)
+        assert collector.start_sampler.frontiers == [4]
+        with caplog.at_level(logging.WARNING):
+            worker._controls = [encode(Control("set_start_frontiers", {"task": 1, "frontiers": [40], "solved": [False]}))]
+            worker._apply_controls(None, collector)
+        assert "outside" in caplog.text and collector.start_sampler.frontiers == [4]
+        worker._controls = [encode(Control("set_start_frontiers", {"task": 2, "frontiers": [1], "solved": [True]}))]
+        worker._apply_controls(None, collector)  # another task's curriculum: not this worker's
+        assert collector.start_sampler.frontiers == [4]
+    finally:
+        worker.close()

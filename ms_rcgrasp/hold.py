@@ -1,0 +1,74 @@
+"""The hold test: would the grasp carry the cup? A scripted lift right after a successful episode.
+
+The paper's (and the envs') success is a closed hand on the handle. A user also wants to know the
+grasp would lift the cup, so the evaluation follows every success with this test: the hand stays
+closed and the TCP rises `lift` m over `steps` control steps, steered by the teleop client's
+Jacobian IK toward a target moving straight up. Held = the cup rose at least `min_rise` and stayed
+within `max_slip` of where it sat in the hand at every step. It does not change the training
+success condition; it is measured beside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .scripted import IKExpert
+
+
+@dataclass(frozen=True)
+class HoldTest:
+    lift: float = 0.05
+    """how far the TCP is lifted, m"""
+    steps: int = 20
+    """control steps of the lift (1 s at the envs' 20 Hz)"""
+    min_rise: float = 0.04
+    """the cup counts as carried if it rose at least this much, m"""
+    max_slip: float = 0.01
+    """... and never moved more than this relative to the TCP, m"""
+    gripper: float = -1.0
+    """the hand's command during the lift (-1: keep closing, as a grasp that holds would)"""
+
+
+def lift_and_check(env, test: HoldTest = HoldTest()) -> dict:
+    """Run the lift on `env` (a single RCGrasp env in the state a grasp left it) and judge it.
+    Steps the unwrapped env: the episode has ended, and its wrappers' bookkeeping is over."""
+    base = env.unwrapped
+    expert = IKExpert(base)
+    cup0, tcp0 = _cup_position(base), _tcp_position(base)
+    start = expert.kinematics.tcp_pose(expert.qpos())
+    slip = 0.0
+    for k in range(1, test.steps + 1):
+        target = start.copy()
+        target[2, 3] += test.lift * k / test.steps
+        base.step(expert.action_to(target, gripper=test.gripper)[None])
+        offset_now = _cup_position(base) - _tcp_position(base)
+        slip = max(slip, float(np.linalg.norm(offset_now - (cup0 - tcp0))))
+    rise = float(_cup_position(base)[2] - cup0[2])
+    return dict(held=rise >= test.min_rise and slip <= test.max_slip, rise=rise, slip=slip)
+
+
+def _cup_position(base) -> np.ndarray:
+    return base.cup.pose.p[0].cpu().numpy().astype(np.float64)
+
+
+def _tcp_position(base) -> np.ndarray:
+    return base.agent.tcp_pose.p[0].cpu().numpy().astype(np.float64)
+
+
+def close_expert_grasp(env, seed: int, offset: tuple[float, float, float] = (0.0, 0.0, 0.0), steps: int = 40) -> dict:
+    """The IK expert's Task 3 on a `RCGrasp-CloseHand-v1` env from seed `seed`, with its goal moved
+    by `offset` (m, in the grasp frame: x along the closing axis's normal, y the closing axis, z the
+    approach); returns the last step's info. A zero offset is a good grasp; 1 cm along y puts one
+    finger off the handle (the hold test's negative case)."""
+    base = env.unwrapped
+    expert = IKExpert(base)
+    env.reset(seed=seed)
+    goal = expert.goal(3)
+    goal[:3, 3] += goal[:3, :3] @ np.asarray(offset, dtype=np.float64)
+    info = {}
+    for _ in range(steps):
+        _, _, _, _, info = base.step(torch.as_tensor(expert.action_to(goal, gripper=-1.0))[None])
+    return info

@@ -1,0 +1,30 @@
+"""What each phase's workers are configured with: reward weights merged, demo frames inlined."""
+
+from __future__ import annotations
+
+import json
+
+from orchestrator.config import OrchestratorConfig
+from orchestrator.run import Orchestrator
+
+
+def _orchestrator(tmp_path, demos, **train) -> Orchestrator:
+    data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
+    data["train"].update(train)
+    return Orchestrator(OrchestratorConfig.from_dict(data), tmp_path / "run", demos=demos)
+
+
+def test_a_schedule_keeps_the_presets_own_reward_weights(tmp_path, recorded_demos):
+    orchestrator = _orchestrator(tmp_path, recorded_demos[0], env={"kwargs": {"reward_weights": {"1": {"position_precision": 5.0}}}})
+    orchestrator._set_reward_weights(1, {"step": -0.1})
+    weights = orchestrator._phase_config("task1").env.kwargs["reward_weights"]["1"]
+    assert weights == {"position_precision": 5.0, "step": -0.1}
+    whole = orchestrator._phase_config("whole").env.kwargs["reward_weights"]["1"]
+    assert whole == {"position_precision": 5.0, "step": 0.0}  # the whole motion drops the step penalty
+
+
+def test_a_curriculum_tasks_phase_carries_its_demo_frames_to_the_workers(tmp_path, recorded_demos):
+    orchestrator = _orchestrator(tmp_path, recorded_demos[0])
+    config = orchestrator._phase_config("task1")
+    assert set(config.demo_starts) == {"1"}  # the smoke preset's curriculum is Task 1's
+    assert not orchestrator._phase_config("task2").demo_starts

@@ -1,0 +1,24 @@
+"""The shipped presets: learned policies by default, and the goal preset within the issue's budget."""
+
+from __future__ import annotations
+
+import pytest
+
+from ms_rcgrasp.rl.variants import policy_variant
+from orchestrator.config import OrchestratorConfig
+
+
+@pytest.mark.parametrize("name", ["smoke", "quick", "goal", "paper"])
+def test_every_shipped_preset_runs_a_learned_policy(name):
+    """The IK hint and the residual are options a user names (`--policy`), never a preset's default."""
+    assert policy_variant(OrchestratorConfig.preset_config(name).train.policy_variant).learned
+
+
+def test_the_paper_preset_sees_what_the_papers_network_sees():
+    assert OrchestratorConfig.preset_config("paper").train.policy_variant == "pose63"
+
+
+def test_the_goal_preset_and_its_baselines_spend_the_same_budget():
+    config = OrchestratorConfig.preset_config("goal")
+    fused = sum(plan.max_env_steps for plan in config.tasks) + config.whole.env_steps
+    assert fused <= 1_500_000 and config.baseline_env_steps == 1_500_000

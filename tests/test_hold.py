@@ -1,0 +1,54 @@
+"""The hold test lifts the cup after a grasp: a good grasp carries it, one with a finger off does not."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pytest
+
+import ms_rcgrasp  # noqa: F401
+from ms_rcgrasp.hold import HoldTest, close_expert_grasp, lift_and_check
+
+
+def _make():
+    return gym.make("RCGrasp-CloseHand-v1", obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu")
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = _make()
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_scripted_good_grasp_holds(env, seed):
+    info = close_expert_grasp(env, seed)
+    assert bool(info["success"][0])
+    result = lift_and_check(env)
+    assert result["held"] and result["rise"] >= 0.04 and result["slip"] < 0.01
+
+
+def test_a_grasp_with_one_finger_off_does_not_hold():
+    env = _make()  # its own: the limp finger outlives resets
+    try:
+        info = close_expert_grasp(env, seed=0)
+        assert bool(info["success"][0])
+        finger = env.unwrapped.agent.robot.active_joints_map["right_finger_joint"]
+        finger.set_drive_properties(0.0, 0.0)  # the right finger goes limp: only the left one presses
+        result = lift_and_check(env)
+        assert not result["held"] and result["rise"] < 0.04
+    finally:
+        env.close()
+
+
+def test_fingertips_on_the_handle_pass_the_success_test_but_drop_the_cup(env):
+    """Why the hold rate is reported beside success: closed 2 cm short of the grasp point along
+    the approach, the env counts a grasp (within its 2.4 cm), and the lift leaves the cup behind."""
+    info = close_expert_grasp(env, seed=0, offset=(0.0, 0.0, -0.02))
+    assert bool(info["success"][0])
+    assert not lift_and_check(env)["held"]
+
+
+def test_releasing_the_hand_during_the_lift_drops_the_cup(env):
+    close_expert_grasp(env, seed=1)
+    assert not lift_and_check(env, HoldTest(gripper=1.0))["held"]
