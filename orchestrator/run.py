@@ -143,6 +143,9 @@ class Orchestrator:
 
     # ------------------------------------------------------------------ the run
     def run(self) -> Path:
+        # the learner lives in this process: one thread, as the launcher gives it, or its BLAS/OpenMP
+        # pools spin against the two workers' (updates took 10-50 s instead of 3-5 on 2 cores)
+        torch.set_num_threads(self.config.train.torch_threads)
         self.state["launches"] += 1
         self.state["commits"].append(source_commit())
         self._wall_mark = time.monotonic()

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from orchestrator.config import OrchestratorConfig
 from orchestrator.run import Orchestrator
 
@@ -28,3 +30,28 @@ def test_a_curriculum_tasks_phase_carries_its_demo_frames_to_the_workers(tmp_pat
     config = orchestrator._phase_config("task1")
     assert set(config.demo_starts) == {"1"}  # the smoke preset's curriculum is Task 1's
     assert not orchestrator._phase_config("task2").demo_starts
+
+
+def test_the_learner_in_the_orchestrator_runs_on_the_configured_threads(tmp_path, recorded_demos, monkeypatch):
+    """Two BLAS/OpenMP threads in the learner beside two workers on 2 cores made a PPO update 5x
+    slower (36 s against 7 s); the orchestrator hosts the learner, so it sets them as the launcher does."""
+    import torch
+
+    import orchestrator.run as run_module
+
+    class Stop(Exception):
+        pass
+
+    def no_session(*args, **kwargs):
+        raise Stop
+
+    orchestrator = _orchestrator(tmp_path, recorded_demos[0])
+    threads = torch.get_num_threads()
+    monkeypatch.setattr(run_module, "open_session", no_session)
+    torch.set_num_threads(2)
+    try:
+        with pytest.raises(Stop):
+            orchestrator.run()
+        assert torch.get_num_threads() == orchestrator.config.train.torch_threads == 1
+    finally:
+        torch.set_num_threads(threads)
