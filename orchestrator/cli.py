@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 from pathlib import Path
 
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS
@@ -64,28 +65,37 @@ def add_train(sub: argparse._SubParsersAction) -> None:
 
 def _eval(args: argparse.Namespace) -> int:
     from ms_rcgrasp.rl.evaluation import evaluate
+    from ms_rcgrasp.seeds import EVALUATION, SeedRange
 
-    from .run import Orchestrator
+    from .run import learned_policies
 
+    run_dir = Path(args.dir)
+    if args.seed_base is not None and args.seed_base < 0:
+        raise SystemExit(f"rcgrasp eval: --seed-base must be a seed >= 0, got {args.seed_base}")
     try:
-        orchestrator = Orchestrator.resume(args.dir)
+        config, state, policies = learned_policies(run_dir)
     except ValueError as exc:
         raise SystemExit(f"rcgrasp eval: {exc}") from None
-    if not orchestrator.task_learners:
-        raise SystemExit(f"rcgrasp eval: {args.dir} has no learned policies yet")
-    policies = {t: tl.policy for t, tl in orchestrator.task_learners.items()}
-    result = evaluate(policies, args.episodes, single_policy=orchestrator.config.experiment != "fused",
-                      demo_mean_steps=orchestrator.state.get("demo_mean_steps", 0.0),
-                      video_dir=Path(args.dir) / "videos" if args.video else None)
+    seeds = EVALUATION if args.seed_base is None else SeedRange(f"from {args.seed_base}", args.seed_base, args.episodes)
+    out = Path(args.out) if args.out else run_dir / ("eval.json" if args.seed_base is None else f"eval_seed{args.seed_base}.json")
+    result = evaluate(policies, args.episodes, single_policy=config.experiment != "fused",
+                      demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=seeds,
+                      video_dir=run_dir / "videos" if args.video else None)
     print(json.dumps(result, indent=1))
-    (Path(args.dir) / "eval.json").write_text(json.dumps(result, indent=1) + "\n")
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}", file=sys.stderr)
     return 0
 
 
 def add_eval(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("eval", help="evaluate a run's learned chained policy on seeded episodes")
+    p = sub.add_parser("eval", help="evaluate a run's learned chained policy on seeded episodes (needs only the run "
+                                    "directory: no demo set)")
     p.add_argument("dir", help="the run directory")
     p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed-base", type=int, default=None,
+                   help="first episode seed (default: the evaluation range, the seeds the run was judged on)")
+    p.add_argument("--out", help="result file (default: the run's eval.json; eval_seed<N>.json with --seed-base, "
+                                 "so the run's own evaluation stays)")
     p.add_argument("--video", action="store_true", help="also write videos of the first episodes (RecordEpisode)")
     p.set_defaults(func=_eval)
 

@@ -69,25 +69,41 @@ def read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+PLOTS = {"reward": ("return", "average cumulative reward per episode"),
+         "steps": ("length", "average steps per episode"),
+         "success": ("success_rate", "success rate (last 100 episodes)")}
+CHAINED_PHASES = ("whole", "baseline")
+"""phases whose episodes are the whole chained grasp (every task's rows show the same episodes)"""
+
+
+def plot_panels(rows: list[dict]) -> list[tuple[str, list[dict]]]:
+    """(title, rows) of each panel: every task's own stages, then the chained grasp if any."""
+    panels = [(f"task {t}", [r for r in rows if int(r["task"]) == t and r["phase"] not in CHAINED_PHASES])
+              for t in sorted({int(r["task"]) for r in rows if r["phase"] not in CHAINED_PHASES})]
+    chained = list({r["total_steps"]: r for r in rows if r["phase"] in CHAINED_PHASES}.values())  # one row per update
+    if chained:
+        panels.append(("whole motion" if chained[0]["phase"] == "whole" else "undivided motion", chained))
+    return panels
+
+
 def plot(run_dir: Path) -> list[Path]:
-    """The paper's figures: average cumulative reward per episode per task with its stages marked,
-    average steps per episode, success rate; one PNG each."""
+    """The paper's figures: average cumulative reward per episode, average steps per episode and
+    success rate, one PNG each, with a panel per task for its own stages (stages coloured) and one
+    more for the chained grasp of the whole-motion stage (or a baseline) when the run had one: its
+    episodes are the whole motion's, so on a task's axis they would read as that task's."""
     rows = [r for r in read_rows(run_dir / "metrics.csv") if r["return"] != ""]
     if not rows:
         return []
+    panels = plot_panels(rows)
     made = []
-    tasks = sorted({int(r["task"]) for r in rows})
-    for key, label, name in (("return", "average cumulative reward per episode", "reward"),
-                             ("length", "average steps per episode", "steps"),
-                             ("success_rate", "success rate (last 100 episodes)", "success")):
-        fig, axes = plt.subplots(len(tasks), 1, figsize=(7, 2.6 * len(tasks)), squeeze=False, sharex=True)
-        for ax, task in zip(axes[:, 0], tasks):
-            mine = [r for r in rows if int(r["task"]) == task]
+    for name, (key, label) in PLOTS.items():
+        fig, axes = plt.subplots(len(panels), 1, figsize=(7, 2.6 * len(panels)), squeeze=False, sharex=True)
+        for ax, (title, mine) in zip(axes[:, 0], panels):
             for stage in dict.fromkeys(r["stage"] for r in mine):
                 part = [r for r in mine if r["stage"] == stage]
                 ax.plot([int(r["total_steps"]) for r in part], [float(r[key]) for r in part], ".-",
                         color=STAGE_COLOURS.get(stage, "black"), label=stage)
-            ax.set_ylabel(f"task {task}" if len(tasks) > 1 else label)
+            ax.set_ylabel(title)
             ax.legend(loc="best", fontsize=7)
             ax.grid(alpha=0.3)
         axes[-1, 0].set_xlabel("env steps")
@@ -130,7 +146,11 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
     else:
         lines.append("not evaluated yet")
     lines += ["", "## Notes", ""] + [f"- {n}" for n in notes] + [""]
-    lines += [f"![{p.stem}]({p.name})" for p in plots]
+    if plots:
+        lines += ["## Plots", ""]
+        for path in plots:
+            lines += [f"- [{path.name}]({path.name}): {PLOTS[path.stem][1]}, per task for its own stages, the chained "
+                      f"grasp in its own panel", "", f"![{path.stem}]({path.name})", ""]
     path = run_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

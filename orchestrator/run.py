@@ -33,6 +33,7 @@ from tqdm import tqdm
 from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
+from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.task_learner import TaskLearner
 from ms_rcgrasp.rl.variants import variant_label
 from ms_rcgrasp.tasks import CHAINED_ENV_ID, TASK_ENV_IDS
@@ -55,6 +56,37 @@ RUN_NAME = "orchestrator"
 """the Zenoh run name of every phase (remote workers: `python -m workers.rollout --run orchestrator`)"""
 
 
+def read_run(run_dir: Path) -> tuple[OrchestratorConfig, dict | None]:
+    """A run directory's config and checkpoint (None before the first one), from any working
+    directory; a missing or broken one is a ValueError that names the file and touches nothing."""
+    if not (run_dir / "config.json").is_file():
+        raise ValueError(f"{run_dir} is not a run directory (no config.json)")
+    config = OrchestratorConfig.load(run_dir / "config.json")
+    path = run_dir / "checkpoint.pt"
+    if not path.is_file():
+        return config, None
+    try:
+        data = torch.load(path, weights_only=False)
+    except Exception as exc:  # a truncated or foreign file: say which, touch nothing
+        raise ValueError(f"{path}: not a readable checkpoint ({exc}); the run directory is left as it is") from exc
+    return config, data
+
+
+def learned_policies(run_dir: str | Path) -> tuple[OrchestratorConfig, dict, dict[int, RecurrentPolicy]]:
+    """A run's config, state and learned policies from its directory alone: evaluation needs no
+    demo set, no pools and no Zenoh, so a run directory copied anywhere can be evaluated."""
+    run_dir = Path(run_dir)
+    config, data = read_run(run_dir)
+    if data is None or not data["task_learners"]:
+        raise ValueError(f"{run_dir} has no learned policies yet (no checkpoint with a task learner)")
+    train = replace(config.train, single_policy=config.experiment != "fused")
+    policies = {}
+    for task, state in data["task_learners"].items():
+        policies[task] = RecurrentPolicy(train.policy_for(task))
+        policies[task].load_state_dict(state["policy"])
+    return config, data["state"], policies
+
+
 class Orchestrator:
     def __init__(self, config: OrchestratorConfig, run_dir: str | Path, demos: str | Path | None = None,
                  listen: str | None = None, workers: int | None = None):
@@ -64,7 +96,7 @@ class Orchestrator:
         self.n_workers = config.workers if workers is None else workers
         self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
-                                reward_weights={}, demos=str(demos) if demos else None,
+                                reward_weights={}, demos=self._stored(demos) if demos else None,
                                 evaluation=None, evaluation_before_whole=None, commits=[], wall_s=0.0,
                                 learner_episodes=None, stats_bytes=None)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
@@ -76,6 +108,29 @@ class Orchestrator:
         self._wall_mark = time.monotonic()
         """when the wall time last went into `state["wall_s"]` (at each checkpoint)"""
         (self.run_dir / "config.json").write_text(config.to_json())
+
+    # ------------------------------------------------------------------ paths
+    def _stored(self, path: str | Path) -> str:
+        """How a path goes into the run's state: relative to the run directory when inside it (the
+        directory can be moved or copied and still finds its demos and pools), absolute otherwise."""
+        path = Path(path).resolve()
+        try:
+            return str(path.relative_to(self.run_dir.resolve()))
+        except ValueError:
+            return str(path)
+
+    def _path(self, stored: str) -> Path:
+        """A path from the run's state. Runs from before paths were stored this way kept them
+        relative to the directory they were started from, which is tried when the run's own is not there."""
+        path = Path(stored)
+        if path.is_absolute():
+            return path
+        inside = self.run_dir / path
+        return inside if inside.exists() or not path.exists() else path.resolve()
+
+    @property
+    def demos_path(self) -> str | None:
+        return str(self._path(self.state["demos"])) if self.state["demos"] else None
 
     # ------------------------------------------------------------------ checkpoints
     @property
@@ -115,19 +170,16 @@ class Orchestrator:
     @classmethod
     def resume(cls, run_dir: str | Path, **kwargs) -> "Orchestrator":
         run_dir = Path(run_dir)
-        if not (run_dir / "config.json").is_file():
-            raise ValueError(f"{run_dir} is not a run directory (no config.json)")
-        config = OrchestratorConfig.load(run_dir / "config.json")
+        config, data = read_run(run_dir)
         orchestrator = cls(config, run_dir, **kwargs)
-        path = orchestrator.checkpoint_path
-        if not path.is_file():
+        if data is None:
             log.info("%s has no checkpoint yet: starting from the beginning", run_dir)
             return orchestrator
-        try:
-            data = torch.load(path, weights_only=False)
-        except Exception as exc:  # a truncated or foreign file: say which, touch nothing
-            raise ValueError(f"{path}: not a readable checkpoint ({exc}); the run directory is left as it is") from exc
         orchestrator.state = {**orchestrator.state, **data["state"]}  # keys newer than the checkpoint at their start values
+        demos = orchestrator.demos_path
+        if demos and config.experiment != "rl-only" and not Path(demos).is_dir():
+            raise ValueError(f"{run_dir}: its demo set {demos} is not there; put the set back (or copy it into the "
+                             f"run directory as demos/) to resume; evaluating needs no demos")
         orchestrator.machines = {t: StageMachine.from_state(config.plan(t), s) for t, s in data["machines"].items()}
         for task, state in data["task_learners"].items():
             orchestrator.task_learners[task] = orchestrator._new_task_learner(task)
@@ -200,8 +252,8 @@ class Orchestrator:
                          f" ({have} recorded before the restart)" if have else "")
                 record_demos(folder, episodes=missing, seed=self.config.demo_seed + have,
                              endpoint=free_loopback_endpoint())
-            self.state["demos"] = str(folder)
-        demos = DemoSet(self.state["demos"])
+            self.state["demos"] = self._stored(folder)
+        demos = DemoSet(self.demos_path)
         demos.require_grasp()  # a set given for another grasp fails here, not in phase 1
         summary = demos.summary()
         self.state["demo_mean_steps"] = summary["mean_episode_steps"]
@@ -209,11 +261,14 @@ class Orchestrator:
                    f"{summary['mean_episode_steps']:.0f} steps per successful episode")
 
     def _new_task_learner(self, task: int) -> TaskLearner:
-        config = replace(self.config.train, demos=self.state["demos"], single_policy=self.config.experiment != "fused")
-        if self.config.experiment == "rl-only":  # the paper's RL baseline sees no demonstrations at all
-            config = replace(config, demos=None, bc=replace(config.bc, steps=0))
-        elif self.config.experiment == "fused":
-            config = config.with_demo_starts((task,))
+        config = replace(self.config.train, demos=self.demos_path, single_policy=self.config.experiment != "fused")
+        if self.config.experiment == "fused":
+            return Learner(config.with_demo_starts((task,)), (task,)).task_learners[task]
+        # the paper's baselines: GAIL alone from the demos, RL alone without them; a single policy
+        # would otherwise be cloned on whole episodes, more than the fused run clones (Task 3 only)
+        config = replace(config, bc=replace(config.bc, steps=0))
+        if self.config.experiment == "rl-only":
+            config = replace(config, demos=None)
         return Learner(config, (task,)).task_learners[task]
 
     def _phase_config(self, phase: str) -> TrainConfig:
@@ -222,21 +277,21 @@ class Orchestrator:
             task = int(phase[-1])
             kwargs = dict(base.env.kwargs)
             if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
-                pool = InitialStatePool.load(self.state["pools"][str(task)])
+                pool = InitialStatePool.load(self._path(self.state["pools"][str(task)]))
                 kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
             weights = self._reward_weights(task)
             if weights:
                 kwargs["reward_weights"] = {str(task): weights}
             env = EnvConfig(env_id=TASK_ENV_IDS[task], kwargs=kwargs)
             budget = self.config.plan(task).max_env_steps + base.batch_steps  # the stage machine's budget rule fires first
-            config = replace(base, env=env, demos=self.state["demos"], total_env_steps=budget,
+            config = replace(base, env=env, demos=self.demos_path, total_env_steps=budget,
                              seed=base.seed + 7919 * self.state["launches"])
             return config.with_demo_starts((task,)) if self.config.experiment == "fused" else config
         budget = self._whole_base() + self.config.whole.env_steps if phase == "whole" else self.config.baseline_env_steps
         kwargs = dict(base.env.kwargs)
         if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
             kwargs["reward_weights"] = {str(t): {**self._reward_weights(t), "step": 0.0} for t in (1, 2, 3)}
-        return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.state["demos"],
+        return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.demos_path,
                        total_env_steps=budget, single_policy=phase == "baseline",
                        seed=base.seed + 7919 * self.state["launches"])
 
@@ -362,7 +417,7 @@ class Orchestrator:
         path = self.run_dir / "pools" / f"task{task + 1}.npz"
         path.parent.mkdir(exist_ok=True)
         pool.save(path)
-        self.state["pools"][str(task + 1)] = str(path)
+        self.state["pools"][str(task + 1)] = self._stored(path)
         self._note(f"task {task + 1} initial states: {reached} of {self.config.pool_episodes} rollouts of the learned "
                    f"policies -> {path.name}")
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -284,14 +285,18 @@ class TeleopClient:
         )
         self._state_pub.put(encode(message))
 
-    def run(self) -> list[dict]:
-        """Serve until `max_episodes` episodes have finished (or forever)."""
+    def run(self, on_episode: Callable[[dict], None] | None = None) -> list[dict]:
+        """Serve until `max_episodes` episodes have finished (or forever); `on_episode` is called
+        with each finished episode's record (a progress bar's hook)."""
         period = self.raw.control_timestep
         next_tick = time.monotonic()
         try:
             while self.config.max_episodes is None or len(self.finished) < self.config.max_episodes:
+                done = len(self.finished)
                 if not self.serve_one():
                     break
+                if on_episode is not None and len(self.finished) > done:
+                    on_episode(self.finished[-1])
                 if not self.config.lockstep:  # a fixed schedule: late steps do not push the next ones back
                     next_tick = max(next_tick + period, time.monotonic() - period)
                     time.sleep(max(0.0, next_tick - time.monotonic()))

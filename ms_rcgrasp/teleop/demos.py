@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from ..objects.cup import load_cup_spec
 from ..transport import ZenohConfig
@@ -206,7 +208,11 @@ def record_demos(out: str | Path, episodes: int = 50, seed: int = 0, endpoint: s
     operator.start()
     t0 = time.monotonic()
     try:
-        finished = client.run()
+        with logging_redirect_tqdm(), tqdm(total=episodes, desc="demos", unit="episode", dynamic_ncols=True) as bar:
+            def progress(record: dict) -> None:
+                bar.update(1)
+                bar.set_postfix(successful=sum(f["success"] for f in client.finished))
+            finished = client.run(on_episode=progress)
     finally:
         operator.join(timeout=10)
         if operator.is_alive():

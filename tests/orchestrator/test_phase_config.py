@@ -55,3 +55,16 @@ def test_the_learner_in_the_orchestrator_runs_on_the_configured_threads(tmp_path
         assert torch.get_num_threads() == orchestrator.config.train.torch_threads == 1
     finally:
         torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("experiment", ["gail-only", "rl-only"])
+def test_the_baselines_learn_from_gail_alone_or_rl_alone(tmp_path, recorded_demos, experiment):
+    """The paper's baselines: no behaviour cloning of the single policy (it would clone whole
+    episodes, more than the fused run clones); GAIL has the demos, RL-only sees none."""
+    data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
+    assert data["train"]["bc"]["steps"] > 0
+    orchestrator = Orchestrator(OrchestratorConfig.from_dict({**data, "experiment": experiment}), tmp_path / "run",
+                                demos=recorded_demos[0])
+    learner = orchestrator._new_task_learner(1)
+    assert learner.warm_start() == {} and not learner.warm_started
+    assert (learner.gail is not None) == (experiment == "gail-only") and learner.curriculum is None

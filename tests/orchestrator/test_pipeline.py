@@ -6,19 +6,24 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 
+from pathlib import Path
+
 import pytest
 import torch
 
 from ms_rcgrasp.rl.variants import LEARNED_VARIANTS
+from ms_rcgrasp.seeds import EVALUATION
 from orchestrator.reporting import read_rows
 from orchestrator.run import Orchestrator
 
 pytestmark = pytest.mark.slow
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _train(args: list[str], **kwargs) -> subprocess.Popen:
@@ -26,11 +31,19 @@ def _train(args: list[str], **kwargs) -> subprocess.Popen:
                             stderr=subprocess.STDOUT, text=True, start_new_session=True, **kwargs)
 
 
-def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
-    run_dir = tmp_path / "run"
-    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])])
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory, recorded_demos):
+    """A finished smoke run whose demo set lies inside its run directory (as `make run` records it)."""
+    run_dir = tmp_path_factory.mktemp("smoke") / "run"
+    shutil.copytree(recorded_demos[0], run_dir / "demos")
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(run_dir / "demos")])
     out, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, out[-3000:]
+    return run_dir
+
+
+def test_smoke_preset_runs_the_whole_fused_pipeline(smoke_run):
+    run_dir = smoke_run
     switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
     for task in (1, 2, 3):  # every stage of every task, in order
         assert [(s["source"], s["target"]) for s in switches if s["task"] == task] == [
@@ -72,6 +85,35 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(tmp_path, recorded_demos):
     result = json.loads((run_dir / "eval.json").read_text())
     assert result["episodes"] == 1 and 0 < result["mean_steps"] <= 400
     assert result["videos"] and all(os.path.getsize(v) > 10_000 for v in result["videos"])
+
+
+def _rcgrasp(*args: str, cwd) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchestrator", *args], capture_output=True, text=True, timeout=300,
+                          cwd=cwd, env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+def test_a_run_directory_moved_elsewhere_evaluates_and_resumes_from_any_directory(smoke_run, tmp_path):
+    moved = tmp_path / "shared" / "copy"
+    shutil.copytree(smoke_run, moved)
+    elsewhere = tmp_path / "cwd"
+    elsewhere.mkdir()
+    resumed = _rcgrasp("train", "--resume", str(moved), cwd=elsewhere)  # finished: the report again
+    assert resumed.returncode == 0 and "## Final evaluation" in resumed.stdout, resumed.stderr[-2000:]
+    own = (moved / "eval.json").read_text() if (moved / "eval.json").exists() else None
+    other = _rcgrasp("eval", str(moved), "--episodes", "2", "--seed-base", "777", "--out", str(tmp_path / "other.json"),
+                     cwd=elsewhere)
+    assert other.returncode == 0, other.stderr[-2000:]
+    result = json.loads((tmp_path / "other.json").read_text())
+    assert result["first_seed"] == 777 and result["episodes"] == 2
+    assert ((moved / "eval.json").read_text() if (moved / "eval.json").exists() else None) == own  # left alone
+    shutil.rmtree(moved / "demos")  # evaluation needs no demo set ...
+    plain = _rcgrasp("eval", str(moved), "--episodes", "1", cwd=elsewhere)
+    assert plain.returncode == 0, plain.stderr[-2000:]
+    assert json.loads((moved / "eval.json").read_text())["first_seed"] == EVALUATION.start
+    broken = _rcgrasp("train", "--resume", str(moved), cwd=elsewhere)  # ... resuming does: one clear line
+    assert broken.returncode != 0 and "demo set" in broken.stderr and "Traceback" not in broken.stderr
+    missing = _rcgrasp("eval", str(tmp_path / "nothing"), cwd=elsewhere)
+    assert missing.returncode != 0 and "not a run directory" in missing.stderr and "Traceback" not in missing.stderr
 
 
 def _step_stage_start(switches: list[dict], task: int) -> int:

@@ -79,3 +79,29 @@ def test_export_writes_maniskill_trajectories_that_replay_to_the_same_outcome(re
             np.testing.assert_allclose(traj["actions"][:], episode.array("action"), atol=1e-6)
             assert bool(traj["success"][-1]) == episode.success
             assert meta["episodes"][i]["episode_seed"] == episode.start["seed"]
+
+
+@pytest.mark.slow
+def test_recording_shows_a_progress_bar_over_the_requested_episodes(tmp_path, capfd):
+    from ms_rcgrasp.teleop.demos import record_demos
+
+    from ..net import free_endpoint
+
+    summary = record_demos(tmp_path / "set", episodes=2, seed=21, endpoint=free_endpoint(), session="bar")
+    err = capfd.readouterr().err
+    assert summary["episodes"] == 2
+    assert "demos: 100%" in err and "2/2" in err and "successful=" in err
+
+
+def test_start_states_are_the_recorded_joint_positions_of_each_tasks_frames(recorded):
+    """The reverse curriculum's starts: one segment per successful episode, qpos as recorded, the
+    cup where the pose state put it (moved from the robot base frame to the world)."""
+    demos = DemoSet(recorded[0])
+    starts = demos.start_states(0)
+    segments = demos.segments(0)
+    assert len(starts.qpos) == len(demos.successful()) and sum(starts.lengths) == len(segments.obs)
+    episode = demos.successful()[0]
+    first = np.flatnonzero(episode.array("task_index") == 0)[0]
+    np.testing.assert_allclose(starts.qpos[0][0], episode.steps[first]["qpos"], atol=1e-6)
+    np.testing.assert_allclose(starts.cup_pose[0][0, 3:], segments.obs[0, 59:63], atol=1e-6)
+    np.testing.assert_allclose(starts.cup_pose[0][0, :3] - segments.obs[0, 56:59], [-0.615, 0.0, 0.0], atol=1e-6)

@@ -1,0 +1,40 @@
+"""The run's plots and report: the chained grasp gets a panel of its own."""
+
+from __future__ import annotations
+
+import csv
+
+from orchestrator.reporting import CSV_FIELDS, plot, plot_panels, read_rows, write_report
+
+
+def _metrics(path, phases):
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, CSV_FIELDS, restval="")
+        writer.writeheader()
+        steps = 0
+        for phase, tasks in phases:
+            for _ in range(3):
+                steps += 100
+                for task in tasks:
+                    writer.writerow(dict(total_steps=steps, phase=phase, task=task, stage="gail+rl" if phase != "whole" else "whole",
+                                         task_steps=steps, episodes=10, **{"return": 1.0}, length=120.0 if phase == "whole" else 40.0,
+                                         success_rate=0.5))
+
+
+def test_the_whole_motion_gets_its_own_panel_and_stays_off_the_tasks(tmp_path):
+    _metrics(tmp_path / "metrics.csv", [("task1", [1]), ("task2", [2]), ("task3", [3])])
+    assert [title for title, _ in plot_panels(read_rows(tmp_path / "metrics.csv"))] == ["task 1", "task 2", "task 3"]
+    _metrics(tmp_path / "metrics.csv", [("task1", [1]), ("task2", [2]), ("task3", [3]), ("whole", [1, 2, 3])])
+    panels = plot_panels(read_rows(tmp_path / "metrics.csv"))
+    assert [title for title, _ in panels] == ["task 1", "task 2", "task 3", "whole motion"]
+    assert all(float(r["length"]) == 40.0 for _, rows in panels[:3] for r in rows)  # no chained episode on a task's axis
+    assert len(panels[3][1]) == 3  # one point per whole-motion update, not one per task
+
+
+def test_the_report_links_each_plot_with_what_it_shows(tmp_path):
+    _metrics(tmp_path / "metrics.csv", [("task1", [1]), ("whole", [1, 2, 3])])
+    plots = plot(tmp_path)
+    report = write_report(tmp_path, "run", [], None, [], plots, variant="pose63+rel (learned: ...)").read_text()
+    assert {p.name for p in plots} == {"reward.png", "steps.png", "success.png"}
+    assert "- [steps.png](steps.png): average steps per episode" in report
+    assert "Policy variant: **pose63+rel (learned" in report
