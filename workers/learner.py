@@ -15,6 +15,7 @@ import argparse
 import json
 import logging
 import queue
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -49,6 +50,8 @@ class LearnerNodeConfig:
     """one INFO line per update (the orchestrator turns it off: its progress bar shows the same)"""
     inbox_size: int = 2000
     """received messages waiting for the main loop; beyond it new ones are dropped (and counted)"""
+    inbox_bytes: int = 512 * 1024 * 1024
+    """... and at most this many bytes of them (a message may be 256 MiB: a count alone bounds nothing)"""
 
 
 @dataclass
@@ -80,6 +83,8 @@ class LearnerNode:
         self.workers: dict[str, WorkerRecord] = {}
         self.rejected: Counter[str] = Counter()
         self.inbox: queue.Queue[tuple[str, bytes]] = queue.Queue(maxsize=node.inbox_size)
+        self._inbox_bytes = 0
+        self._inbox_lock = threading.Lock()
         self.rate_log = RateLimitedLog(log)
         self.history: list[dict] = []
         self._weights_payload: dict[int, bytes] = {}
@@ -102,10 +107,23 @@ class LearnerNode:
         ]
 
     def _enqueue(self, kind: str, sample: zenoh.Sample) -> None:
-        try:
-            self.inbox.put_nowait((kind, sample.payload.to_bytes()))
-        except queue.Full:
-            self.rejected["inbox full"] += 1
+        payload = sample.payload.to_bytes()
+        with self._inbox_lock:
+            if self._inbox_bytes + len(payload) > self.node.inbox_bytes:
+                self.rejected["inbox full"] += 1
+                return
+            try:
+                self.inbox.put_nowait((kind, payload))
+            except queue.Full:
+                self.rejected["inbox full"] += 1
+                return
+            self._inbox_bytes += len(payload)
+
+    def _next_message(self, timeout: float) -> tuple[str, bytes]:
+        kind, payload = self.inbox.get(timeout=timeout)
+        with self._inbox_lock:
+            self._inbox_bytes -= len(payload)
+        return kind, payload
 
     def _answer_config(self, query: zenoh.Query) -> None:
         query.reply(config_key(self.node.run), self.config.to_json().encode())
@@ -151,7 +169,7 @@ class LearnerNode:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while not (self.learner.done or self._stop or (deadline and time.monotonic() > deadline)):
             try:
-                kind, payload = self.inbox.get(timeout=0.2)
+                kind, payload = self._next_message(timeout=0.2)
             except queue.Empty:
                 self._check_workers()
                 self._check_local_workers(local_workers)
@@ -243,7 +261,8 @@ class LearnerNode:
 
     def _summary(self) -> dict:
         summary = {**self.learner.summary(), "updates": len(self.history), "rejected": dict(self.rejected),
-                   "dropped": dict(self.learner.dropped), "encode_publish_share": self.encode_publish_share(),
+                   "dropped": dict(self.learner.dropped), "rejected_episodes": dict(self.learner.rejected_episodes),
+                   "encode_publish_share": self.encode_publish_share(),
                    "workers": {w: dict(chunks=r.chunks, latest_version=r.latest_version, alive=r.alive)
                                for w, r in self.workers.items()}}
         if self.node.out:

@@ -36,6 +36,12 @@ from .topics import RUN_NAME, config_key, control_key, heartbeat_key, trajectory
 
 log = logging.getLogger("rcgrasp.worker")
 RELIABLE = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+MAX_VERSION_STEP = 64
+"""how far one weights message may move a task's policy version ahead: the learner adds 1 per
+update, so a version far ahead is a peer that would otherwise pin the worker to its weights (every
+real update after it would look older)"""
+MAX_PENDING_CONTROLS = 256
+"""control messages waiting for the main loop; a flood beyond it is dropped and counted"""
 
 
 def default_worker_id() -> str:
@@ -77,6 +83,8 @@ class RolloutWorker:
         self._latest_weights: dict[str, bytes] = {}
         self._lock = threading.Lock()
         self._controls: list[bytes] = []
+        self.dropped_controls = 0
+        """control messages refused because `MAX_PENDING_CONTROLS` were already waiting"""
         self.stop_requested = threading.Event()
         self.restart_requested = threading.Event()
         self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
@@ -194,7 +202,10 @@ class RolloutWorker:
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         with self._lock:
-            self._controls.append(sample.payload.to_bytes())
+            if len(self._controls) < MAX_PENDING_CONTROLS:
+                self._controls.append(sample.payload.to_bytes())
+            else:
+                self.dropped_controls += 1
 
     def _apply_weights(self, collector: RolloutCollector) -> None:
         with self._lock:
@@ -202,8 +213,13 @@ class RolloutWorker:
         for key, payload in pending.items():
             try:
                 message = decode(payload, expect="weights")
-                if message.policy_version > collector.versions.get(message.task, -1):
-                    collector.set_weights(message.task, message.policy_version, message.arrays)
+                current = collector.versions.get(message.task, -1)
+                if message.policy_version <= current:
+                    continue  # older than what acts now: the learner has moved on
+                if message.policy_version - current > MAX_VERSION_STEP:
+                    raise ValueError(f"policy version {message.policy_version} jumps more than {MAX_VERSION_STEP} "
+                                     f"past the current {current} (the learner adds 1 per update)")
+                collector.set_weights(message.task, message.policy_version, message.arrays)
             except (MessageError, ValueError) as exc:
                 self.rate_log.warning("weights", "ignored weights on %s (keeping the current ones): %s", key, exc)
 

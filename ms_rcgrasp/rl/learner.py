@@ -9,6 +9,7 @@ batch. The Zenoh learner node (`workers/learner.py`) and the synchronous trainer
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import Counter, deque
 from pathlib import Path
@@ -33,6 +34,32 @@ def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> dict[int,
     return {task: demos.segments(task - 1) for task in tasks}
 
 
+MAX_EPISODE_STEPS = 100_000
+"""longer than any env's step limit: an episode length beyond it is not a real episode's"""
+
+
+def episode_problem(episode) -> str | None:
+    """Why a finished episode's stats cannot be booked, or None. They reach the stage rules (success
+    rates switch stages), so a field of the wrong type, a non-finite return or a length out of range
+    is refused before it is averaged (a non-numeric length once crashed the learner)."""
+    if not isinstance(episode, dict):
+        return "not a map"
+    ret, length = episode.get("return"), episode.get("length", 0)
+    if isinstance(ret, bool) or not isinstance(ret, (int, float)) or not math.isfinite(ret):
+        return "return"
+    if isinstance(length, bool) or not isinstance(length, int) or not 0 <= length <= MAX_EPISODE_STEPS:
+        return "length"
+    for flag in ("success", "fail"):
+        if not isinstance(episode.get(flag, False), bool):
+            return flag
+    completed = episode.get("tasks_completed", 0)
+    if isinstance(completed, bool) or not isinstance(completed, int) or not 0 <= completed <= 3:
+        return "tasks_completed"
+    if "start" in episode and not isinstance(episode["start"], dict):
+        return "start"
+    return None
+
+
 class Learner:
     def __init__(self, config: TrainConfig, tasks: tuple[int, ...], demos: dict[int, TaskSegments] | None = None,
                  task_learners: dict[int, TaskLearner] | None = None):
@@ -52,6 +79,9 @@ class Learner:
         self.episodes_seen = 0
         self.successes_seen = 0
         self.dropped: Counter[str] = Counter()
+        """chunks not learned from, by reason"""
+        self.rejected_episodes: Counter[str] = Counter()
+        """finished episodes' stats not booked, by the field that was wrong"""
         self.lags: list[int] = []
         self.started = time.monotonic()
         self.first_chunk_at: float | None = None
@@ -69,6 +99,10 @@ class Learner:
 
     def _problem(self, chunk: TrajectoryChunk) -> str | None:
         """Why the chunk cannot be learned from, or None."""
+        return self._structure_problem(chunk) or self._lag_problem(chunk)
+
+    def _structure_problem(self, chunk: TrajectoryChunk) -> str | None:
+        """Why the chunk is not this run's at all (task, array shapes), or None."""
         if chunk.task not in self.task_learners:
             return f"task {chunk.task} is not trained in this run (tasks {self.tasks})"
         policy = self.config.policy
@@ -78,6 +112,9 @@ class Learner:
         for name, shape in expected.items():
             if a[name].shape != shape:
                 return f"array {name!r} has shape {a[name].shape}, this run expects {shape}"
+        return None
+
+    def _lag_problem(self, chunk: TrajectoryChunk) -> str | None:
         lag = self.task_learners[chunk.task].version - chunk.policy_version
         if lag < 0:
             return f"acted by policy version {chunk.policy_version}, newer than the learner's ({lag})"
@@ -86,9 +123,13 @@ class Learner:
         return None
 
     def submit(self, chunk: TrajectoryChunk) -> str | None:
-        """Queue a chunk for its task; returns the reason when it is dropped (logged and counted)."""
-        self.record_episodes(chunk.episode_stats)
-        problem = self._problem(chunk)
+        """Queue a chunk for its task; returns the reason when it is dropped (logged and counted).
+        Its episode stats are booked only if the chunk is this run's (task and shapes): a stale
+        chunk's finished episodes happened, a foreign chunk's did not."""
+        problem = self._structure_problem(chunk)
+        if problem is None:
+            self.record_episodes(chunk.episode_stats)
+            problem = self._lag_problem(chunk)
         if problem is not None:
             self.dropped[problem.split(":")[0]] += 1
             log.debug("dropped a chunk from %s: %s", chunk.worker_id, problem)
@@ -103,7 +144,9 @@ class Learner:
         """Book finished episodes: those from the env's own starts in the window the stage rules
         read, those from demo frames in their own window and in their task's curriculum."""
         for episode in stats:
-            if not (isinstance(episode, dict) and isinstance(episode.get("return"), (int, float))):
+            problem = episode_problem(episode)
+            if problem is not None:
+                self.rejected_episodes[problem] += 1
                 continue
             start = episode.get("start")
             if start is None:
@@ -115,14 +158,14 @@ class Learner:
 
     def _curriculum_record(self, start, success: bool) -> bool:
         """Feed a curriculum episode to its task's curriculum; False for a malformed or foreign start."""
-        try:
-            task, demo, step = int(start["task"]), int(start["demo"]), int(start["step"])
-        except (TypeError, KeyError, ValueError):
-            self.dropped["malformed episode start"] += 1
+        fields = [start.get(k) for k in ("task", "demo", "step")]
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in fields):
+            self.rejected_episodes["start"] += 1
             return False
+        task, demo, step = fields
         learner = self.task_learners.get(task)
         if learner is None or learner.curriculum is None:
-            self.dropped["episode start for a task without a curriculum"] += 1
+            self.rejected_episodes["start for a task without a curriculum"] += 1
             return False
         learner.curriculum.record(demo, step, success)
         return True
@@ -162,7 +205,8 @@ class Learner:
         out = {"env_steps": float(self.env_steps), "episodes": float(self.episodes_seen),
                "successes": float(self.successes_seen),
                "lag/mean": float(np.mean(lags)) if lags else 0.0, "lag/max": float(max(lags)) if lags else 0.0,
-               "dropped_chunks": float(sum(self.dropped.values())), "time/elapsed_s": elapsed,
+               "dropped_chunks": float(sum(self.dropped.values())),
+               "rejected_episodes": float(sum(self.rejected_episodes.values())), "time/elapsed_s": elapsed,
                "time/env_steps_per_s": self.env_steps / elapsed if elapsed > 0 else 0.0}
         for prefix, window in (("episode", episodes), ("curriculum", list(self.curriculum_episodes))):
             if window:

@@ -179,8 +179,9 @@ class RecurrentPolicy(nn.Module):
         """Parameters and normaliser buffers as float32 numpy arrays: the weights message's payload."""
         return {name: t.detach().cpu().numpy().astype(np.float32) for name, t in self.state_dict().items()}
 
-    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        """Load `arrays()` output; names and shapes must match exactly (a foreign network is an error)."""
+    def check_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Raise unless `arrays` fit this policy exactly: the same names and shapes, finite values
+        (a foreign network or NaN weights from the network are errors before anything is loaded)."""
         own = self.state_dict()
         if set(arrays) != set(own):
             raise ValueError(f"weights do not fit this policy: missing {sorted(set(own) - set(arrays))}, "
@@ -188,6 +189,13 @@ class RecurrentPolicy(nn.Module):
         for name, value in arrays.items():
             if tuple(value.shape) != tuple(own[name].shape):
                 raise ValueError(f"weights {name!r} have shape {tuple(value.shape)}, the policy expects {tuple(own[name].shape)}")
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"weights {name!r} hold NaN or infinite values")
+
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Load `arrays()` output (checked by `check_arrays` first)."""
+        self.check_arrays(arrays)
+        own = self.state_dict()
         self.load_state_dict({name: torch.as_tensor(np.asarray(v)).to(own[name]) for name, v in arrays.items()})
 
     @torch.no_grad()

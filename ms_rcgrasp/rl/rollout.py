@@ -36,6 +36,7 @@ def make_env(config: EnvConfig) -> gym.Env:
 
     import ms_rcgrasp  # noqa: F401  (registers the RCGrasp envs in spawned processes too)
 
+    check_env_id(config.env_id)
     if config.env_id not in REGISTERED_ENVS:
         return gym.make(config.env_id, **config.kwargs)
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
@@ -45,6 +46,16 @@ def make_env(config: EnvConfig) -> gym.Env:
     kwargs = dict(obs_mode=config.obs_mode, control_mode=config.control_mode, reward_mode=config.reward_mode,
                   render_backend="cpu", sim_backend="cpu", num_envs=1, **with_time_limit(config.kwargs))
     return CPUGymWrapper(gym.make(config.env_id, **kwargs))
+
+
+def check_env_id(env_id: str) -> None:
+    """Only envs registered in this process may be made from a run config: a config reaches
+    workers over the network, and gymnasium imports the module of an id written `module:Env`."""
+    import ms_rcgrasp  # noqa: F401  (registers the RCGrasp envs)
+
+    if not isinstance(env_id, str) or ":" in env_id or env_id not in gym.registry:
+        raise ValueError(f"env id {env_id!r} is not a registered environment (RCGrasp-*, ManiSkill's, or one "
+                         "registered in this process); ids that name a module to import are refused")
 
 
 def env_tasks(env: gym.Env, single_policy: bool = False) -> tuple[int, ...]:
@@ -111,9 +122,11 @@ class RolloutCollector:
     # ------------------------------------------------------------------ weights
     def set_weights(self, task: int, version: int, arrays: dict[str, np.ndarray]) -> None:
         """Queue new weights; they take effect at the task's next chunk start, so a chunk is acted by
-        one policy version (the one it is tagged with)."""
+        one policy version (the one it is tagged with). Checked here, when they arrive: weights that
+        do not fit raise now and never reach the step loop."""
         if task not in self.policies:
             raise ValueError(f"weights for task {task}, this env runs tasks {self.tasks}")
+        self.policies[task].check_arrays(arrays)
         self._pending_weights[task] = (version, arrays)
         if len(self.streams[task]) == 0:
             self._apply_weights(task)

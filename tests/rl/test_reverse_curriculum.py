@@ -123,7 +123,7 @@ def test_the_learner_feeds_curriculum_episodes_to_their_task_and_keeps_them_out_
     assert summary["episode/success_rate"] == 0.0 and summary["curriculum/success_rate"] == 1.0
     assert summary["episodes"] == 1  # the stage rules count ordinary starts only
     learner.record_episodes([{"return": 0.0, "length": 3, "success": True, "start": {"task": "x"}}])
-    assert learner.dropped["malformed episode start"] == 1
+    assert learner.rejected_episodes["start"] == 1
 
 
 def test_a_curriculum_task_needs_its_demo_frames_and_workers_build_the_same_sampler():
