@@ -83,7 +83,7 @@ def _evaluate_learned(config, out: Path, episodes: int) -> None:
     from .rl.policy import RecurrentPolicy
 
     policies = {}
-    for task, state in torch.load(out / "learner.pt", weights_only=False).items():
+    for task, state in torch.load(out / "learner.pt", weights_only=True).items():
         policies[task] = RecurrentPolicy(config.policy_for(task))
         policies[task].load_state_dict(state["policy"])
     print(f"evaluating on {episodes} seeded episodes of {config.env.env_id} ...", flush=True)

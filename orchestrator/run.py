@@ -20,17 +20,15 @@ from __future__ import annotations
 import json
 import logging
 import os
-import random
 import time
 from dataclasses import replace
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
-from ms_rcgrasp.rl.config import EnvConfig, RewardMix, TrainConfig
+from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.policy import RecurrentPolicy
@@ -43,6 +41,7 @@ from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_sessi
 from workers.launcher import start_worker, stop_processes
 from workers.learner import STATS_FILE, LearnerNode, LearnerNodeConfig
 
+from . import checkpoints
 from .config import OrchestratorConfig
 from .pools import end_states
 from .provenance import commits_label, source_commit
@@ -61,15 +60,7 @@ def read_run(run_dir: Path) -> tuple[OrchestratorConfig, dict | None]:
     directory; a missing or broken one is a ValueError that names the file and touches nothing."""
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"{run_dir} is not a run directory (no config.json)")
-    config = OrchestratorConfig.load(run_dir / "config.json")
-    path = run_dir / "checkpoint.pt"
-    if not path.is_file():
-        return config, None
-    try:
-        data = torch.load(path, weights_only=False)
-    except Exception as exc:  # a truncated or foreign file: say which, touch nothing
-        raise ValueError(f"{path}: not a readable checkpoint ({exc}); the run directory is left as it is") from exc
-    return config, data
+    return OrchestratorConfig.load(run_dir / "config.json"), checkpoints.load(run_dir)
 
 
 def learned_policies(run_dir: str | Path) -> tuple[OrchestratorConfig, dict, dict[int, RecurrentPolicy]]:
@@ -135,10 +126,10 @@ class Orchestrator:
     # ------------------------------------------------------------------ checkpoints
     @property
     def checkpoint_path(self) -> Path:
-        return self.run_dir / "checkpoint.pt"
+        return self.run_dir / checkpoints.CHECKPOINT
 
     def save_checkpoint(self) -> None:
-        """Atomic: written beside and renamed, so a kill mid-write leaves the previous one intact.
+        """Atomic (`checkpoints.save`): a kill mid-write leaves the previous one intact.
         The run's wall time counts up to here: after a kill, the time since the last checkpoint
         is lost with its work, and the redone work counts once."""
         now = time.monotonic()
@@ -147,12 +138,11 @@ class Orchestrator:
         # mid-phase, the learner's episode window; at a phase's end the next phase counts anew
         self.state["learner_episodes"] = dict(phase=self.state["phase"], **self.node.learner.episode_state()) if self.node else None
         self.state["stats_bytes"] = self.stats_path.stat().st_size if self.stats_path.exists() else 0
-        data = dict(state=self.state, machines={t: m.state() for t, m in self.machines.items()},
+        data = dict(state=checkpoints.plain(self.state),
+                    machines={t: checkpoints.plain(m.state()) for t, m in self.machines.items()},
                     task_learners={t: tl.state_dict() for t, tl in self.task_learners.items()},
-                    rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()))
-        tmp = self.checkpoint_path.with_suffix(".tmp")
-        torch.save(data, tmp)
-        os.replace(tmp, self.checkpoint_path)
+                    rng=checkpoints.rng_state())
+        checkpoints.save(self.run_dir, data)
         log.info("checkpoint at %d env steps (%s)", self.state["total_steps"], self.state["phase"])
 
     @property
@@ -184,9 +174,7 @@ class Orchestrator:
         for task, state in data["task_learners"].items():
             orchestrator.task_learners[task] = orchestrator._new_task_learner(task)
             orchestrator.task_learners[task].load_state_dict(state)
-        torch.set_rng_state(data["rng"]["torch"])
-        np.random.set_state(data["rng"]["numpy"])
-        random.setstate(data["rng"]["python"])
+        checkpoints.set_rng_state(data["rng"])
         total = orchestrator.state["total_steps"]
         orchestrator.next_checkpoint = (total // config.checkpoint_every + 1) * config.checkpoint_every
         log.info("resuming %s at %d env steps, phase %s, stages %s", run_dir, total, orchestrator.state["phase"],

@@ -69,7 +69,7 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(smoke_run):
     for name in ("reward.png", "steps.png", "success.png", "checkpoint.pt"):
         assert (run_dir / name).stat().st_size > 1000
     assert any((run_dir / "tensorboard").iterdir())
-    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     # the step-penalty stage is RL only (the paper): no GAIL, no demo term, and the demo term stays off
     assert all(not tl["demo_term"] for tl in checkpoint["task_learners"].values())
     assert not any("reward/gail" in s for s in _stats_lines(run_dir) if s.get("task") == 1 and s["env_steps"] > _step_stage_start(switches, 1))
@@ -129,14 +129,14 @@ def test_the_rl_only_baseline_trains_one_policy_on_the_undivided_motion(tmp_path
     assert proc.returncode == 0, out[-3000:]
     rows = read_rows(run_dir / "metrics.csv")
     assert {r["phase"] for r in rows} == {"baseline"} and {r["task"] for r in rows} == {"1"}
-    data = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    data = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     assert list(data["task_learners"]) == [1] and data["task_learners"][1]["mix"]["gail"] == 0.0
     assert data["state"]["evaluation"]["episodes"] == 2 and data["state"]["evaluation_before_whole"] is None
 
 
 def _checkpoint(run_dir):
     try:
-        return torch.load(run_dir / "checkpoint.pt", weights_only=False)
+        return torch.load(run_dir / "checkpoint.pt", weights_only=True)
     except (FileNotFoundError, EOFError, RuntimeError):
         return None
 
@@ -199,7 +199,7 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     # the lines the killed launch wrote after its checkpoint went at the resume: each update once
     updates = [(s["task"], s["env_steps"]) for s in _stats_lines(run_dir)]
     assert len(updates) == len(set(updates)) and (2, saved_steps) in updates
-    final = torch.load(run_dir / "checkpoint.pt", weights_only=False)["state"]
+    final = torch.load(run_dir / "checkpoint.pt", weights_only=True)["state"]
     assert final["phase"] == "done" and final["launches"] == 2 and len(final["commits"]) == 2
     # the wall time of both launches up to their checkpoints: more than the first one's alone
     assert final["wall_s"] > saved["state"]["wall_s"] > 0
