@@ -51,6 +51,7 @@ def _learn(args: argparse.Namespace) -> int:
 
     from .rl.config import TrainConfig
     from .tasks import TASK_ENV_IDS
+    from .transport import security_from_arguments
 
     config = TrainConfig.load(args.config) if args.config else TrainConfig()
     overrides = {k: v for k, v in dict(total_env_steps=args.steps, demos=args.demos, seed=args.seed).items() if v is not None}
@@ -66,7 +67,11 @@ def _learn(args: argparse.Namespace) -> int:
         config = replace(config, mix=replace(config.mix, **mix))
     config = TrainConfig.from_dict(config.to_dict())  # validate the combination
     config = config.with_demo_starts(tuple(t for t, env_id in TASK_ENV_IDS.items() if env_id == config.env.env_id))
-    summary = train_distributed(config, workers=args.workers, out=args.out, run=args.run, listen=args.listen)
+    try:
+        summary = train_distributed(config, workers=args.workers, out=args.out, run=args.run, listen=args.listen,
+                                    security=security_from_arguments(args))
+    except ValueError as exc:  # a refused endpoint, a missing certificate: one line, nothing started
+        raise SystemExit(f"rcgrasp learn: {exc}") from None
     print(json.dumps({k: v for k, v in summary.items() if not isinstance(v, dict)}, indent=1))
     if args.eval_episodes > 0:
         _evaluate_learned(config, Path(args.out), args.eval_episodes)
@@ -94,7 +99,7 @@ def _evaluate_learned(config, out: Path, episodes: int) -> None:
 
 
 def _add_learn(sub: argparse._SubParsersAction) -> None:
-    from .transport import DEFAULT_ENDPOINT
+    from .transport import DEFAULT_ENDPOINT, add_security_arguments
 
     p = sub.add_parser("learn", help="recurrent PPO (+ GAIL, BC warm start): the learner here, N local rollout "
                                      "workers over Zenoh (more can join: python -m workers.rollout --connect EP)")
@@ -114,6 +119,7 @@ def _add_learn(sub: argparse._SubParsersAction) -> None:
                         "(the same seeds every run: for comparing runs) -> evaluation.json (default 0: skip)")
     p.add_argument("--run", default="main", help="run name (Zenoh keys rcgrasp/<run>/...)")
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")
+    add_security_arguments(p, local_workers=True)
     p.set_defaults(func=_learn)
 
 
@@ -136,21 +142,25 @@ BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sa
 
 
 def _zenoh_args(p: argparse.ArgumentParser, default_role: str) -> None:
+    from .transport import add_security_arguments
+
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
     p.add_argument("--mode", choices=["peer", "client"], default="peer", help="Zenoh mode (client: via a router)")
+    add_security_arguments(p)
     p.set_defaults(zenoh_role=default_role)
 
 
-def _zenoh_config(args: argparse.Namespace):
-    from .transport import DEFAULT_ENDPOINT, ZenohConfig
+def _zenoh_config(args: argparse.Namespace, role: str):
+    from .transport import DEFAULT_ENDPOINT, ZenohConfig, tls_from_arguments
 
     connect, listen = args.connect or [], args.listen or []
     if not connect and not listen:
         (listen if args.zenoh_role == "listen" else connect).append(DEFAULT_ENDPOINT)
-    return ZenohConfig(mode=args.mode, connect=connect, listen=listen)
+    return ZenohConfig(mode=args.mode, connect=connect, listen=listen, tls=tls_from_arguments(args, role),
+                       insecure=args.insecure)
 
 
 def _teleop(args: argparse.Namespace) -> int:
@@ -159,8 +169,11 @@ def _teleop(args: argparse.Namespace) -> int:
     from .teleop.client import TeleopClient, TeleopConfig
 
     config = TeleopConfig(session=args.session, out=Path(args.out), seed=args.seed, lockstep=args.lockstep,
-                          max_episodes=args.episodes, zenoh=_zenoh_config(args), operator_id=args.operator_id)
-    finished = TeleopClient(config).run()
+                          max_episodes=args.episodes, zenoh=_zenoh_config(args, "teleop"), operator_id=args.operator_id)
+    try:
+        finished = TeleopClient(config).run()
+    except ValueError as exc:  # a refused endpoint, a missing certificate
+        raise SystemExit(f"rcgrasp teleop: {exc}") from None
     print(f"{len(finished)} episodes recorded, {sum(f['success'] for f in finished)} successful, in {args.out}")
     return 0
 
@@ -181,8 +194,11 @@ def _add_teleop(sub: argparse._SubParsersAction) -> None:
 def _operator(args: argparse.Namespace) -> int:
     from .teleop.operator import OperatorConfig, run_operator
 
-    ended = run_operator(OperatorConfig(session=args.session, episodes=args.episodes, seed=args.seed,
-                                        zenoh=_zenoh_config(args)))
+    try:
+        ended = run_operator(OperatorConfig(session=args.session, episodes=args.episodes, seed=args.seed,
+                                            zenoh=_zenoh_config(args, "operator")))
+    except ValueError as exc:
+        raise SystemExit(f"rcgrasp operator: {exc}") from None
     print(f"operator done: {ended} episodes")
     return 0
 
@@ -249,8 +265,40 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     add_eval(sub)
 
 
+def _certs(args: argparse.Namespace) -> int:
+    from . import certs
+
+    try:
+        if args.action == "init":
+            print(f"created the lab CA {certs.init_ca(args.dir)}; keep {args.dir}/{certs.CA_KEY} on this machine only")
+        else:
+            if not args.role or not args.name:
+                raise ValueError("issue needs --role and --name")
+            me = certs.issue(args.dir, args.role, args.name, tuple(args.host or ()))
+            print(f"issued {me.common_name}: {me.cert} and {me.key} (hosts {[*certs.LOOPBACK_HOSTS, *(args.host or [])]}); "
+                  f"copy them, {certs.CA_CERT} and {certs.REGISTRY} to the machine that runs it")
+    except ValueError as exc:
+        raise SystemExit(f"rcgrasp certs: {exc}") from None
+    return 0
+
+
+def _add_certs(sub: argparse._SubParsersAction) -> None:
+    from .certs import ROLES
+
+    p = sub.add_parser("certs", help="a lab CA and per-process certificates for TLS runs across machines "
+                                     "(docs/security.md)")
+    p.add_argument("action", choices=["init", "issue"])
+    p.add_argument("dir", help="the lab's certificate folder")
+    p.add_argument("--role", choices=ROLES, help="issue: the process's role")
+    p.add_argument("--name", help="issue: the process's name (letters, digits, '_', '-')")
+    p.add_argument("--host", action="append", metavar="HOST",
+                   help="issue: a host name or IP address peers reach it by (repeatable; localhost and 127.0.0.1 always)")
+    p.set_defaults(func=_certs)
+
+
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    _add_run, _add_render, _add_teleop, _add_operator, _add_demos, _add_learn, _add_train, _add_eval, _add_bench)
+    _add_run, _add_render, _add_teleop, _add_operator, _add_demos, _add_learn, _add_train, _add_eval, _add_bench,
+    _add_certs)
 
 
 def build_parser() -> argparse.ArgumentParser:

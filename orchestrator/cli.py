@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS
+from ms_rcgrasp.transport import add_security_arguments, security_from_arguments
 
 from .config import EXPERIMENTS, OrchestratorConfig
 
@@ -26,7 +27,8 @@ def _train_or_resume(args: argparse.Namespace) -> int:
     if args.resume:
         if args.policy:
             raise SystemExit("rcgrasp train: a run keeps the policy variant it started with; --policy needs a new --run-dir")
-        orchestrator = Orchestrator.resume(args.resume, listen=args.listen, workers=args.workers)
+        orchestrator = Orchestrator.resume(args.resume, listen=args.listen, workers=args.workers,
+                                           security=security_from_arguments(args))
     else:
         if not args.run_dir:
             raise SystemExit("rcgrasp train: give --run-dir DIR (or --resume DIR)")
@@ -39,7 +41,8 @@ def _train_or_resume(args: argparse.Namespace) -> int:
             data["experiment"] = args.experiment or data["experiment"]
             data["train"]["policy_variant"] = args.policy or data["train"]["policy_variant"]
             config = OrchestratorConfig.from_dict(data)
-        orchestrator = Orchestrator(config, args.run_dir, demos=args.demos, listen=args.listen, workers=args.workers)
+        orchestrator = Orchestrator(config, args.run_dir, demos=args.demos, listen=args.listen, workers=args.workers,
+                                    security=security_from_arguments(args))
     report = orchestrator.run()
     print(report.read_text())
     return 0
@@ -60,6 +63,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--demos", help="an existing demo set (default: record the preset's with the scripted operator)")
     p.add_argument("--listen", help="learner endpoint for remote workers, e.g. tcp/0.0.0.0:7447 (default: a free "
                                     "loopback port)")
+    add_security_arguments(p, local_workers=True)
     p.set_defaults(func=_train)
 
 

@@ -37,7 +37,7 @@ from ms_rcgrasp.rl.variants import variant_label
 from ms_rcgrasp.tasks import CHAINED_ENV_ID, TASK_ENV_IDS
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 from ms_rcgrasp.teleop.demos import DemoSet, record_demos, set_aside_unreadable
-from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
+from ms_rcgrasp.transport import RunSecurity, free_loopback_endpoint, open_session
 from workers.launcher import start_worker, stop_processes
 from workers.learner import STATS_FILE, LearnerNode, LearnerNodeConfig
 
@@ -80,8 +80,8 @@ def learned_policies(run_dir: str | Path) -> tuple[OrchestratorConfig, dict, dic
 
 class Orchestrator:
     def __init__(self, config: OrchestratorConfig, run_dir: str | Path, demos: str | Path | None = None,
-                 listen: str | None = None, workers: int | None = None):
-        self.config, self.run_dir = config, Path(run_dir)
+                 listen: str | None = None, workers: int | None = None, security: RunSecurity = RunSecurity()):
+        self.config, self.run_dir, self.security = config, Path(run_dir), security
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.listen = listen or free_loopback_endpoint()
         self.n_workers = config.workers if workers is None else workers
@@ -193,13 +193,14 @@ class Orchestrator:
         self.metrics.truncate(self.state["total_steps"])  # rows, stats and switches after the checkpoint are redone
         self._truncate_stats()
         (self.run_dir / "switches.jsonl").write_text("".join(json.dumps(row) + "\n" for row in self.state["switches"]))
-        session = open_session(ZenohConfig(listen=[self.listen]))
+        session = open_session(self.security.learner([self.listen]))
         self.workers = []
         try:
             for phase in self.phases[self.phases.index(self.state["phase"]):]:
                 self.state["phase"] = phase
                 if phase in ("task1", "task2", "task3", "whole", "baseline") and not self.workers:
-                    self.workers = [start_worker(RUN_NAME, self.listen, f"worker-{i}") for i in range(self.n_workers)]
+                    local = self.listen.replace("0.0.0.0", "127.0.0.1")
+                    self.workers = [start_worker(RUN_NAME, local, f"worker-{i}", self.security) for i in range(self.n_workers)]
                 self._dispatch(phase, session)
         finally:
             stop_processes(self.workers)
@@ -306,7 +307,7 @@ class Orchestrator:
         saved = self.state["learner_episodes"]
         if saved and saved["phase"] == phase:
             learner.load_episode_state(saved)
-        node_config = LearnerNodeConfig(run=RUN_NAME, zenoh=ZenohConfig(listen=[self.listen]),
+        node_config = LearnerNodeConfig(run=RUN_NAME, zenoh=self.security.learner([self.listen]),
                                         out=str(self.run_dir), log_updates=False)
         self.node = LearnerNode(config, node_config, learner=learner, session=session)
         if learner.done:

@@ -15,7 +15,7 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 from ms_rcgrasp.rl.config import TrainConfig
-from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig
+from ms_rcgrasp.transport import DEFAULT_ENDPOINT, RunSecurity, ZenohConfig
 
 from .learner import LearnerNode, LearnerNodeConfig
 from .rollout import WorkerConfig, run_worker
@@ -36,10 +36,10 @@ def _learner_main(config_json: str, node: LearnerNodeConfig) -> None:
         learner.close()
 
 
-def start_worker(run: str, endpoint: str, worker_id: str, **kwargs) -> BaseProcess:
+def start_worker(run: str, endpoint: str, worker_id: str, security: RunSecurity = RunSecurity(), **kwargs) -> BaseProcess:
     """A rollout worker process of this one's: it waits for the learner as long as we live."""
     kwargs.setdefault("connect_timeout_s", None)
-    config = WorkerConfig(run=run, worker_id=worker_id, zenoh=ZenohConfig(connect=[endpoint]), parent_pid=os.getpid(),
+    config = WorkerConfig(run=run, worker_id=worker_id, zenoh=security.worker([endpoint]), parent_pid=os.getpid(),
                           **kwargs)
     process = mp.get_context("spawn").Process(target=run_worker, args=(config,), name=worker_id, daemon=True)
     process.start()
@@ -59,7 +59,8 @@ def stop_processes(processes: list[BaseProcess], timeout_s: float = 10.0) -> Non
 
 
 def train_distributed(config: TrainConfig, workers: int = 2, out: str | Path | None = None, run: str = "main",
-                      listen: str = DEFAULT_ENDPOINT, on_update=None, timeout_s: float | None = None) -> dict:
+                      listen: str = DEFAULT_ENDPOINT, on_update=None, timeout_s: float | None = None,
+                      security: RunSecurity = RunSecurity()) -> dict:
     """The learner in this process, `workers` spawned local workers connecting to it (0: only
     workers started elsewhere with `python -m workers.rollout --connect ...`). Saves the final
     learner state to `out/learner.pt`; returns the learner's summary."""
@@ -69,10 +70,10 @@ def train_distributed(config: TrainConfig, workers: int = 2, out: str | Path | N
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "config.json").write_text(config.to_json())
-    node = LearnerNode(config, LearnerNodeConfig(run=run, zenoh=ZenohConfig(listen=[listen]),
+    node = LearnerNode(config, LearnerNodeConfig(run=run, zenoh=security.learner([listen]),
                                                  out=None if out is None else str(out)))
     connect = listen.replace("0.0.0.0", "127.0.0.1")
-    processes = [start_worker(run, connect, f"worker-{i}") for i in range(workers)]
+    processes = [start_worker(run, connect, f"worker-{i}", security) for i in range(workers)]
     try:
         summary = node.run(on_update=on_update, timeout_s=timeout_s, local_workers=processes)
         if out is not None:

@@ -29,7 +29,7 @@ from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.messages import Control, Heartbeat, MessageError, Stats, TrajectoryChunk, decode, encode
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
-from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
+from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
 
 from .topics import config_key, control_key, heartbeat_key, stats_key, trajectory_key, weights_key
 
@@ -283,13 +283,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--listen", action="append", help=f"Zenoh endpoint to listen on (default {DEFAULT_ENDPOINT})")
     parser.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to")
     parser.add_argument("--out", help="folder for stats.jsonl and summary.json")
+    add_security_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     config = TrainConfig.load(args.config) if args.config else TrainConfig()
     if args.out:
         Path(args.out).mkdir(parents=True, exist_ok=True)
-    zconfig = ZenohConfig(listen=args.listen or ([] if args.connect else [DEFAULT_ENDPOINT]), connect=args.connect)
-    node = LearnerNode(config, LearnerNodeConfig(run=args.run, zenoh=zconfig, out=args.out))
+    zconfig = ZenohConfig(listen=args.listen or ([] if args.connect else [DEFAULT_ENDPOINT]), connect=args.connect,
+                          tls=tls_from_arguments(args, "learner"), insecure=args.insecure)
+    try:
+        node = LearnerNode(config, LearnerNodeConfig(run=args.run, zenoh=zconfig, out=args.out))
+    except ValueError as exc:
+        raise SystemExit(f"workers.learner: {exc}") from None
     try:
         summary = node.run()
     finally:

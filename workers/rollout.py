@@ -30,7 +30,7 @@ from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.reverse_curriculum import sampler_for
 from ms_rcgrasp.rl.rollout import RolloutCollector, env_tasks, make_env
 from ms_rcgrasp.logs import RateLimitedLog
-from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
+from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
 
 from .topics import RUN_NAME, config_key, control_key, heartbeat_key, trajectory_key, weights_key
 
@@ -286,10 +286,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int)
     parser.add_argument("--max-steps", type=int)
     parser.add_argument("--connect-timeout", type=float, default=300.0)
+    add_security_arguments(parser)
     args = parser.parse_args(argv)
-    zconfig = ZenohConfig(mode=args.mode, connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen)
-    run_worker(WorkerConfig(run=args.run, worker_id=args.worker_id, zenoh=zconfig, seed=args.seed,
-                            max_steps=args.max_steps, connect_timeout_s=args.connect_timeout))
+    zconfig = ZenohConfig(mode=args.mode, connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
+                          tls=tls_from_arguments(args, "worker"), insecure=args.insecure)
+    try:
+        run_worker(WorkerConfig(run=args.run, worker_id=args.worker_id, zenoh=zconfig, seed=args.seed,
+                                max_steps=args.max_steps, connect_timeout_s=args.connect_timeout))
+    except ValueError as exc:  # a refused endpoint, a missing certificate, a run config this worker refuses
+        raise SystemExit(f"workers.rollout: {exc}") from None
     return 0
 
 

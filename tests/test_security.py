@@ -1,0 +1,162 @@
+"""TLS runs: the lab's certificates, the refusal to listen openly, and real Zenoh sessions on
+loopback where only the lab's peers join and each role may only do its own part."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from cryptography import x509
+from cryptography.x509.oid import ExtendedKeyUsageOID
+
+from ms_rcgrasp import certs
+from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
+from ms_rcgrasp.rl.policy import PolicyConfig
+from ms_rcgrasp.transport import RunSecurity, TLSConfig, ZenohConfig, open_session
+from workers.launcher import train_distributed
+
+from .net import free_endpoint
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("lab")
+    certs.init_ca(folder)
+    for role, name in (("learner", "main"), ("worker", "a"), ("worker", "b"), ("teleop", "robot"), ("operator", "quest"),
+                       ("operator", "watch")):
+        certs.issue(folder, role, name)
+    return folder
+
+
+def test_issued_certificates_name_their_role_and_serve_both_directions(lab):
+    cert = x509.load_pem_x509_certificate((lab / "worker.a.pem").read_bytes())
+    assert cert.subject.rfc4514_string() == "CN=worker/a"
+    usages = cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
+    assert ExtendedKeyUsageOID.SERVER_AUTH in usages and ExtendedKeyUsageOID.CLIENT_AUTH in usages
+    sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "localhost" in sans.get_values_for_type(x509.DNSName)
+    assert (lab / "worker.a.key").stat().st_mode & 0o077 == 0  # the key is its owner's alone
+    assert certs.issued(lab)["worker/b"] == "worker"
+
+
+def test_certificate_mistakes_are_named(lab, tmp_path):
+    with pytest.raises(ValueError, match="already holds a CA"):
+        certs.init_ca(lab)
+    with pytest.raises(ValueError, match="holds no CA"):
+        certs.issue(tmp_path, "worker", "x")
+    with pytest.raises(ValueError, match="role must be one of"):
+        certs.issue(lab, "admin", "x")
+    with pytest.raises(ValueError, match="letters, digits"):
+        certs.issue(lab, "worker", "a/b")
+    with pytest.raises(ValueError, match="2 worker certificates"):
+        certs.identity(lab, "worker")
+    assert certs.identity(lab, "learner").name == "main"
+    with pytest.raises(ValueError, match="2 operator certificates"):
+        certs.identity(lab, "operator")
+
+
+@pytest.mark.parametrize("endpoint", ["tcp/0.0.0.0:7447", "tcp/192.168.1.20:7447"])
+def test_listening_beyond_loopback_without_tls_is_refused_unless_asked_for(endpoint):
+    with pytest.raises(ValueError, match=r"without TLS.*--tls DIR.*--insecure"):
+        ZenohConfig(listen=[endpoint]).to_zenoh()
+    ZenohConfig(listen=[endpoint], insecure=True).to_zenoh()  # the explicit opt-out
+    ZenohConfig(listen=["tcp/127.0.0.1:7447"]).to_zenoh()  # loopback stays the zero-set-up default
+
+
+def _session(lab, role, name, listen=(), connect=()):
+    return open_session(ZenohConfig(listen=list(listen), connect=list(connect), tls=TLSConfig(str(lab), role, name)))
+
+
+def _collect(session, key, into: list):
+    return session.declare_subscriber(key, lambda sample: into.append(sample.payload.to_bytes()))
+
+
+@pytest.mark.slow
+def test_only_the_labs_peers_join_and_each_role_only_does_its_own_part(lab, tmp_path):
+    endpoint = free_endpoint()
+    learner = _session(lab, "learner", "main", listen=[endpoint])
+    worker, other_worker = (_session(lab, "worker", n, connect=[endpoint]) for n in ("a", "b"))
+    stranger_lab = tmp_path / "stranger"
+    certs.init_ca(stranger_lab)
+    certs.issue(stranger_lab, "worker", "a")
+    stranger = open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(stranger_lab), "worker", "a")))
+    plain = open_session(ZenohConfig(connect=[endpoint]))  # no TLS at all
+    sessions = [learner, worker, other_worker, stranger, plain]
+    try:
+        trajectories, controls, weights, stranger_weights = [], [], [], []
+        subs = [_collect(learner, "rcgrasp/run/trajectory", trajectories), _collect(other_worker, "rcgrasp/run/control", controls),
+                _collect(worker, "rcgrasp/run/weights/*", weights), _collect(stranger, "rcgrasp/run/weights/*", stranger_weights)]
+        learner.declare_queryable("rcgrasp/run/config", lambda q: q.reply("rcgrasp/run/config", b"the run config"))
+        time.sleep(2)
+        worker.put("rcgrasp/run/trajectory", b"chunk")
+        worker.put("rcgrasp/run/control", b"stop from a worker")  # a learner's key: no peer accepts it
+        stranger.put("rcgrasp/run/trajectory", b"stranger chunk")
+        plain.put("rcgrasp/run/trajectory", b"plain chunk")
+        learner.put("rcgrasp/run/control", b"stop from the learner")
+        learner.put("rcgrasp/run/weights/1", b"weights")
+        time.sleep(1.5)
+        answers = [r.ok.payload.to_bytes() for r in worker.get("rcgrasp/run/config", timeout=3) if r.ok is not None]
+        assert trajectories == [b"chunk"]  # neither the stranger's nor the plain peer's
+        assert controls == [b"stop from the learner"]
+        assert weights == [b"weights"] and stranger_weights == []
+        assert answers == [b"the run config"]
+        del subs
+    finally:
+        for session in sessions:
+            session.close()
+
+
+@pytest.mark.slow
+def test_a_tls_run_of_a_learner_and_two_workers_learns(lab, tmp_path):
+    config = TrainConfig(env=EnvConfig(env_id="RCGrasp-FaceGraspDirection-v1", kwargs={"step_limit": 20}),
+                         policy=PolicyConfig(hidden=16, layers=1), policy_variant="pose63", chunk_steps=16,
+                         batch_chunks=2, ppo=PPOConfig(minibatches=1, epochs=1), total_env_steps=96)
+    (tmp_path / "one").mkdir()
+    for name in ("ca.pem", "ca.key", "issued.json", "learner.main.pem", "learner.main.key", "worker.a.pem", "worker.a.key"):
+        (tmp_path / "one" / name).write_bytes((lab / name).read_bytes())
+    summary = train_distributed(config, workers=2, run="tlsrun", listen=free_endpoint(), timeout_s=240,
+                                security=RunSecurity(tls=str(tmp_path / "one")))
+    assert summary["env_steps"] >= 96 and summary["updates"] >= 3
+    # every chunk came over TLS from the local workers (the second may join after a tiny budget is spent)
+    assert 1 <= len(summary["workers"]) <= 2 and summary["rejected"] == {}
+
+
+@pytest.mark.slow
+def test_the_operator_drives_the_teleop_client_and_nothing_else(lab):
+    endpoint = free_endpoint()
+    robot = _session(lab, "teleop", "robot", listen=[endpoint])
+    operator, watcher = (_session(lab, "operator", n, connect=[endpoint]) for n in ("quest", "watch"))
+    worker = _session(lab, "worker", "a", connect=[endpoint])
+    try:
+        targets, states = [], []
+        subs = [_collect(robot, "rcgrasp/teleop/s/target", targets), _collect(watcher, "rcgrasp/teleop/s/state", states)]
+        time.sleep(2)
+        operator.put("rcgrasp/teleop/s/target", b"pose")
+        worker.put("rcgrasp/teleop/s/target", b"a worker steering the robot")
+        operator.put("rcgrasp/teleop/s/state", b"an operator faking the robot's state")
+        robot.put("rcgrasp/teleop/s/state", b"state")
+        time.sleep(1.5)
+        assert targets == [b"pose"] and states == [b"state"]
+        del subs
+    finally:
+        for session in (robot, operator, watcher, worker):
+            session.close()
+
+
+def test_the_certs_command_makes_a_lab(tmp_path):
+    import subprocess
+    import sys
+
+    def certs_cli(*args):
+        return subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "certs", *args], capture_output=True, text=True,
+                              timeout=60)
+
+    assert certs_cli("init", str(tmp_path)).returncode == 0
+    made = certs_cli("issue", str(tmp_path), "--role", "worker", "--name", "gpu1", "--host", "gpu1.lab", "--host", "10.0.0.7")
+    assert made.returncode == 0, made.stderr
+    cert = x509.load_pem_x509_certificate((tmp_path / "worker.gpu1.pem").read_bytes())
+    sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert {"gpu1.lab", "localhost"} <= set(sans.get_values_for_type(x509.DNSName))
+    assert {str(ip) for ip in sans.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "10.0.0.7"}
+    again = certs_cli("init", str(tmp_path))
+    assert again.returncode != 0 and "already holds a CA" in again.stderr and "Traceback" not in again.stderr
