@@ -12,6 +12,7 @@ then the two finger joints) and `cup_pose` float [N, 7] (position xyz, quaternio
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,11 +51,20 @@ class InitialStatePool:
 
     @classmethod
     def load(cls, path: str | Path) -> "InitialStatePool":
+        """Read a pool file; anything else (truncated, another format, a pickle) is a ValueError."""
         try:
-            with np.load(path) as data:
+            data = np.load(path, allow_pickle=False)
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path}: not an initial state pool ({type(exc).__name__}: {exc})") from None
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError(f"{path}: not an initial state pool (a single array, not an .npz archive)")
+        with data:
+            try:
                 return cls(qpos=data["qpos"], cup_pose=data["cup_pose"])
-        except KeyError as exc:
-            raise ValueError(f"{path}: not an initial state pool (missing array {exc})") from exc
+            except KeyError as exc:
+                raise ValueError(f"{path}: not an initial state pool (missing array {exc})") from None
+            except (OSError, EOFError, zipfile.BadZipFile) as exc:  # a member cut short or corrupt
+                raise ValueError(f"{path}: not an initial state pool ({type(exc).__name__}: {exc})") from None
 
     @classmethod
     def coerce(cls, value) -> "InitialStatePool":
