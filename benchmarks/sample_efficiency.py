@@ -98,7 +98,7 @@ def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
         experiment=config.experiment, policy_variant=variant, variant_label=variant_label(variant),
         learned=policy_variant(variant).learned, seed=config.train.seed, preset=config.preset,
         demos=dict(folder=state["demos"], mean_episode_steps=state.get("demo_mean_steps")),
-        commit=commits_label(state["commits"]), launches=state["launches"], env_steps=state["total_steps"],
+        commit=commits_label(state["commits"]), launches=orchestrator.launch_count(), env_steps=state["total_steps"],
         wall_s=round(wall), env_steps_per_s=state["total_steps"] / wall if wall > 0 else None,
         steps_to_80pct=steps_to(rows, chained, 0.8), evaluation=_brief(state["evaluation"]),
         before_whole=_brief(state.get("evaluation_before_whole")), test=_brief(test), run_dir=str(run_dir))

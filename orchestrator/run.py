@@ -188,6 +188,7 @@ class Orchestrator:
         torch.set_num_threads(self.config.train.torch_threads)
         self.state["launches"] += 1
         self.state["commits"].append(source_commit())
+        self._log_launch()
         self._wall_mark = time.monotonic()
         self.metrics = MetricsLog(self.run_dir, self.config.metrics_every)
         self.metrics.truncate(self.state["total_steps"])  # rows, stats and switches after the checkpoint are redone
@@ -207,6 +208,22 @@ class Orchestrator:
             session.close()
             self.metrics.close()
         return self.run_dir / "report.md"
+
+    @property
+    def launches_path(self) -> Path:
+        """one line per launch, written when it starts: a launch killed before its first
+        checkpoint still counts (the checkpoint's counter would forget it)"""
+        return self.run_dir / "launches.jsonl"
+
+    def _log_launch(self) -> None:
+        with open(self.launches_path, "a") as f:
+            f.write(json.dumps({"commit": self.state["commits"][-1], "phase": self.state["phase"],
+                                "total_steps": self.state["total_steps"], "time": time.time()}) + "\n")
+
+    def launch_count(self) -> int:
+        if not self.launches_path.exists():
+            return self.state["launches"]
+        return sum(1 for line in self.launches_path.read_text().splitlines() if line.strip())
 
     def _dispatch(self, phase: str, session) -> None:
         if phase == "demos":
@@ -432,7 +449,7 @@ class Orchestrator:
 
     def _report(self) -> None:
         wall_min = self.state["wall_s"] / 60
-        provenance = (f"code: {commits_label(self.state['commits'])}; {self.state['launches']} launch(es), "
+        provenance = (f"code: {commits_label(self.state['commits'])}; {self.launch_count()} launch(es), "
                       f"{wall_min:.1f} min of wall time up to the last checkpoint")
         plots = plot(self.run_dir)
         title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"

@@ -68,3 +68,20 @@ def test_the_baselines_learn_from_gail_alone_or_rl_alone(tmp_path, recorded_demo
     learner = orchestrator._new_task_learner(1)
     assert learner.warm_start() == {} and not learner.warm_started
     assert (learner.gail is not None) == (experiment == "gail-only") and learner.curriculum is None
+
+
+def test_every_launch_counts_even_one_killed_before_its_first_checkpoint(tmp_path, recorded_demos, monkeypatch):
+    import orchestrator.run as run_module
+
+    class Killed(Exception):
+        pass
+
+    def killed(*args, **kwargs):
+        raise Killed
+
+    monkeypatch.setattr(run_module, "open_session", killed)
+    orchestrator = _orchestrator(tmp_path, recorded_demos[0])
+    for _ in range(3):  # three launches that die before any checkpoint
+        with pytest.raises(Killed):
+            orchestrator.run()
+    assert orchestrator.launch_count() == 3 and len(orchestrator.launches_path.read_text().splitlines()) == 3

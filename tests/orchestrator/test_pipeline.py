@@ -204,6 +204,7 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     # the wall time of both launches up to their checkpoints: more than the first one's alone
     assert final["wall_s"] > saved["state"]["wall_s"] > 0
     assert "2 launch(es)" in (run_dir / "report.md").read_text()
+    assert len((run_dir / "launches.jsonl").read_text().splitlines()) == 2
 
 
 def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_path, recorded_demos, monkeypatch):
