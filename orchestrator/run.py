@@ -285,7 +285,8 @@ class Orchestrator:
             if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
                 pool = InitialStatePool.load(self._path(self.state["pools"][str(task)]))
                 kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
-            weights = self._reward_weights(task)
+            weights = self._reward_weights(task)  # this task's only: a one-task env refuses the others'
+            kwargs.pop("reward_weights", None)
             if weights:
                 kwargs["reward_weights"] = {str(task): weights}
             env = EnvConfig(env_id=TASK_ENV_IDS[task], kwargs=kwargs)

@@ -23,6 +23,20 @@ def test_a_schedule_keeps_the_presets_own_reward_weights(tmp_path, recorded_demo
     assert weights == {"position_precision": 5.0, "step": -0.1}
     whole = orchestrator._phase_config("whole").env.kwargs["reward_weights"]["1"]
     assert whole == {"position_precision": 5.0, "step": 0.0}  # the whole motion drops the step penalty
+    # a task the preset gives no weights gets none of the others' (its one-task env refuses them)
+    assert "reward_weights" not in orchestrator._phase_config("task3").env.kwargs
+
+
+def test_every_phase_of_the_goal_preset_makes_its_env(tmp_path, recorded_demos):
+    """The workers build each phase's env from its config: every one must construct (a Task 3 env
+    handed Tasks 1-2's reward weights crashed both workers of a goal run)."""
+    from ms_rcgrasp.rl.rollout import make_env
+
+    data = json.loads(OrchestratorConfig.preset_config("goal").to_json())
+    orchestrator = Orchestrator(OrchestratorConfig.from_dict(data), tmp_path / "run", demos=recorded_demos[0])
+    for phase in ("task1", "task2", "task3", "whole"):
+        env = make_env(orchestrator._phase_config(phase).env)
+        env.close()
 
 
 def test_a_curriculum_tasks_phase_carries_its_demo_frames_to_the_workers(tmp_path, recorded_demos):
