@@ -45,7 +45,10 @@ def rng_state() -> dict:
 def set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
     n = state["numpy"]
-    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"]))
+    if isinstance(n, tuple):  # a checkpoint from before this format (loaded with `trust`)
+        np.random.set_state(n)
+    else:
+        np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"]))
     version, internal, gauss = state["python"]
     random.setstate((version, tuple(internal), gauss))
 
@@ -59,19 +62,24 @@ def save(run_dir: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def load(run_dir: Path) -> dict | None:
+def load(run_dir: Path, trust: bool = False) -> dict | None:
     """The run's checkpoint, None before the first one. A kill between the two renames of `save`
-    leaves only the backup, which is then the checkpoint."""
+    leaves only the backup, which is then the checkpoint. `trust` reads a checkpoint written
+    before this format (pickled numpy): only for a run directory you made yourself, since a
+    pickle can run code; the next checkpoint is written in the safe format."""
     path, backup = run_dir / CHECKPOINT, run_dir / BACKUP
     if not path.is_file():
         if not backup.is_file():
             return None
         path = backup
     try:
-        data = torch.load(path, weights_only=True)
+        data = torch.load(path, weights_only=not trust)
     except Exception as exc:  # truncated, tampered, foreign or pickled code: say which, touch nothing
         hint = (f"; the previous checkpoint is {backup.name}: move it to {CHECKPOINT} to resume from there"
                 if path != backup and backup.is_file() else "")
+        if not trust and "weights_only" in str(exc):
+            hint += ("; a checkpoint written before the safe format (pickled numpy) resumes with --trust-checkpoint "
+                     "if you made this run yourself")
         raise ValueError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {str(exc)[:200]}){hint}; "
                          "the run directory is left as it is") from None
     if not isinstance(data, dict) or not {"state", "machines", "task_learners"} <= set(data):

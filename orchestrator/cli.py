@@ -27,8 +27,8 @@ def _train_or_resume(args: argparse.Namespace) -> int:
     if args.resume:
         if args.policy:
             raise SystemExit("rcgrasp train: a run keeps the policy variant it started with; --policy needs a new --run-dir")
-        orchestrator = Orchestrator.resume(args.resume, listen=args.listen, workers=args.workers,
-                                           security=security_from_arguments(args))
+        orchestrator = Orchestrator.resume(args.resume, trust_checkpoint=args.trust_checkpoint, listen=args.listen,
+                                           workers=args.workers, security=security_from_arguments(args))
     else:
         if not args.run_dir:
             raise SystemExit("rcgrasp train: give --run-dir DIR (or --resume DIR)")
@@ -63,6 +63,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--demos", help="an existing demo set (default: record the preset's with the scripted operator)")
     p.add_argument("--listen", help="learner endpoint for remote workers, e.g. tcp/0.0.0.0:7447 (default: a free "
                                     "loopback port)")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="with --resume: read a checkpoint written before the safe format (it may run code: only a "
+                        "run you made yourself)")
     add_security_arguments(p, local_workers=True)
     p.set_defaults(func=_train)
 

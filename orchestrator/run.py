@@ -55,12 +55,13 @@ RUN_NAME = "orchestrator"
 """the Zenoh run name of every phase (remote workers: `python -m workers.rollout --run orchestrator`)"""
 
 
-def read_run(run_dir: Path) -> tuple[OrchestratorConfig, dict | None]:
+def read_run(run_dir: Path, trust: bool = False) -> tuple[OrchestratorConfig, dict | None]:
     """A run directory's config and checkpoint (None before the first one), from any working
-    directory; a missing or broken one is a ValueError that names the file and touches nothing."""
+    directory; a missing or broken one is a ValueError that names the file and touches nothing.
+    `trust`: see `checkpoints.load`."""
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"{run_dir} is not a run directory (no config.json)")
-    return OrchestratorConfig.load(run_dir / "config.json"), checkpoints.load(run_dir)
+    return OrchestratorConfig.load(run_dir / "config.json"), checkpoints.load(run_dir, trust)
 
 
 def learned_policies(run_dir: str | Path) -> tuple[OrchestratorConfig, dict, dict[int, RecurrentPolicy]]:
@@ -158,9 +159,9 @@ class Orchestrator:
             os.truncate(self.stats_path, keep)
 
     @classmethod
-    def resume(cls, run_dir: str | Path, **kwargs) -> "Orchestrator":
+    def resume(cls, run_dir: str | Path, trust_checkpoint: bool = False, **kwargs) -> "Orchestrator":
         run_dir = Path(run_dir)
-        config, data = read_run(run_dir)
+        config, data = read_run(run_dir, trust_checkpoint)
         orchestrator = cls(config, run_dir, **kwargs)
         if data is None:
             log.info("%s has no checkpoint yet: starting from the beginning", run_dir)

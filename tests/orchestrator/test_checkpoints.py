@@ -67,3 +67,15 @@ def test_a_foreign_file_is_not_a_checkpoint(tmp_path):
     torch.save({"weights": torch.zeros(2)}, tmp_path / checkpoints.CHECKPOINT)
     with pytest.raises(ValueError, match="not an rcgrasp checkpoint"):
         checkpoints.load(tmp_path)
+
+
+def test_a_checkpoint_of_the_old_pickled_format_resumes_only_when_trusted(tmp_path):
+    old = dict(state={"total_steps": 7}, machines={}, task_learners={},
+               rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()))
+    torch.save(old, tmp_path / checkpoints.CHECKPOINT)
+    with pytest.raises(ValueError, match="--trust-checkpoint"):
+        checkpoints.load(tmp_path)
+    data = checkpoints.load(tmp_path, trust=True)
+    expected = np.random.rand()
+    checkpoints.set_rng_state(data["rng"])
+    assert data["state"]["total_steps"] == 7 and np.random.rand() == expected
