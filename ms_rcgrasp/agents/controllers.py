@@ -47,10 +47,13 @@ class PDGripperVelMimicController(PDJointPosMimicController):
         self.set_drive_targets(self._target_qpos)
 
     def get_state(self) -> dict:
-        return {"target_qpos": self._target_qpos}
+        """A copy: `set_action` adds to the target in place, and a saved state that aliased it
+        changed with the next step (a state round trip then put the finger 0.7 mm off)."""
+        return {"target_qpos": self._target_qpos.clone()}
 
     def set_state(self, state: dict):
-        self._target_qpos = state["target_qpos"]
+        self._target_qpos = state["target_qpos"].clone()
+        self.set_drive_targets(self._target_qpos)
 
 
 @dataclass

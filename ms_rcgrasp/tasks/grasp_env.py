@@ -274,6 +274,14 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         info["task_return"] = self.task_return.clone()
         info["task_completion_step"] = self.completion_step.clone()
 
+    def set_state_dict(self, state: dict, env_idx: torch.Tensor | None = None):
+        """ManiSkill's, plus the controller state its `get_state_dict` includes but 3.0.1 does not
+        restore: without it the gripper's integrated finger target stayed where the later steps
+        left it, and a state round trip put the finger up to 1.3 mm off within 10 steps."""
+        super().set_state_dict(state, env_idx)
+        if "controller" in state:
+            self.agent.set_controller_state(state["controller"])
+
     def reset(self, seed=None, options=None):
         obs, info = super().reset(seed=seed, options=options)
         env_idx = (options or {}).get("env_idx")
