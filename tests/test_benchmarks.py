@@ -1,0 +1,30 @@
+"""The benchmarks' figures in their short `--quick` modes: every field the README quotes is there
+and comes from measured values."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _run(script: str, out: Path, *args: str) -> dict:
+    done = subprocess.run([sys.executable, str(BENCHMARKS / script), "--quick", "--out", str(out), *args],
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(out.read_text())
+
+
+@pytest.mark.slow
+def test_env_benchmark_reports_episode_rates_and_the_spread_over_rounds(tmp_path):
+    result = _run("env_step.py", tmp_path / "env.json")
+    spread = result["ratio_spread"]
+    assert spread["rounds"] == 2 and spread["min"] <= result["ratio"] <= spread["max"]
+    assert set(result["episode_ratios"]) == set(result["ratios"]) and result["episode_ratio"] > 0
+    for env in result["state"].values():
+        assert len(env["rounds"]["steps_per_s"]) == 2 and all(v > 0 for v in env["rounds"]["episode_steps_per_s"])
