@@ -28,3 +28,13 @@ def test_env_benchmark_reports_episode_rates_and_the_spread_over_rounds(tmp_path
     assert set(result["episode_ratios"]) == set(result["ratios"]) and result["episode_ratio"] > 0
     for env in result["state"].values():
         assert len(env["rounds"]["steps_per_s"]) == 2 and all(v > 0 for v in env["rounds"]["episode_steps_per_s"])
+
+
+@pytest.mark.slow
+def test_pipeline_benchmark_compares_equal_work_and_clocks_the_launch(tmp_path):
+    result = _run("pipeline.py", tmp_path / "pipeline.json")
+    rows = [result["distributed"], result["synchronous"], result["recurrent_ppo"]]
+    assert all(row["gradient_steps_per_1k"] == pytest.approx(rows[0]["gradient_steps_per_1k"]) for row in rows)
+    assert rows[0]["gradient_steps_per_1k"] == pytest.approx(1000 * 16 / 1024)  # 4 epochs x 4 minibatches, no stop
+    dist = result["distributed"]
+    assert dist["seconds_from_launch"] > dist["seconds"] and dist["steps_per_s_from_launch"] < dist["steps_per_s"]
