@@ -8,10 +8,17 @@ clouds, one core, in one process:
 - `ours_no_segmentation`: the same from the whole cloud (table-plane removal and clustering);
 - `open3d_reference`: open3d's documented global registration (FPFH + RANSAC, then point-to-plane
   ICP, voxel 5 mm, as in its "Global registration" tutorial) on the segmented points. It always
-  returns a pose; counting it as an estimate every time shows what our "no estimate" saves.
+  returns a pose; counting it as an estimate every time shows what our "no estimate" saves;
+- `open3d_upright`: the fair reference: the same prior ours has (the cup stands upright on the
+  table, only its position and yaw are unknown) and multi-start point-to-plane ICP through
+  open3d's own API (12 yaw starts at the observed points' centre, the best fitness wins), on the
+  segmented points. What separates it from ours is our estimator's design: the handle deciding
+  the yaw, the coverage test and the refusal to guess.
 
-An estimate beyond 1 cm or 5 degrees is *wrong*; no estimate is a *failure*. Error percentiles are
-over the estimates a method gave.
+Every method is scored over all scenes: *success* = an estimate within 1 cm and 5 degrees (no
+estimate counts as a miss), *wrong* = a confident estimate beyond them (worse than no answer: it
+would pass into the state), *no estimate* = declined. Error percentiles are over the estimates a
+method gave.
 
     python benchmarks/perception.py [--scenes 100]      (or: rcgrasp bench perception)
 
@@ -73,6 +80,27 @@ def open3d_reference(cloud: CameraCloud, cup_id: int, voxel: float = 0.005) -> n
     return np.asarray(refined.transformation)
 
 
+def open3d_upright(cloud: CameraCloud, cup_id: int, starts: int = 12, voxel: float = 0.005) -> np.ndarray:
+    """Upright-prior multi-start ICP: yaw starts about the table normal at the observed centre."""
+    model = load_cup_model().dense.voxel_down_sample(voxel)
+    observed = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points[cloud.segmentation == cup_id]))
+    observed = observed.voxel_down_sample(voxel)
+    observed.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
+    centre = np.asarray(observed.points).mean(0)
+    best, best_key = np.eye(4), (-1.0, 0.0)
+    for yaw in np.linspace(0.0, 2 * np.pi, starts, endpoint=False):
+        start = np.eye(4)
+        start[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        start[:2, 3] = centre[:2]  # on the table: z = 0 is the cup's bottom
+        coarse = reg.registration_icp(model, observed, 0.02, start, reg.TransformationEstimationPointToPlane())
+        fine = reg.registration_icp(model, observed, 0.4 * voxel, coarse.transformation,
+                                    reg.TransformationEstimationPointToPlane())
+        key = (fine.fitness, -fine.inlier_rmse)
+        if key > best_key:
+            best, best_key = np.asarray(fine.transformation), key
+    return best
+
+
 def measure(name: str, estimate, scenes) -> dict:
     """Run `estimate(cloud, cup_id) -> (pose | None, reason)` on every scene and summarise."""
     errors, seconds, reasons = [], [], {}
@@ -90,13 +118,15 @@ def measure(name: str, estimate, scenes) -> dict:
     rot = np.degrees([e[1] for e in errors])
     wrong = int(np.sum((trans > WRONG_M * 1000) | (rot > WRONG_DEG))) if errors else 0
     out = dict(
-        scenes=n, estimates=len(errors), failure_rate=(n - len(errors)) / n, wrong_rate=wrong / n,
+        scenes=n, estimates=len(errors), success_rate=(len(errors) - wrong) / n, failure_rate=(n - len(errors)) / n,
+        wrong_rate=wrong / n,
         median_trans_mm=_pct(trans, 50), p90_trans_mm=_pct(trans, 90),
         median_rot_deg=_pct(rot, 50), p90_rot_deg=_pct(rot, 90),
         ms_per_estimate=1000 * float(np.median(seconds)), p90_ms_per_estimate=1000 * float(np.percentile(seconds, 90)),
         no_estimate_reasons=reasons,
     )
-    print(f"{name:22s} failures {out['failure_rate']:5.1%}  wrong {out['wrong_rate']:5.1%}  "
+    print(f"{name:22s} success {out['success_rate']:5.1%}  no estimate {out['failure_rate']:5.1%}  "
+          f"wrong {out['wrong_rate']:5.1%}  "
           f"error median {out['median_trans_mm']:.2f} mm {out['median_rot_deg']:.2f} deg  "
           f"(p90 {out['p90_trans_mm']:.2f} mm {out['p90_rot_deg']:.2f} deg)  {out['ms_per_estimate']:.0f} ms")
     return out
@@ -109,8 +139,11 @@ def _pct(values: np.ndarray, q: float) -> float | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenes", type=int, default=100)
+    parser.add_argument("--quick", action="store_true", help="a few scenes (tests)")
     parser.add_argument("--out", type=Path, default=RESULT)
     args = parser.parse_args()
+    if args.quick:
+        args.scenes = 4
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, whatever threads start
     t0 = time.perf_counter()
@@ -132,17 +165,26 @@ def main() -> None:
         "ours": measure("ours", with_ids, scenes),
         "ours_no_segmentation": measure("ours, no segmentation", without_ids, scenes),
         "open3d_reference": measure("open3d reference", lambda c, i: (open3d_reference(c, i), None), scenes),
+        "open3d_upright": measure("open3d upright + ICP", lambda c, i: (open3d_upright(c, i), None), scenes),
     }
     head, reference = results["ours"], results["open3d_reference"]
+    upright = results["open3d_upright"]
     ratios = dict(
         reference_over_ours_median_trans=reference["median_trans_mm"] / head["median_trans_mm"],
         reference_over_ours_median_rot=reference["median_rot_deg"] / head["median_rot_deg"],
         reference_over_ours_time=reference["ms_per_estimate"] / head["ms_per_estimate"],
+        upright_over_ours_time=upright["ms_per_estimate"] / head["ms_per_estimate"],
+        ours_minus_upright_success=head["success_rate"] - upright["success_rate"],
+        upright_minus_ours_wrong=upright["wrong_rate"] - head["wrong_rate"],
     )
     print(f"open3d reference / ours: median translation error {ratios['reference_over_ours_median_trans']:.1f}x, "
           f"rotation {ratios['reference_over_ours_median_rot']:.1f}x, time {ratios['reference_over_ours_time']:.2f}x; "
           f"reference wrong {reference['wrong_rate']:.0%} vs ours {head['wrong_rate']:.0%}")
-    summary = {key: head[key] for key in ("median_trans_mm", "median_rot_deg", "failure_rate", "ms_per_estimate")}
+    print(f"over all {args.scenes} scenes: success ours {head['success_rate']:.0%}, upright ICP {upright['success_rate']:.0%}, "
+          f"tutorial {reference['success_rate']:.0%}; confident wrong answers ours {head['wrong_rate']:.0%}, upright ICP "
+          f"{upright['wrong_rate']:.0%}, tutorial {reference['wrong_rate']:.0%}")
+    summary = {key: head[key] for key in ("median_trans_mm", "median_rot_deg", "success_rate", "failure_rate",
+                                          "ms_per_estimate")}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(dict(
         **summary, wrong_rate=head["wrong_rate"], ratios=ratios, methods=results, capture_ms=capture_ms,

@@ -38,3 +38,13 @@ def test_pipeline_benchmark_compares_equal_work_and_clocks_the_launch(tmp_path):
     assert rows[0]["gradient_steps_per_1k"] == pytest.approx(1000 * 16 / 1024)  # 4 epochs x 4 minibatches, no stop
     dist = result["distributed"]
     assert dist["seconds_from_launch"] > dist["seconds"] and dist["steps_per_s_from_launch"] < dist["steps_per_s"]
+
+
+@pytest.mark.slow
+def test_perception_benchmark_scores_every_method_over_all_scenes_with_the_upright_reference(tmp_path):
+    result = _run("perception.py", tmp_path / "perception.json")
+    for name, method in result["methods"].items():
+        assert method["scenes"] == 4
+        # success, declined and confidently wrong partition the scenes
+        assert method["success_rate"] + method["failure_rate"] + method["wrong_rate"] == pytest.approx(1.0), name
+    assert "open3d_upright" in result["methods"] and "ours_minus_upright_success" in result["ratios"]
