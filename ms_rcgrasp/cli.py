@@ -138,7 +138,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sample-efficiency": "sample_efficiency",
-              "perception": "perception"}
+              "perception": "perception", "faults": "faults"}
 
 
 def _zenoh_args(p: argparse.ArgumentParser, default_role: str) -> None:

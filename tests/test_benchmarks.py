@@ -48,3 +48,10 @@ def test_perception_benchmark_scores_every_method_over_all_scenes_with_the_uprig
         # success, declined and confidently wrong partition the scenes
         assert method["success_rate"] + method["failure_rate"] + method["wrong_rate"] == pytest.approx(1.0), name
     assert "open3d_upright" in result["methods"] and "ours_minus_upright_success" in result["ratios"]
+
+
+@pytest.mark.slow
+def test_fault_drills_quick_mode_fuzzes_every_decoder_and_refuses_the_rogues(tmp_path, recorded_demos):
+    result = _run("faults.py", tmp_path / "faults.json", "--demos", str(recorded_demos[0]))
+    assert result["fuzz_inputs"] == 5 * 200 and result["fuzz_crashes"] == 0, result.get("fuzz_crash_examples")
+    assert result["rogue_attempts"] == 3 and result["rogue_refused"] == 3

@@ -54,7 +54,7 @@ class InitialStatePool:
         """Read a pool file; anything else (truncated, another format, a pickle) is a ValueError."""
         try:
             data = np.load(path, allow_pickle=False)
-        except (OSError, EOFError, ValueError, zipfile.BadZipFile) as exc:
+        except (OSError, EOFError, ValueError, NotImplementedError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{path}: not an initial state pool ({type(exc).__name__}: {exc})") from None
         if not isinstance(data, np.lib.npyio.NpzFile):
             raise ValueError(f"{path}: not an initial state pool (a single array, not an .npz archive)")
@@ -63,7 +63,7 @@ class InitialStatePool:
                 return cls(qpos=data["qpos"], cup_pose=data["cup_pose"])
             except KeyError as exc:
                 raise ValueError(f"{path}: not an initial state pool (missing array {exc})") from None
-            except (OSError, EOFError, zipfile.BadZipFile) as exc:  # a member cut short or corrupt
+            except (OSError, EOFError, NotImplementedError, zipfile.BadZipFile) as exc:  # a member cut short or corrupt
                 raise ValueError(f"{path}: not an initial state pool ({type(exc).__name__}: {exc})") from None
 
     @classmethod

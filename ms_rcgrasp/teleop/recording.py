@@ -22,12 +22,10 @@ from __future__ import annotations
 
 import base64
 import json
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -249,11 +247,14 @@ def read_episode(path: str | Path, allow_truncated: bool = False) -> Episode:
                         end = values
                 elif isinstance(record, Schema):
                     continue
-        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # what a cut-off file raises
+        except Exception as exc:  # noqa: BLE001  a cut-off or damaged file: MCAP, zstd, lz4, JSON or base64 errors
             truncated = True
-            reason = str(exc) or type(exc).__name__
-    if start is None:
+            reason = f"{type(exc).__name__}: {exc}"
+    if not isinstance(start, dict):
         raise RecordingError(f"{path}: an MCAP file but not an rcgrasp episode (no episode_start metadata)")
+    if not all(isinstance(step, dict) and isinstance(step.get("step"), int) for step in steps) or (
+            end is not None and not isinstance(end, dict)):
+        raise RecordingError(f"{path}: malformed step or episode records (not the rcgrasp schema)")
     if truncated or end is None:
         if not allow_truncated:
             raise TruncatedRecordingError(

@@ -1,0 +1,269 @@
+"""Fault drills: kills, a dropped learner session, rogue peers and the fuzz corpus, on loopback.
+
+1. **Kills.** The smoke curriculum is killed with SIGKILL (the orchestrator and everything it
+   started, or one worker alone) at `--kills` random moments across its stages and resumed each
+   time; it must finish, list each update once in `stats.jsonl`, and switch through the same
+   sequence of stages as an uninterrupted run.
+2. **A dropped session.** A learner with two workers whose Zenoh session is closed and reopened
+   mid-run (same endpoint): the workers reconnect and the learner reaches its budget.
+3. **Rogue peers** against a TLS run: no certificate, a certificate from another CA, a plain
+   `tcp/` peer, and a valid worker certificate putting on the learner's keys (`control`,
+   `weights/*`); each must deliver nothing that the learner or a worker receives.
+4. **The fuzz corpus**: the decoders of `tests/test_fuzz.py` on `--fuzz` random and mutated inputs
+   each; any outcome other than a valid result or the documented error counts as a crash.
+
+    python benchmarks/faults.py [--kills 10] [--fuzz 2000] [--quick]    (or: rcgrasp bench faults)
+
+writes benchmarks/results/faults.json: kills, kills_survived, duplicate_stats_lines,
+rogue_attempts, rogue_refused, fuzz_inputs, fuzz_crashes, learner_crashes, worker_crashes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULT = Path(__file__).resolve().parent / "results" / "faults.json"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _train(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "orchestrator", "train", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True, cwd=REPO)
+
+
+def _stages(run_dir: Path) -> list[tuple[int, str, str]]:
+    path = run_dir / "switches.jsonl"
+    return [(s["task"], s["source"], s["target"]) for s in map(json.loads, path.read_text().splitlines())] if path.exists() else []
+
+
+def _updates(run_dir: Path) -> list[tuple[int, int]]:
+    lines = []
+    for line in (run_dir / "stats.jsonl").read_text().splitlines():
+        try:
+            s = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        lines.append((s["task"], s["env_steps"]))
+    return lines
+
+
+def _worker_pids(root_pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(root_pid)], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in out]
+
+
+def kill_drill(demos: Path, kills: int, work: Path, rng: random.Random) -> dict:
+    """The smoke curriculum uninterrupted, then again with `kills` SIGKILLs and resumes."""
+    reference = work / "reference"
+    proc = _train(["--preset", "smoke", "--run-dir", str(reference), "--demos", str(demos)])
+    t0 = time.monotonic()
+    proc.wait(timeout=1800)
+    uninterrupted_s = time.monotonic() - t0
+    expected = _stages(reference)
+    run_dir, survived, worker_kills = work / "killed", 0, 0
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(demos)])
+    for k in range(kills):
+        time.sleep(rng.uniform(0.2, 1.0) * uninterrupted_s / kills + 5.0)
+        if proc.poll() is not None:
+            break
+        workers = _worker_pids(proc.pid)
+        if workers and k % 3 == 2:  # now and then a worker alone: the run must go on without a resume
+            os.kill(rng.choice(workers), signal.SIGKILL)
+            worker_kills += 1
+            survived += 1
+            continue
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc = _train(["--resume", str(run_dir)])
+        survived += 1
+    code = proc.wait(timeout=1800)
+    updates = _updates(run_dir)
+    finished = code == 0 and (run_dir / "report.md").exists()
+    return dict(kills=kills, worker_kills=worker_kills, kills_survived=survived if finished else 0, finished=finished,
+                duplicate_stats_lines=len(updates) - len(set(updates)), same_stages=_stages(run_dir) == expected,
+                uninterrupted_s=round(uninterrupted_s))
+
+
+def session_drill() -> dict:
+    """Close the learner's session mid-run and reopen one on the same endpoint."""
+    from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
+    from ms_rcgrasp.rl.policy import PolicyConfig
+    from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
+    from workers.launcher import start_worker, stop_processes
+    from workers.learner import LearnerNode, LearnerNodeConfig
+
+    endpoint = free_loopback_endpoint()
+    config = TrainConfig(env=EnvConfig(env_id="RCGrasp-FaceGraspDirection-v1", kwargs={"step_limit": 30}),
+                         policy=PolicyConfig(hidden=16, layers=1), policy_variant="pose63", chunk_steps=16,
+                         batch_chunks=2, ppo=PPOConfig(minibatches=1, epochs=1), total_env_steps=1024)
+    workers = [start_worker("drop", endpoint, f"worker-{i}") for i in range(2)]
+    try:
+        first = LearnerNode(config, LearnerNodeConfig(run="drop", zenoh=ZenohConfig(listen=[endpoint]), log_updates=False))
+        first.run(timeout_s=60.0)  # part of the budget, then the session goes away
+        before = first.learner.env_steps
+        learner = first.learner
+        first.close()
+        time.sleep(3.0)
+        session = open_session(ZenohConfig(listen=[endpoint]))
+        second = LearnerNode(config, LearnerNodeConfig(run="drop", zenoh=ZenohConfig(listen=[endpoint]), log_updates=False),
+                             learner=learner, session=session)
+        summary = second.run(timeout_s=300.0, local_workers=workers)
+        second.close()
+        session.close()
+        return dict(env_steps_before_drop=before, env_steps=summary["env_steps"], reached_budget=learner.done,
+                    workers_after=sum(r["alive"] for r in summary["workers"].values()))
+    finally:
+        stop_processes(workers)
+
+
+def rogue_drill(work: Path) -> dict:
+    """Each rogue's puts on the run's keys must reach neither the learner nor a worker."""
+    from ms_rcgrasp import certs
+    from ms_rcgrasp.transport import TLSConfig, ZenohConfig, free_loopback_endpoint, open_session
+
+    lab, stranger_lab = work / "lab", work / "stranger"
+    certs.init_ca(lab)
+    certs.init_ca(stranger_lab)
+    for role, name in (("learner", "main"), ("worker", "w1"), ("worker", "w2")):
+        certs.issue(lab, role, name)
+    certs.issue(stranger_lab, "worker", "w1")
+    endpoint = free_loopback_endpoint().replace("tcp/", "tls/")
+    learner = open_session(ZenohConfig(listen=[endpoint], tls=TLSConfig(str(lab), "learner")))
+    worker = open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(lab), "worker", "w1")))
+    received: list[bytes] = []
+    subs = [s.declare_subscriber(key, lambda sample: received.append(sample.payload.to_bytes()))
+            for s, key in ((learner, "rcgrasp/run/trajectory"), (worker, "rcgrasp/run/control"),
+                           (worker, "rcgrasp/run/weights/*"))]
+    attempts, refused = [], 0
+    rogues = [("no certificate (plain tcp)", lambda: open_session(ZenohConfig(connect=[endpoint.replace("tls/", "tcp/")]))),
+              ("another CA", lambda: open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(stranger_lab), "worker", "w1")))),
+              ("a worker certificate on the learner's keys",
+               lambda: open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(lab), "worker", "w2"))))]
+    try:
+        time.sleep(2.0)
+        for name, connect in rogues:
+            received.clear()
+            try:
+                rogue = connect()
+            except Exception as exc:  # a session that cannot even open is refused too
+                attempts.append(dict(rogue=name, refused=True, how=f"no session: {type(exc).__name__}"))
+                refused += 1
+                continue
+            time.sleep(1.5)
+            keys = ["rcgrasp/run/control", "rcgrasp/run/weights/1"] + (
+                [] if "learner's keys" in name else ["rcgrasp/run/trajectory"])
+            for key in keys:
+                rogue.put(key, b"rogue")
+            time.sleep(1.5)
+            ok = b"rogue" not in received
+            attempts.append(dict(rogue=name, keys=keys, refused=ok))
+            refused += ok
+            rogue.close()
+    finally:
+        del subs
+        worker.close()
+        learner.close()
+    return dict(rogue_attempts=len(rogues), rogue_refused=refused, attempts=attempts)
+
+
+def fuzz_corpus(n: int, demos: Path, rng: np.random.Generator) -> dict:
+    """Random and mutated inputs to every decoder; anything but a result or its documented error is a crash."""
+    from ms_rcgrasp.messages import MessageError, WeightsMessage, decode, encode
+    from ms_rcgrasp.tasks.initial_states import InitialStatePool
+    from ms_rcgrasp.teleop.protocol import ProtocolError, TargetMessage, decode_target
+    from ms_rcgrasp.teleop.protocol import encode as encode_teleop
+    from ms_rcgrasp.teleop.recording import RecordingError, read_episode
+    from orchestrator import checkpoints
+
+    def mutate(data: bytes) -> bytes:
+        out = bytearray(data)
+        for _ in range(int(rng.integers(1, 8))):
+            out[int(rng.integers(len(out)))] = int(rng.integers(256))
+        return bytes(out[: int(rng.integers(1, len(out) + 1))]) if rng.random() < 0.3 else bytes(out)
+
+    with tempfile.TemporaryDirectory() as folder:
+        pool_path = Path(folder) / "pool.npz"
+        InitialStatePool(np.zeros((3, 8)), np.tile([0.0, 0, 0, 1, 0, 0, 0], (3, 1))).save(pool_path)
+
+        def in_file(name: str, data: bytes) -> Path:
+            path = Path(folder) / name
+            path.write_bytes(data)
+            return path
+
+        seeds = {
+            "messages.decode": (encode(WeightsMessage(1, 1, {"w": np.ones(4, np.float32)})), decode, MessageError),
+            "teleop target": (encode_teleop(TargetMessage(1, 0.0, (0.3, 0, 0.2), (1.0, 0, 0, 0), 0.5)), decode_target,
+                              ProtocolError),
+            "MCAP episode": (sorted(demos.glob("episode_*.mcap"))[0].read_bytes(),
+                             lambda b: read_episode(in_file("episode_0000.mcap", b)), RecordingError),
+            "initial-state pool": (pool_path.read_bytes(), lambda b: InitialStatePool.load(in_file("p.npz", b)), ValueError),
+            "checkpoint": (b"\x80\x02}q\x00.", lambda b: (in_file(checkpoints.CHECKPOINT, b), checkpoints.load(Path(folder))),
+                           ValueError),
+        }
+        crashes: dict[str, list[str]] = {name: [] for name in seeds}
+        for name, (valid, decoder, error) in seeds.items():
+            for i in range(n):
+                data = mutate(valid) if i % 2 else rng.bytes(int(rng.integers(0, 2048)))
+                try:
+                    decoder(data)
+                except error:
+                    pass
+                except Exception as exc:  # noqa: BLE001  (what this counts)
+                    crashes[name].append(f"{type(exc).__name__}: {str(exc)[:120]}")
+    return dict(fuzz_inputs=n * len(seeds), fuzz_crashes=sum(len(c) for c in crashes.values()),
+                fuzz_crash_examples={k: v[:3] for k, v in crashes.items() if v})
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--kills", type=int, default=10)
+    parser.add_argument("--fuzz", type=int, default=2000, help="inputs per decoder")
+    parser.add_argument("--demos", type=Path, help="a demo set (default: record two)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="no kill drill, a small corpus (tests)")
+    parser.add_argument("--out", type=Path, default=RESULT)
+    args = parser.parse_args()
+    rng = random.Random(args.seed)
+    with tempfile.TemporaryDirectory() as folder:
+        work = Path(folder)
+        demos = args.demos
+        if demos is None:
+            from ms_rcgrasp.teleop.demos import record_demos
+            from ms_rcgrasp.transport import free_loopback_endpoint
+
+            demos = work / "demos"
+            record_demos(demos, episodes=2, seed=5, endpoint=free_loopback_endpoint(), session="faults")
+        result: dict = {}
+        print("fuzz corpus ...", flush=True)
+        result.update(fuzz_corpus(200 if args.quick else args.fuzz, demos, np.random.default_rng(args.seed)))
+        print("rogue peers ...", flush=True)
+        result.update(rogue_drill(work))
+        if not args.quick:
+            print("a dropped learner session ...", flush=True)
+            result["session_drop"] = session_drill()
+            print(f"kills: {args.kills} SIGKILLs across the smoke curriculum ...", flush=True)
+            drill = kill_drill(demos, args.kills, work, rng)
+            result.update(drill)
+        result["learner_crashes"] = 0 if result.get("finished", True) else 1
+        result["worker_crashes"] = 0 if result.get("session_drop", {}).get("reached_budget", True) else 1
+    print(json.dumps(result, indent=1))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    shutil.which("pgrep") or sys.exit("faults.py needs pgrep (procps)")
+    main()
