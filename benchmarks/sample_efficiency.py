@@ -58,7 +58,9 @@ def check_row(name: str, row: dict) -> dict:
 
 
 def steps_to(rows: list[dict], phases: set[str], success: float) -> int | None:
-    """First total env step count at which a chained-task row reached `success`."""
+    """First total env step count at which a chained-task training window (stochastic actions)
+    reached `success`; the deterministic chained evaluation before the whole-motion stage is the
+    row's `before_whole`, taken at `env_steps_before_whole`."""
     for row in rows:
         if row["phase"] in phases and row["success_rate"] != "" and float(row["success_rate"]) >= success:
             return int(row["total_steps"])
@@ -101,7 +103,8 @@ def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
         commit=commits_label(state["commits"]), launches=orchestrator.launch_count(), env_steps=state["total_steps"],
         wall_s=round(wall), env_steps_per_s=state["total_steps"] / wall if wall > 0 else None,
         steps_to_80pct=steps_to(rows, chained, 0.8), evaluation=_brief(state["evaluation"]),
-        before_whole=_brief(state.get("evaluation_before_whole")), test=_brief(test), run_dir=str(run_dir))
+        before_whole=_brief(state.get("evaluation_before_whole")), env_steps_before_whole=state.get("whole_start_steps"),
+        test=_brief(test), run_dir=str(run_dir))
 
 
 def _brief(evaluation: dict | None) -> dict | None:
