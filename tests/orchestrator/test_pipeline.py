@@ -164,7 +164,8 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     try:
         while time.monotonic() < deadline:  # wait for a checkpoint inside Task 2 (not at a phase boundary)
             data = _checkpoint(run_dir)
-            if data and data["state"]["phase"] == "task2" and 2 in data["task_learners"]:
+            if (data and data["state"]["phase"] == "task2" and 2 in data["task_learners"]
+                    and data["state"]["learner_episodes"]["episodes_seen"] > 0):
                 break
             time.sleep(0.2)
         else:
@@ -226,4 +227,4 @@ def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_pa
     orchestrator._demos()
     assert [(c["episodes"], c["seed"]) for c in calls] == [(3, 102)]  # 2 complete of 5: 3 more, seeds from 102 on
     assert (demos / "unreadable" / cut.name).is_file() and not cut.exists()  # kept, out of the numbering
-    assert orchestrator.state["demos"] == str(demos)
+    assert orchestrator.state["demos"] == "demos"  # stored relative to the run folder, so the folder can move
