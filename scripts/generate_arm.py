@@ -7,7 +7,7 @@ link's mass, so the numbers in the URDF are derived, not typed. Run from the rep
 
     python scripts/generate_arm.py
 
-and commit the outputs under ms_rcgrasp/assets/robots/rcgrasp_arm/.
+and commit the outputs under assets/robots/rcgrasp_arm/.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-OUT_DIR = Path(__file__).resolve().parents[1] / "ms_rcgrasp" / "assets" / "robots" / "rcgrasp_arm"
+OUT_DIR = Path(__file__).resolve().parents[1] / "assets" / "robots" / "rcgrasp_arm"
 
 ORANGE = (0.95, 0.45, 0.05, 1.0)
 WHITE = (0.92, 0.92, 0.90, 1.0)

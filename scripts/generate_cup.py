@@ -13,7 +13,7 @@ repository root:
 
     python scripts/generate_cup.py
 
-and commit the outputs under ms_rcgrasp/assets/objects/cup/.
+and commit the outputs under assets/objects/cup/.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-OUT_DIR = Path(__file__).resolve().parents[1] / "ms_rcgrasp" / "assets" / "objects" / "cup"
+OUT_DIR = Path(__file__).resolve().parents[1] / "assets" / "objects" / "cup"
 
 # Cup frame: origin at the centre of the bottom face, z up, handle on +x.
 OUTER_RADIUS = 0.040

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,11 @@ def test_wheel_installs_and_finds_its_assets(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", str(ROOT),
                     "-w", str(wheels)], check=True, capture_output=True, timeout=300)
     (wheel,) = wheels.glob("ms_rcgrasp-*.whl")
+    shipped = set(zipfile.ZipFile(wheel).namelist())
+    modules = {str(p.relative_to(ROOT)) for top in ("ms_rcgrasp", "workers", "orchestrator") for p in (ROOT / top).rglob("*.py")}
+    assets = {"ms_rcgrasp/" + str(p.relative_to(ROOT)) for p in (ROOT / "assets").rglob("*") if p.is_file()}
+    assert modules - shipped == set(), "modules pyproject's package list leaves out of the wheel"
+    assert assets and assets - shipped == set(), "top-level assets/ files missing from the wheel's ms_rcgrasp/assets"
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
                    check=True, capture_output=True, timeout=300)
