@@ -12,7 +12,7 @@ both cores' threads; each distributed process gets one. RecurrentPPO runs throug
 `CPUGymWrapper`, the way a user would drop our env into it, with one LSTM shared by actor and
 critic like ours.
 
-    python benchmarks/pipeline.py [--steps 16384] [--sync-steps 8192] [--sb3-steps 4096]
+    python benchmarks/pipeline.py [--steps 16384] [--sync-steps 8192] [--sb3-steps 4096] [--tls DIR]
     (or: rcgrasp bench pipeline)
 
 writes benchmarks/results/pipeline.json; the README's table quotes it.
@@ -33,7 +33,8 @@ import torch
 from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.rollout import make_env
 from ms_rcgrasp.rl.trainer import SyncTrainer
-from ms_rcgrasp.transport import free_loopback_endpoint
+from ms_rcgrasp.transport import (RunSecurity, add_security_arguments, free_loopback_endpoint,
+                                  security_from_arguments)
 from workers.launcher import LocalCluster
 
 RESULT = Path(__file__).resolve().parent / "results" / "pipeline.json"
@@ -54,11 +55,13 @@ def gradient_steps_per_1k(stats: list[dict], env_steps: float) -> float:
     return 1000 * steps / env_steps
 
 
-def distributed(steps: int, workers: int) -> dict:
+def distributed(steps: int, workers: int, security: RunSecurity = RunSecurity()) -> dict:
+    """Learner + workers on loopback; with `security.tls` over TLS with access control, as a
+    multi-host run would be (what the encryption costs shows against a plain run)."""
     with tempfile.TemporaryDirectory() as out:
         launched = time.perf_counter()
         with LocalCluster(config(steps, threads=1), workers=workers, run="bench", endpoint=free_loopback_endpoint(),
-                          out=out) as cluster:
+                          out=out, security=security) as cluster:
             code = cluster.wait(timeout_s=1800)
             from_launch = time.perf_counter() - launched
         if code != 0:
@@ -111,11 +114,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="a short run of every measurement (tests)")
     parser.add_argument("--out", type=Path, default=RESULT)
+    add_security_arguments(parser, local_workers=True)
     args = parser.parse_args()
     if args.quick:
         args.steps, args.sync_steps, args.sb3_steps = 2048, 1024, 1024
     print(f"distributed: learner + {args.workers} workers, {args.steps} env steps ...", flush=True)
-    dist = distributed(args.steps, args.workers)
+    dist = distributed(args.steps, args.workers, security_from_arguments(args))
     print(f"  {dist['steps_per_s']:.0f} env steps/s", flush=True)
     print(f"synchronous trainer, {args.sync_steps} env steps ...", flush=True)
     sync = synchronous(args.sync_steps)
@@ -129,7 +133,7 @@ def main() -> None:
         ratio_from_launch=dist["steps_per_s_from_launch"] / sync["steps_per_s"],
         encode_publish_share=dist["encode_publish_share"],
         distributed=dist, synchronous=sync, recurrent_ppo=sb3,
-        env=ENV.env_id, network="LSTM 3 x 256, Gaussian + value heads", workers=args.workers,
+        env=ENV.env_id, network="LSTM 3 x 256, Gaussian + value heads", workers=args.workers, tls=bool(args.tls),
         machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
     )
     print(f"distributed / synchronous: {result['ratio']:.2f}x   distributed / RecurrentPPO: "

@@ -10,7 +10,7 @@ as `reference`, the privileged IK expert (`ms_rcgrasp.scripted`) on the same tes
 the pipeline benchmark's distributed throughput measured in the same command, so each run's
 end-to-end env steps/s reads as a ratio against it.
 
-    python benchmarks/sample_efficiency.py --preset goal --experiments fused --seed 0 --demos DEMOS
+    python benchmarks/sample_efficiency.py --preset goal --experiments fused --seed 0 --demos DEMOS [--tls DIR]
     python benchmarks/sample_efficiency.py --preset goal --from-run fused-seed0=runs/goal
 
 writes benchmarks/results/sample_efficiency_plain.json (`--out`); the README's Results table leads
@@ -38,6 +38,7 @@ from orchestrator.run import Orchestrator
 from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS, policy_variant, variant_label
 from ms_rcgrasp.seeds import TEST
+from ms_rcgrasp.transport import RunSecurity, add_security_arguments, security_from_arguments
 
 RESULT = Path(__file__).resolve().parent / "results" / "sample_efficiency_plain.json"
 TEST_EPISODES = 100
@@ -77,9 +78,11 @@ def preset_config(preset: str, experiment: str, variant: str | None, seed: int |
     return OrchestratorConfig.from_dict(data)
 
 
-def run_experiment(config: OrchestratorConfig, run_dir: Path, demos: str | None) -> Orchestrator:
-    orchestrator = Orchestrator(config, run_dir, demos=demos) if not (run_dir / "checkpoint.pt").exists() \
-        else Orchestrator.resume(run_dir)  # a benchmark killed mid-run continues its run
+def run_experiment(config: OrchestratorConfig, run_dir: Path, demos: str | None,
+                   security: RunSecurity = RunSecurity()) -> Orchestrator:
+    orchestrator = Orchestrator(config, run_dir, demos=demos, security=security) \
+        if not (run_dir / "checkpoint.pt").exists() \
+        else Orchestrator.resume(run_dir, security=security)  # a benchmark killed mid-run continues its run
     orchestrator.run()
     return orchestrator
 
@@ -113,12 +116,13 @@ def _brief(evaluation: dict | None) -> dict | None:
     return None if evaluation is None else {k: evaluation.get(k) for k in keys}
 
 
-def pipeline_reference() -> dict:
-    """The pipeline benchmark's distributed run (learner + 2 workers, Task 1, 16k steps), now."""
+def pipeline_reference(security: RunSecurity) -> dict:
+    """The pipeline benchmark's distributed run (learner + 2 workers, Task 1, 16k steps), now,
+    over the same transport as the rows."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from pipeline import distributed
 
-    return distributed(16384, 2)
+    return distributed(16384, 2, security)
 
 
 def main() -> None:
@@ -135,6 +139,7 @@ def main() -> None:
     parser.add_argument("--no-pipeline-reference", action="store_true",
                         help="skip measuring the pipeline benchmark's throughput beside the rows")
     parser.add_argument("--out", type=Path, default=RESULT)
+    add_security_arguments(parser, local_workers=True)
     args = parser.parse_args()
     earlier = json.loads(args.out.read_text()) if args.out.exists() else {}
     results = {name: check_row(name, row) for name, row in earlier.get("rows", {}).items()}
@@ -150,7 +155,7 @@ def main() -> None:
         name = f"{experiment}-{config.train.policy_variant}-seed{config.train.seed}{args.tag}"
         print(f"== {name} ({args.preset} preset)", flush=True)
         run_dir = args.out_dir / name
-        orchestrator = run_experiment(config, run_dir, demos)
+        orchestrator = run_experiment(config, run_dir, demos, security_from_arguments(args))
         results[name] = check_row(name, figures(orchestrator, run_dir))
         demos = demos or orchestrator.state["demos"]
     for name, row in results.items():
@@ -163,7 +168,7 @@ def main() -> None:
                                   note="privileged scripted IK expert, no learning, on the rows' test episodes")
     if not args.no_pipeline_reference:
         t0 = time.monotonic()
-        pipe = pipeline_reference()
+        pipe = pipeline_reference(security_from_arguments(args))
         reference["pipeline"] = dict(pipe, commit=source_commit(), measured_s=round(time.monotonic() - t0))
         for row in results.values():
             if row.get("env_steps_per_s"):

@@ -8,7 +8,10 @@ Three figures from one run, on one machine:
   operator runs in its own process, as a device would;
 - lockstep: the client as fast as the operator answers (how demo sets get recorded).
 
-    python benchmarks/teleop.py [--seconds 15]     (or: rcgrasp bench teleop)
+    python benchmarks/teleop.py [--seconds 15] [--tls DIR]     (or: rcgrasp bench teleop)
+
+With `--tls DIR` (a lab folder from `rcgrasp certs`) the client and the operator join as their
+roles' certificates over TLS with access control, as on a robot PC: the figures then include it.
 
 writes benchmarks/results/teleop.json (keys loop_hz, control_hz, latency_p50_ms, latency_p99_ms).
 """
@@ -33,7 +36,7 @@ from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
 from ms_rcgrasp.teleop.demos import record_demos
 from ms_rcgrasp.teleop.operator import ScriptedOperator
 from ms_rcgrasp.teleop.protocol import decode_state, encode, state_key, target_key
-from ms_rcgrasp.transport import ZenohConfig, open_session
+from ms_rcgrasp.transport import TLSConfig, ZenohConfig, open_session
 
 RESULT = Path(__file__).resolve().parent / "results" / "teleop.json"
 
@@ -53,9 +56,9 @@ def bare_env_rate(steps: int) -> float:
     return rate
 
 
-def vr_like_operator(endpoint: str, session: str, rate_hz: float, stop) -> None:
+def vr_like_operator(endpoint: str, session: str, rate_hz: float, stop, tls: str | None) -> None:
     """Publishes the scripted operator's current pose at `rate_hz`, like a tracked controller."""
-    zenoh = open_session(ZenohConfig(connect=[endpoint]))
+    zenoh = open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(tls, "operator") if tls else None))
     pub, sub = zenoh.declare_publisher(target_key(session)), zenoh.declare_subscriber(state_key(session))
     operator, state, seq = ScriptedOperator(seed=0), None, 0
     while not stop.is_set():
@@ -68,12 +71,13 @@ def vr_like_operator(endpoint: str, session: str, rate_hz: float, stop) -> None:
     zenoh.close()
 
 
-def real_time(seconds: float, endpoint: str, pointcloud_every: int) -> dict:
+def real_time(seconds: float, endpoint: str, pointcloud_every: int, tls: str | None = None) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        client = TeleopClient(TeleopConfig(session="bench", out=Path(out), zenoh=ZenohConfig(listen=[endpoint]),
+        zenoh = ZenohConfig(listen=[endpoint], tls=TLSConfig(tls, "teleop") if tls else None)
+        client = TeleopClient(TeleopConfig(session="bench", out=Path(out), zenoh=zenoh,
                                            pointcloud_every=pointcloud_every))
         stop = mp.get_context("spawn").Event()
-        operator = mp.get_context("spawn").Process(target=vr_like_operator, args=(endpoint, "bench", 90.0, stop),
+        operator = mp.get_context("spawn").Process(target=vr_like_operator, args=(endpoint, "bench", 90.0, stop, tls),
                                                    daemon=True)
         operator.start()
         steps, t0, deadline = 0, None, time.monotonic() + seconds + 5.0
@@ -106,24 +110,27 @@ def main(argv=None) -> dict:
     parser.add_argument("--pointcloud-every", type=int, default=TeleopConfig.pointcloud_every,
                         help="record a point cloud every N steps in the real-time run (0: none)")
     parser.add_argument("--out", type=Path, default=RESULT)
+    parser.add_argument("--tls", metavar="DIR", help="client and operator join with TLS as the teleop and operator "
+                                                     "certificates of the lab folder DIR")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
 
     bare = bare_env_rate(600)
     print(f"bare env (IK expert, no Zenoh, no recording): {bare:.1f} steps/s")
-    rt = real_time(args.seconds, args.endpoint, args.pointcloud_every)
+    rt = real_time(args.seconds, args.endpoint, args.pointcloud_every, args.tls)
     print(f"real time: {rt['loop_hz']:.2f} Hz held of {rt['control_hz']:.0f} Hz; pose-to-action latency "
           f"p50 {rt['latency_p50_ms']:.1f} ms, p99 {rt['latency_p99_ms']:.1f} ms ({rt['samples']} actions)")
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        summary = record_demos(out, episodes=args.lockstep_episodes, endpoint=args.endpoint.replace("17447", "17448"))
+        summary = record_demos(out, episodes=args.lockstep_episodes, endpoint=args.endpoint.replace("17447", "17448"),
+                               tls=args.tls)
         total_steps = summary["mean_episode_steps"] * summary["successful"]
         lockstep_hz = total_steps / (time.perf_counter() - t0)
     print(f"lockstep with the scripted operator process (incl. start-up): {lockstep_hz:.1f} steps/s "
           f"= {lockstep_hz / bare:.2f}x the bare env")
     result = dict(**rt, bare_env_steps_per_s=bare, lockstep_steps_per_s=lockstep_hz,
                   lockstep_ratio_vs_bare=lockstep_hz / bare, period_ms=1000 / rt["control_hz"],
-                  pointcloud_every=args.pointcloud_every,
+                  pointcloud_every=args.pointcloud_every, tls=bool(args.tls),
                   machine=dict(platform=platform.platform()))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -3,7 +3,9 @@ loopback where only the lab's peers join and each role may only do its own part.
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import pytest
 from cryptography import x509
@@ -13,7 +15,8 @@ from ms_rcgrasp import certs
 from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.policy import PolicyConfig
 from ms_rcgrasp.transport import RunSecurity, TLSConfig, ZenohConfig, open_session
-from workers.launcher import train_distributed
+from ms_rcgrasp.teleop.demos import record_demos
+from workers.launcher import LocalCluster, train_distributed
 
 from .net import free_endpoint
 
@@ -106,19 +109,49 @@ def test_only_the_labs_peers_join_and_each_role_only_does_its_own_part(lab, tmp_
             session.close()
 
 
+def _one_of_each(lab: Path, folder: Path, *identities: str) -> str:
+    """A lab folder holding the CA and only the named certificates (`role.name`), so that each
+    role's certificate is the only one and needs no `--tls-name`."""
+    folder.mkdir()
+    for name in ("ca.pem", "ca.key", "issued.json", *(f"{i}.{ext}" for i in identities for ext in ("pem", "key"))):
+        (folder / name).write_bytes((lab / name).read_bytes())
+    return str(folder)
+
+
+def _tiny_config() -> TrainConfig:
+    return TrainConfig(env=EnvConfig(env_id="RCGrasp-FaceGraspDirection-v1", kwargs={"step_limit": 20}),
+                       policy=PolicyConfig(hidden=16, layers=1), policy_variant="pose63", chunk_steps=16,
+                       batch_chunks=2, ppo=PPOConfig(minibatches=1, epochs=1), total_env_steps=96)
+
+
 @pytest.mark.slow
 def test_a_tls_run_of_a_learner_and_two_workers_learns(lab, tmp_path):
-    config = TrainConfig(env=EnvConfig(env_id="RCGrasp-FaceGraspDirection-v1", kwargs={"step_limit": 20}),
-                         policy=PolicyConfig(hidden=16, layers=1), policy_variant="pose63", chunk_steps=16,
-                         batch_chunks=2, ppo=PPOConfig(minibatches=1, epochs=1), total_env_steps=96)
-    (tmp_path / "one").mkdir()
-    for name in ("ca.pem", "ca.key", "issued.json", "learner.main.pem", "learner.main.key", "worker.a.pem", "worker.a.key"):
-        (tmp_path / "one" / name).write_bytes((lab / name).read_bytes())
-    summary = train_distributed(config, workers=2, run="tlsrun", listen=free_endpoint(), timeout_s=240,
-                                security=RunSecurity(tls=str(tmp_path / "one")))
+    one = _one_of_each(lab, tmp_path / "one", "learner.main", "worker.a")
+    summary = train_distributed(_tiny_config(), workers=2, run="tlsrun", listen=free_endpoint(), timeout_s=240,
+                                security=RunSecurity(tls=one))
     assert summary["env_steps"] >= 96 and summary["updates"] >= 3
     # every chunk came over TLS from the local workers (the second may join after a tiny budget is spent)
     assert 1 <= len(summary["workers"]) <= 2 and summary["rejected"] == {}
+
+
+@pytest.mark.slow
+def test_the_benchmarks_cluster_runs_over_tls_with_a_named_worker_certificate(lab, tmp_path):
+    """`benchmarks/pipeline.py --tls DIR` (and sample_efficiency's reference) run this cluster."""
+    with LocalCluster(_tiny_config(), workers=1, run="benchtls", endpoint=free_endpoint(), out=tmp_path,
+                      security=RunSecurity(tls=str(lab), worker_name="b")) as cluster:
+        assert cluster.wait(timeout_s=240) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["env_steps"] >= 96 and summary["rejected"] == {}
+
+
+@pytest.mark.slow
+def test_demos_record_over_tls_as_the_teleop_and_operator_certificates(lab, tmp_path):
+    """`rcgrasp demos record --tls DIR` and `benchmarks/teleop.py --tls DIR`."""
+    folder = _one_of_each(lab, tmp_path / "robotlab", "teleop.robot", "operator.quest")
+    summary = record_demos(tmp_path / "demos", episodes=1, endpoint=free_endpoint(), tls=folder)
+    assert summary["successful"] == 1
+    with pytest.raises(ValueError, match="2 operator certificates"):  # the full lab: which operator is ambiguous
+        record_demos(tmp_path / "more", episodes=1, endpoint=free_endpoint(), tls=str(lab))
 
 
 @pytest.mark.slow

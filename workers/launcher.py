@@ -15,7 +15,7 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 from ms_rcgrasp.rl.config import TrainConfig
-from ms_rcgrasp.transport import DEFAULT_ENDPOINT, RunSecurity, ZenohConfig
+from ms_rcgrasp.transport import DEFAULT_ENDPOINT, RunSecurity
 
 from .learner import LearnerNode, LearnerNodeConfig
 from .rollout import WorkerConfig, run_worker
@@ -88,8 +88,9 @@ class LocalCluster:
     """`with LocalCluster(config, workers=2, out=dir) as cluster: cluster.wait()`."""
 
     def __init__(self, config: TrainConfig, workers: int = 2, run: str = "main", endpoint: str = DEFAULT_ENDPOINT,
-                 out: str | Path | None = None):
+                 out: str | Path | None = None, security: RunSecurity = RunSecurity()):
         self.config, self.n_workers, self.run, self.endpoint = config, workers, run, endpoint
+        self.security = security
         self.out = None if out is None else Path(out)
         self.learner: BaseProcess | None = None
         self.workers: list[BaseProcess] = []
@@ -97,7 +98,7 @@ class LocalCluster:
     def start(self) -> "LocalCluster":
         if self.out:
             self.out.mkdir(parents=True, exist_ok=True)
-        node = LearnerNodeConfig(run=self.run, zenoh=ZenohConfig(listen=[self.endpoint]),
+        node = LearnerNodeConfig(run=self.run, zenoh=self.security.learner([self.endpoint]),
                                  out=str(self.out) if self.out else None)
         ctx = mp.get_context("spawn")
         self.learner = ctx.Process(target=_learner_main, args=(self.config.to_json(), node), name="learner", daemon=True)
@@ -106,7 +107,7 @@ class LocalCluster:
         return self
 
     def add_worker(self, worker_id: str, **kwargs) -> BaseProcess:
-        return start_worker(self.run, self.endpoint, worker_id, **kwargs)
+        return start_worker(self.run, self.endpoint, worker_id, self.security, **kwargs)
 
     def wait(self, timeout_s: float | None = None) -> int | None:
         """Wait for the learner to finish its budget; returns its exit code (None: still running)."""

@@ -18,8 +18,9 @@ import numpy as np
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
+from .. import certs
 from ..objects.cup import load_cup_spec
-from ..transport import ZenohConfig
+from ..transport import TLSConfig, ZenohConfig
 from .recording import Episode, RecordingError, read_episode
 
 if TYPE_CHECKING:
@@ -189,21 +190,27 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _operator_process(session: str, episodes: int, seed: int, endpoint: str) -> None:
+def _operator_process(session: str, episodes: int, seed: int, endpoint: str, tls: str | None) -> None:
     from .operator import OperatorConfig, run_operator
 
-    run_operator(OperatorConfig(session=session, episodes=episodes, seed=seed, zenoh=ZenohConfig(connect=[endpoint])))
+    zenoh = ZenohConfig(connect=[endpoint], tls=TLSConfig(tls, "operator") if tls else None)
+    run_operator(OperatorConfig(session=session, episodes=episodes, seed=seed, zenoh=zenoh))
 
 
 def record_demos(out: str | Path, episodes: int = 50, seed: int = 0, endpoint: str = "tcp/127.0.0.1:7447",
-                 session: str = "demos") -> dict:
-    """Run the teleop client (lockstep) and the scripted operator (its own process) over Zenoh."""
+                 session: str = "demos", tls: str | None = None) -> dict:
+    """Run the teleop client (lockstep) and the scripted operator (its own process) over Zenoh;
+    with `tls` (the lab's certificate folder) both join as their roles' certificates."""
     from .client import TeleopClient, TeleopConfig
 
     out = Path(out)
+    if tls:  # here, not in the operator's process, where a missing certificate would leave the client waiting
+        for role in ("teleop", "operator"):
+            certs.identity(tls, role)
+    zenoh = ZenohConfig(listen=[endpoint], tls=TLSConfig(tls, "teleop") if tls else None)
     client = TeleopClient(TeleopConfig(session=session, out=out, seed=seed, lockstep=True, max_episodes=episodes,
-                                       zenoh=ZenohConfig(listen=[endpoint]), operator_id="scripted"))
-    operator = mp.get_context("spawn").Process(target=_operator_process, args=(session, episodes, seed, endpoint),
+                                       zenoh=zenoh, operator_id="scripted"))
+    operator = mp.get_context("spawn").Process(target=_operator_process, args=(session, episodes, seed, endpoint, tls),
                                                daemon=True)
     operator.start()
     t0 = time.monotonic()
