@@ -96,8 +96,14 @@ def kill_drill(demos: Path, kills: int, work: Path, rng: random.Random) -> dict:
                 uninterrupted_s=round(uninterrupted_s))
 
 
+class _SessionDrop(Exception):
+    """Raised from the learner's update callback: leaves its loop the way a crash or a lost
+    network does, without the `stop` a finished run sends its workers."""
+
+
 def session_drill() -> dict:
-    """Close the learner's session mid-run and reopen one on the same endpoint."""
+    """Drop the learner's session at half its budget (no goodbye to the workers), reopen one on
+    the same endpoint with the same learner, and require that both workers feed it again."""
     from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
     from ms_rcgrasp.rl.policy import PolicyConfig
     from ms_rcgrasp.transport import ZenohConfig, free_loopback_endpoint, open_session
@@ -111,8 +117,18 @@ def session_drill() -> dict:
     workers = [start_worker("drop", endpoint, f"worker-{i}") for i in range(2)]
     try:
         first = LearnerNode(config, LearnerNodeConfig(run="drop", zenoh=ZenohConfig(listen=[endpoint]), log_updates=False))
-        first.run(timeout_s=60.0)  # part of the budget, then the session goes away
+
+        def drop_at_half(task: int, stats: dict) -> None:
+            if first.learner.env_steps >= config.total_env_steps // 2:
+                raise _SessionDrop
+
+        try:
+            first.run(on_update=drop_at_half, timeout_s=120.0, local_workers=workers)
+        except _SessionDrop:
+            pass
         before = first.learner.env_steps
+        if before >= config.total_env_steps:
+            raise RuntimeError("the drill's learner used its whole budget before the drop")
         learner = first.learner
         first.close()
         time.sleep(3.0)
@@ -123,7 +139,8 @@ def session_drill() -> dict:
         second.close()
         session.close()
         return dict(env_steps_before_drop=before, env_steps=summary["env_steps"], reached_budget=learner.done,
-                    workers_after=sum(r["alive"] for r in summary["workers"].values()))
+                    workers_after=sum(r["alive"] for r in summary["workers"].values()),
+                    chunks_after=sum(r["chunks"] for r in summary["workers"].values()))
     finally:
         stop_processes(workers)
 
@@ -257,7 +274,8 @@ def main() -> None:
             drill = kill_drill(demos, args.kills, work, rng)
             result.update(drill)
         result["learner_crashes"] = 0 if result.get("finished", True) else 1
-        result["worker_crashes"] = 0 if result.get("session_drop", {}).get("reached_budget", True) else 1
+        drop = result.get("session_drop")  # both of its workers must outlive the drop
+        result["worker_crashes"] = 0 if drop is None else 2 - drop["workers_after"]
     print(json.dumps(result, indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
