@@ -173,3 +173,36 @@ def identity(folder: str | Path, role: str, name: str | None = None) -> Identity
             raise ValueError(f"{path} is missing: the {role} '{name}' needs the lab's {CA_CERT} and its own "
                              f"certificate and key (`rcgrasp certs issue {folder} --role {role} --name {name}`)")
     return found
+
+
+def self_signed(folder: str | Path, hosts: tuple[str, ...] = (), days: int = 825) -> tuple[Path, Path]:
+    """The operator page's HTTPS certificate (WebXR needs a secure context on a LAN): made on
+    first use in `folder`, kept while it covers `hosts`, remade when a new host is asked for.
+    Browsers show a warning once per certificate; accept it on the headset and it stays."""
+    folder = Path(folder).expanduser()
+    folder.mkdir(parents=True, exist_ok=True)
+    cert_path, key_path = folder / "web.pem", folder / "web.key"
+    wanted = list(dict.fromkeys((*LOOPBACK_HOSTS, *hosts)))
+    if cert_path.exists() and key_path.exists():
+        cert = x509.load_pem_x509_certificate(cert_path.read_bytes())
+        sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        have = {str(v) for v in sans.get_values_for_type(x509.DNSName) + sans.get_values_for_type(x509.IPAddress)}
+        if set(wanted) <= have and cert.not_valid_after_utc > _now() + datetime.timedelta(days=1):
+            return cert_path, key_path
+    sans = []
+    for host in wanted:
+        try:
+            sans.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            sans.append(x509.DNSName(host))
+    key = ec.generate_private_key(ec.SECP256R1())
+    subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "rcgrasp operator page")])
+    cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject).public_key(key.public_key())
+            .serial_number(x509.random_serial_number()).not_valid_before(_now() - datetime.timedelta(minutes=5))
+            .not_valid_after(_now() + datetime.timedelta(days=days))
+            .add_extension(x509.SubjectAlternativeName(sans), critical=False)
+            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]), critical=False)
+            .sign(key, hashes.SHA256()))
+    _write_private(key_path, _key_pem(key))
+    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    return cert_path, key_path

@@ -141,13 +141,15 @@ BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sa
               "perception": "perception", "faults": "faults"}
 
 
-def _zenoh_args(p: argparse.ArgumentParser, default_role: str) -> None:
+def _zenoh_args(p: argparse.ArgumentParser, default_role: str, listen: bool = True) -> None:
+    """`listen=False`: the command only connects (its own --listen means something else)."""
     from .transport import add_security_arguments
 
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
-    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    if listen:
+        p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                       help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
     p.add_argument("--mode", choices=["peer", "client"], default="peer", help="Zenoh mode (client: via a router)")
     add_security_arguments(p)
     p.set_defaults(zenoh_role=default_role)
@@ -210,6 +212,37 @@ def _add_operator(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the operator's noise")
     _zenoh_args(p, "connect")
     p.set_defaults(func=_operator)
+
+
+def _operator_web(args: argparse.Namespace) -> int:
+    from .teleop.web_bridge import WebOperatorConfig, run_operator_web
+
+    host, _, port = args.page.rpartition(":")
+    if not port.isdigit():
+        raise SystemExit(f"rcgrasp operator-web: --listen wants HOST:PORT, got {args.page!r}")
+    args.listen = None  # the page's address, not a Zenoh endpoint: the bridge connects to the client
+    config = WebOperatorConfig(session=args.session, host=host or "127.0.0.1", port=int(port),
+                               zenoh=_zenoh_config(args, "operator"), cert_dir=args.cert_dir,
+                               cert_hosts=tuple(args.cert_host), plain_http=args.plain_http)
+    try:
+        run_operator_web(config)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        raise SystemExit(f"rcgrasp operator-web: {exc}") from None
+    return 0
+
+
+def _add_operator_web(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("operator-web", help="the operator page (WebXR headset or desktop browser) bridged into Zenoh")
+    p.add_argument("--session", default="default")
+    p.add_argument("--listen", dest="page", default="127.0.0.1:8443", metavar="HOST:PORT",
+                   help="where the page is served (0.0.0.0:8443 for a headset on the network)")
+    p.add_argument("--cert-host", action="append", default=[], metavar="NAME",
+                   help="a name or address the headset reaches this machine by, for the page's certificate")
+    p.add_argument("--cert-dir", default="~/.config/ms_rcgrasp/operator-web",
+                   help="where the page's self-signed certificate is kept")
+    p.add_argument("--plain-http", action="store_true", help="http:// instead of https:// (loopback only)")
+    _zenoh_args(p, "connect", listen=False)
+    p.set_defaults(func=_operator_web)
 
 
 def _demos(args: argparse.Namespace) -> int:
@@ -300,7 +333,7 @@ def _add_certs(sub: argparse._SubParsersAction) -> None:
 
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    _add_run, _add_render, _add_teleop, _add_operator, _add_demos, _add_learn, _add_train, _add_eval, _add_bench,
+    _add_run, _add_render, _add_teleop, _add_operator, _add_operator_web, _add_demos, _add_learn, _add_train, _add_eval, _add_bench,
     _add_certs)
 
 

@@ -22,7 +22,9 @@ as_root() {
 }
 
 # libusb-1.0-0: open3d's native module links against it even when no device is used.
-SYSTEM_PACKAGES="libvulkan1 vulkan-tools libegl1 libgl1 libgomp1 libusb-1.0-0"
+# chromium: the operator page's browser tests (Playwright drives Debian's build; nothing is downloaded).
+# npm: the operator page's pinned three.js (install_page below).
+SYSTEM_PACKAGES="libvulkan1 vulkan-tools libegl1 libgl1 libgomp1 libusb-1.0-0 chromium"
 
 have_system_packages() {
   local v
@@ -111,7 +113,29 @@ check_open3d() {
   fi
 }
 
+install_page() {
+  # three.js for the operator page, pinned by ms_rcgrasp/teleop/web/package-lock.json (integrity
+  # hashes) and copied into web/vendor/, which the bridge serves: no CDN when the page runs.
+  local web="$ROOT/ms_rcgrasp/teleop/web" want
+  want="$(sha1sum "$web/package-lock.json" | cut -d' ' -f1)"
+  if [ -f "$web/vendor/.installed" ] && [ "$(cat "$web/vendor/.installed")" = "$want" ]; then
+    log "operator page's three.js present"
+    return
+  fi
+  if ! command -v npm >/dev/null; then
+    log "installing npm (the operator page's three.js comes from the npm registry)"
+    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq npm >/dev/null
+  fi
+  log "installing the operator page's three.js (npm ci)"
+  npm ci --prefix "$web" --no-audit --no-fund --silent
+  mkdir -p "$web/vendor"
+  cp "$web/node_modules/three/build/three.module.js" "$web/node_modules/three/build/three.core.js" \
+     "$web/node_modules/three/LICENSE" "$web/vendor/"
+  echo "$want" >"$web/vendor/.installed"
+}
+
 install_system_packages
 install_python_env
+install_page
 check_render_device
 check_open3d
