@@ -171,7 +171,8 @@ def _teleop(args: argparse.Namespace) -> int:
     from .teleop.client import TeleopClient, TeleopConfig
 
     config = TeleopConfig(session=args.session, out=Path(args.out), seed=args.seed, lockstep=args.lockstep,
-                          max_episodes=args.episodes, zenoh=_zenoh_config(args, "teleop"), operator_id=args.operator_id)
+                          max_episodes=args.episodes, zenoh=_zenoh_config(args, "teleop"), operator_id=args.operator_id,
+                          foxglove_port=args.foxglove)
     try:
         finished = TeleopClient(config).run()
     except ValueError as exc:  # a refused endpoint, a missing certificate
@@ -189,6 +190,9 @@ def _add_teleop(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="wait for the operator's answer to every state instead of running in real time")
     p.add_argument("--operator-id", default="unknown", help="who operates, stored in each episode's metadata")
+    p.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                   help="watch the session live in Foxglove: the recording's topics on ws://127.0.0.1:PORT "
+                        "(default 8765; loopback only, reach it by SSH tunnel)")
     _zenoh_args(p, "listen")
     p.set_defaults(func=_teleop)
 

@@ -55,3 +55,11 @@ def test_fault_drills_quick_mode_fuzzes_every_decoder_and_refuses_the_rogues(tmp
     result = _run("faults.py", tmp_path / "faults.json", "--demos", str(recorded_demos[0]))
     assert result["fuzz_inputs"] == 5 * 200 and result["fuzz_crashes"] == 0, result.get("fuzz_crash_examples")
     assert result["rogue_attempts"] == 3 and result["rogue_refused"] == 3
+
+
+@pytest.mark.slow
+def test_teleop_benchmark_measures_the_browser_page_through_the_bridge(tmp_path):
+    result = _run("teleop.py", tmp_path / "teleop.json", "--endpoint", "tcp/127.0.0.1:17547")
+    browser = result["browser"]
+    assert browser["samples"] > 0 and 0 < browser["latency_p50_ms"] <= browser["latency_p99_ms"]
+    assert browser["loop_hz"] > 0 and result["latency_p50_ms"] > 0

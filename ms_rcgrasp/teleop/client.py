@@ -68,6 +68,8 @@ class TeleopConfig:
     """voxel size of the cloud sent with each new estimate on the state topic, m"""
     state_cloud_max_points: int = 2000
     """at most this many points in that cloud (keeps a state message far below its 64 KiB cap)"""
+    foxglove_port: int | None = None
+    """serve the recording's topics live to Foxglove on 127.0.0.1:PORT (None: off; 0: any free port)"""
     native_threads: int = 1
     """torch, BLAS and OpenMP threads in the client process: its arrays are tiny, and extra threads
     only spin against the Zenoh threads for the cores (measured on 2 cores: p99 latency 74 ms with
@@ -91,6 +93,12 @@ class TeleopClient:
         self._acked = -1
         self._heard_operator = False
         self._tcp_position = np.zeros(3)
+        self.live = None
+        if config.foxglove_port is not None:
+            from .live_view import LiveView
+
+            self.live = LiveView(config.foxglove_port)
+            log.info("live view for Foxglove on ws://127.0.0.1:%d", self.live.port)
         self.session = open_session(config.zenoh)
         self._state_pub = self.session.declare_publisher(state_key(config.session))
         self._sub = self.session.declare_subscriber(target_key(config.session), self._on_target)
@@ -169,7 +177,7 @@ class TeleopClient:
         self.recorder = EpisodeRecorder(path, self.raw.control_timestep, dict(
             seed=seed, env=CHAINED_ENV_ID, reward_weights=self.raw.get_reward_weights(),
             grasp=self.raw.cup_spec.grasp_record(), operator=self.config.operator_id, session=self.config.session,
-            control_mode="pd_joint_vel", control_freq=self.raw.control_freq))
+            control_mode="pd_joint_vel", control_freq=self.raw.control_freq), live=self.live)
         log.info("episode %d started (seed %d) -> %s", self.episode, seed, path)
 
     def _end_episode(self, status: str) -> None:
@@ -346,6 +354,8 @@ class TeleopClient:
         closers = [self._sub.undeclare, self._state_pub.undeclare, self.session.close, self.env.close]
         if self.perception is not None:
             closers.insert(0, self.perception.close)
+        if self.live is not None:
+            closers.append(self.live.close)
         for closer in closers:
             try:
                 closer()

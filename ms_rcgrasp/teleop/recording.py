@@ -122,8 +122,11 @@ def validate_step(frame: dict) -> None:
 class EpisodeRecorder:
     """Writes one episode. Use `close(success=...)` to finish it or `discard()` to delete it."""
 
-    def __init__(self, path: str | Path, control_period: float, metadata: dict, chunk_size: int = 64 * 1024):
+    def __init__(self, path: str | Path, control_period: float, metadata: dict, chunk_size: int = 64 * 1024,
+                 live=None):
+        """`live`: a `LiveView` that gets every message too (`rcgrasp teleop --foxglove`)."""
         self.path = Path(path)
+        self.live = live
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.control_period = control_period
         self._file = open(self.path, "wb")
@@ -139,9 +142,10 @@ class EpisodeRecorder:
         self._closed = False
 
     def _put(self, topic: str, step: int, message: dict) -> None:
-        t = int(step * self.control_period * 1e9)
-        self._writer.add_message(self._channels[topic], log_time=t, data=json.dumps(message).encode(),
-                                 publish_time=t, sequence=step)
+        t, data = int(step * self.control_period * 1e9), json.dumps(message).encode()
+        self._writer.add_message(self._channels[topic], log_time=t, data=data, publish_time=t, sequence=step)
+        if self.live is not None:
+            self.live.log(topic, data)
 
     def write_step(self, frame: dict, *, qpos, qvel, joint_names, tcp_pose, cup_pose) -> None:
         """`tcp_pose`/`cup_pose` are (position, quaternion wxyz) in the robot base frame."""

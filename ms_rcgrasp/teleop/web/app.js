@@ -9,7 +9,7 @@ import * as THREE from "three";
 
 const params = new URLSearchParams(location.search);
 const MODE = params.get("synthetic") === "1" ? "synthetic" : "desktop";
-const SEND_HZ = 20;
+const SEND_HZ = Number(params.get("hz") ?? 20);  // a headset's frame loop is 72-90 Hz; ?hz=90 sends like one
 const STEP = { move: 0.004, turn: THREE.MathUtils.degToRad(2.0), grip: 0.05 };
 const COLOURS = { hand: 0xff3b30, handOnLine: 0x34c759, handFacing: 0xffcc00, target: 0x2f7bff };
 
