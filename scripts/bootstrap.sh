@@ -131,6 +131,7 @@ install_page() {
   mkdir -p "$web/vendor"
   cp "$web/node_modules/three/build/three.module.js" "$web/node_modules/three/build/three.core.js" \
      "$web/node_modules/three/LICENSE" "$web/vendor/"
+  cp "$web/node_modules/iwer/build/iwer.module.js" "$web/vendor/"
   echo "$want" >"$web/vendor/.installed"
 }
 

@@ -1,8 +1,9 @@
 """The operator page in a real browser (Debian's chromium, headless, driven by Playwright): the
 teleop client, the bridge and the page in synthetic mode record an episode from the page's targets.
 
-WebXR itself is not exercised here (no headset, and no WebXR emulator is driven): the XR mode's
-controller mapping is the one part of the page only a headset checks (docs/teleop-protocol.md).
+A second test drives the XR mode through Meta's WebXR emulator (iwer, `?emulate=quest3`): an
+emulated Quest 3 controller calibrates, starts an episode, moves the target, grips, and re-grips
+with the clutch. What only a physical headset checks: its browser, tracking and comfort.
 Set RCGRASP_SCREENSHOTS=DIR to keep the page's screenshot (the README's comes from here).
 """
 
@@ -14,6 +15,7 @@ import shutil
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -55,14 +57,24 @@ def browser():
         browser.close()
 
 
-def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
+@contextmanager
+def _robot_and_bridge(tmp_path: Path, *teleop_args: str):
+    """`rcgrasp teleop` and `rcgrasp operator-web` on loopback; yields the page URL and the client."""
     endpoint, port = free_endpoint(), free_endpoint().rsplit(":", 1)[1]
     teleop = _cli("teleop", "--session", "page", "--listen", endpoint, "--out", str(tmp_path / "demos"),
-                  "--episodes", "1", "--operator-id", "web")
+                  "--operator-id", "web", *teleop_args)
     bridge = _cli("operator-web", "--session", "page", "--connect", endpoint, "--listen", f"127.0.0.1:{port}",
                   "--cert-dir", str(tmp_path / "cert"))
     try:
-        url = _page_url(bridge)
+        yield _page_url(bridge), teleop
+    finally:
+        for process in (teleop, bridge):
+            process.terminate()
+            process.wait(timeout=20)
+
+
+def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
+    with _robot_and_bridge(tmp_path, "--episodes", "1") as (url, teleop):
         refused = browser.new_page()
         refused.goto(re.sub(r"token=\S+", "token=wrong", url))
         refused.wait_for_function("document.getElementById('connection').textContent.includes('refused')")
@@ -80,9 +92,57 @@ def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
         assert teleop.wait(timeout=180) == 0, teleop.stdout.read()
         page.wait_for_function("window.rcgrasp.state.status === 'success'", timeout=10_000)
         assert page.evaluate("window.rcgrasp.stats.rejected") == []
-    finally:
-        for process in (teleop, bridge):
-            process.terminate()
-            process.wait(timeout=20)
     summary = DemoSet(tmp_path / "demos").summary()
     assert summary["episodes"] == 1 and summary["successful"] == 1, summary
+
+
+CONTROLLER = """([what, a, b, c, d]) => {
+  const hand = window.rcgrasp.xrDevice.controllers.right;
+  if (what === "move") hand.position.set(a, b, c);
+  else hand.updateButtonValue(a, b);
+}"""
+
+
+def _target(page) -> list[float]:
+    return page.evaluate("window.rcgrasp.target.position.toArray()")
+
+
+def _press(page, button: str) -> None:
+    page.evaluate(CONTROLLER, ["button", button, 1, 0, 0])
+    page.wait_for_timeout(400)  # the page samples the gamepad at 20 Hz
+    page.evaluate(CONTROLLER, ["button", button, 0, 0, 0])
+    page.wait_for_timeout(400)
+
+
+def test_an_emulated_quest_controller_calibrates_moves_grips_and_clutches(browser, tmp_path):
+    with _robot_and_bridge(tmp_path) as (url, _):
+        page = browser.new_page()
+        page.goto(url + "&emulate=quest3")
+        page.wait_for_function("window.rcgrasp.state !== null && window.rcgrasp.xrDevice", timeout=180_000)
+        page.click("#enter-vr")
+        page.wait_for_function("window.rcgrasp.presenting", timeout=30_000)
+        page.evaluate(CONTROLLER, ["move", 0.2, 1.3, -0.4, 0])
+        _press(page, "thumbstick")  # calibrate: the controller now stands for the hand where it is
+        tcp = page.evaluate("window.rcgrasp.state.tcp_position")
+        assert _target(page) == pytest.approx(tcp, abs=0.01)
+        _press(page, "a-button")  # start an episode
+        page.wait_for_function("window.rcgrasp.state.status === 'running'", timeout=30_000)
+        start = _target(page)
+        page.evaluate(CONTROLLER, ["move", 0.25, 1.3, -0.4, 0])  # 5 cm along the world x = the base x
+        page.wait_for_timeout(400)
+        moved = _target(page)
+        assert moved[0] - start[0] == pytest.approx(0.05, abs=0.005) and moved[1:] == pytest.approx(start[1:], abs=0.005)
+        page.evaluate(CONTROLLER, ["button", "trigger", 0.7, 0, 0])
+        page.wait_for_timeout(400)
+        assert page.evaluate("window.rcgrasp.target.gripper") == pytest.approx(0.7, abs=0.01)
+        page.evaluate(CONTROLLER, ["button", "squeeze", 1, 0, 0])  # clutch in: the hand moves, the target not
+        page.wait_for_timeout(300)
+        page.evaluate(CONTROLLER, ["move", 0.35, 1.3, -0.4, 0])
+        page.wait_for_timeout(400)
+        assert _target(page) == pytest.approx(moved, abs=0.002)
+        page.evaluate(CONTROLLER, ["button", "squeeze", 0, 0, 0])  # clutch out, then 2 cm more from here
+        page.wait_for_timeout(400)
+        page.evaluate(CONTROLLER, ["move", 0.37, 1.3, -0.4, 0])
+        page.wait_for_timeout(400)
+        assert _target(page)[0] - moved[0] == pytest.approx(0.02, abs=0.005)
+        assert page.evaluate("window.rcgrasp.stats.rejected") == [] and page.evaluate("window.rcgrasp.stats.sent") > 20

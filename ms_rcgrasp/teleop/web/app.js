@@ -3,7 +3,8 @@
 // `target` messages (docs/teleop-protocol.md) sent through the bridge (`rcgrasp operator-web`).
 //
 // Modes: `immersive-vr` with a controller (Enter VR), desktop (mouse and keyboard), and
-// `?synthetic=1`, which drives the target along a scripted path (tests, screenshots).
+// `?synthetic=1`, which drives the target along a scripted path (tests, screenshots);
+// `?emulate=quest3` installs the iwer WebXR emulator first, so tests can drive an emulated controller.
 // Everything is drawn in the robot base frame (x forward, z up) inside `robotRoot`.
 import * as THREE from "three";
 
@@ -67,7 +68,8 @@ const vec = (p) => new THREE.Vector3(...p);
 const target = { position: null, quaternion: new THREE.Quaternion(), gripper: 0, command: "none" };
 let state = null, seq = 0, socket = null, flashUntil = 0;
 const stats = { sent: 0, states: 0, rejected: [] };
-window.rcgrasp = { stats, target, mode: MODE, get state() { return state; } };
+window.rcgrasp = { stats, target, mode: MODE, get state() { return state; },
+  get presenting() { return renderer.xr.isPresenting; } };
 
 function grabTcp(s) {  // the target starts where the hand is: nothing jumps when an episode starts
   target.position = vec(s.tcp_position);
@@ -161,8 +163,13 @@ addEventListener("wheel", (e) => { orbit.distance = THREE.MathUtils.clamp(orbit.
 // calibration (thumbstick press: the controller held at the shown TCP), and again when the clutch
 // (squeeze) is released, so the operator can re-grip without moving the robot.
 const xr = { gripFromTcp: null, clutch: false, previous: [] };
-const grip = renderer.xr.getControllerGrip(0);
-scene.add(grip);
+const grips = [0, 1].map((i) => {  // three numbers controllers by connection order; we want the hand in use
+  const g = renderer.xr.getControllerGrip(i);
+  g.addEventListener("connected", (e) => { g.userData.handedness = e.data.handedness; });
+  scene.add(g);
+  return g;
+});
+let grip = grips[0];
 function baseFromGrip() {
   return new THREE.Matrix4().copy(robotRoot.matrixWorld).invert().multiply(grip.matrixWorld);
 }
@@ -174,6 +181,7 @@ function xrStep(session) {
   const source = [...session.inputSources].find((s) => s.gamepad && s.handedness === "right")
     ?? [...session.inputSources].find((s) => s.gamepad);
   if (!source || !state) return;
+  grip = grips.find((g) => g.userData.handedness === source.handedness) ?? grips[0];
   const buttons = source.gamepad.buttons, pressed = buttons.map((b) => b.pressed);
   const edge = (i) => pressed[i] && !xr.previous[i];
   if (edge(3)) { grabTcp(state); anchor(target.position, target.quaternion); }    // thumbstick: calibrate
@@ -190,6 +198,11 @@ function xrStep(session) {
     target.position ??= new THREE.Vector3();
     pose.decompose(target.position, target.quaternion, scale);
   }
+}
+if (params.get("emulate") === "quest3") {  // tests: Meta's WebXR emulator (iwer) stands in for a headset
+  const { XRDevice, metaQuest3 } = await import("/static/vendor/iwer.module.js");
+  window.rcgrasp.xrDevice = new XRDevice(metaQuest3);
+  window.rcgrasp.xrDevice.installRuntime({ forceInstall: true });  // chromium has a navigator.xr with no device
 }
 if (navigator.xr && MODE !== "synthetic") {
   navigator.xr.isSessionSupported("immersive-vr").then((ok) => {
