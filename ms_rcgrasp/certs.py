@@ -114,12 +114,7 @@ def issue(folder: str | Path, role: str, name: str, hosts: tuple[str, ...] = (),
         ca_cert = x509.load_pem_x509_certificate((folder / CA_CERT).read_bytes())
     except FileNotFoundError:
         raise ValueError(f"{folder} holds no CA: create one with `rcgrasp certs init {folder}`") from None
-    sans = []
-    for host in dict.fromkeys((*LOOPBACK_HOSTS, *hosts)):
-        try:
-            sans.append(x509.IPAddress(ipaddress.ip_address(host)))
-        except ValueError:
-            sans.append(x509.DNSName(host))
+    sans = _subject_alt_names((*LOOPBACK_HOSTS, *hosts))
     key = ec.generate_private_key(ec.SECP256R1())
     cert = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)]))
             .issuer_name(ca_cert.subject).public_key(key.public_key()).serial_number(x509.random_serial_number())
@@ -175,6 +170,17 @@ def identity(folder: str | Path, role: str, name: str | None = None) -> Identity
     return found
 
 
+def _subject_alt_names(hosts) -> list:
+    """IP addresses as such, anything else as a DNS name (TLS name checks read these, not the CN)."""
+    sans = []
+    for host in dict.fromkeys(hosts):
+        try:
+            sans.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            sans.append(x509.DNSName(host))
+    return sans
+
+
 def self_signed(folder: str | Path, hosts: tuple[str, ...] = (), days: int = 825) -> tuple[Path, Path]:
     """The operator page's HTTPS certificate (WebXR needs a secure context on a LAN): made on
     first use in `folder`, kept while it covers `hosts`, remade when a new host is asked for.
@@ -189,12 +195,7 @@ def self_signed(folder: str | Path, hosts: tuple[str, ...] = (), days: int = 825
         have = {str(v) for v in sans.get_values_for_type(x509.DNSName) + sans.get_values_for_type(x509.IPAddress)}
         if set(wanted) <= have and cert.not_valid_after_utc > _now() + datetime.timedelta(days=1):
             return cert_path, key_path
-    sans = []
-    for host in wanted:
-        try:
-            sans.append(x509.IPAddress(ipaddress.ip_address(host)))
-        except ValueError:
-            sans.append(x509.DNSName(host))
+    sans = _subject_alt_names(wanted)
     key = ec.generate_private_key(ec.SECP256R1())
     subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "rcgrasp operator page")])
     cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject).public_key(key.public_key())
