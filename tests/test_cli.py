@@ -14,8 +14,8 @@ from ms_rcgrasp.cli import build_parser
 def test_help_lists_every_subcommand_with_help_text():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    assert set(sub.choices) == {"run", "render", "teleop", "operator", "operator-web", "demos", "learn", "train", "eval", "bench",
-                               "certs"}
+    assert set(sub.choices) == {"run", "render", "teleop", "operator", "operator-web", "demos", "learn", "train",
+                                "eval", "bench", "certs"}
     for action in sub._choices_actions:
         assert action.help, f"subcommand {action.dest} has no help text"
     out = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "--help"], capture_output=True, text=True)
