@@ -81,19 +81,22 @@ class UrdfChain:
 
     def forward(self, q: np.ndarray) -> np.ndarray:
         """4x4 pose of the tip link in the root link's frame for active-joint positions `q`."""
+        return self.frames(q)[-1]
+
+    def frames(self, q: np.ndarray) -> list[np.ndarray]:
+        """4x4 pose of every joint's child link along the chain, root side first (the last is the tip)."""
         q = np.asarray(q, dtype=float)
         if q.shape != (len(self.active_joints),):
             raise ValueError(f"expected {len(self.active_joints)} joint positions, got shape {q.shape}")
-        pose = np.eye(4)
-        values = iter(q)
+        pose, values, frames = np.eye(4), iter(q), []
         for joint in self.joints:
             pose = pose @ joint.origin
-            if joint.kind == "fixed":
-                continue
-            motion = np.eye(4)
-            if joint.kind == "prismatic":
-                motion[:3, 3] = joint.axis * next(values)
-            else:
-                motion[:3, :3] = axis_angle_matrix(joint.axis, next(values))
-            pose = pose @ motion
-        return pose
+            if joint.kind != "fixed":
+                motion = np.eye(4)
+                if joint.kind == "prismatic":
+                    motion[:3, 3] = joint.axis * next(values)
+                else:
+                    motion[:3, :3] = axis_angle_matrix(joint.axis, next(values))
+                pose = pose @ motion
+            frames.append(pose)
+        return frames

@@ -105,9 +105,14 @@ def tls_settings(tls: TLSConfig) -> dict:
             "access_control": access_control(certs.issued(tls.folder))}
 
 
-def _loopback(endpoint: str) -> bool:
-    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+def is_loopback_host(host: str) -> bool:
+    """Whether binding to `host` keeps a service on this machine (Zenoh, the operator page, Foxglove)."""
+    host = host.strip("[]")
     return host in ("localhost", "127.0.0.1", "::1") or host.startswith("127.")
+
+
+def _loopback(endpoint: str) -> bool:
+    return is_loopback_host(endpoint.split("/", 1)[-1].rsplit(":", 1)[0])
 
 
 def _as_tls(endpoint: str) -> str:

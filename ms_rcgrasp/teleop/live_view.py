@@ -14,12 +14,13 @@ import time
 
 import foxglove
 
+from ..transport import is_loopback_host
 from .recording import SCHEMAS, TOPICS
 
 
 class LiveView:
     def __init__(self, port: int = 8765, host: str = "127.0.0.1"):
-        if host not in ("127.0.0.1", "localhost", "::1"):
+        if not is_loopback_host(host):
             raise ValueError(f"the live view streams unauthenticated; it binds to loopback only, not {host!r} "
                              "(use an SSH tunnel to watch from another machine)")
         self.context = foxglove.Context()

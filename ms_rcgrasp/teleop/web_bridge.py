@@ -16,24 +16,22 @@ operates a session at a time; a second is told that the session is taken and clo
 from __future__ import annotations
 
 import asyncio
-import ipaddress
 import json
 import logging
 import secrets
 import ssl
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
 from aiohttp import WSMsgType, web
 
 from .. import certs
-from ..kinematics import UrdfChain, axis_angle_matrix
+from ..kinematics import UrdfChain
 from ..logs import RateLimitedLog
 from ..paths import ARM_URDF
-from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
+from ..transport import DEFAULT_ENDPOINT, ZenohConfig, is_loopback_host, open_session
 from .protocol import ProtocolError, decode_state, decode_target, encode, state_key, target_key
 
 log = logging.getLogger("rcgrasp.operator_web")
@@ -91,7 +89,7 @@ class WebBridge:
         except ProtocolError as exc:
             self.rejections.warning("state", "ignored a malformed state: %s", exc)
             return
-        data = json.loads(sample.payload.to_bytes())
+        data = asdict(state)  # the fields the protocol knows, parsed once
         data["link_points"] = self.link_points(state.joint_positions[:len(self.chain.active_joints)])
         text = json.dumps({"type": "state", "state": data})
         if self._loop is not None:
@@ -104,19 +102,7 @@ class WebBridge:
 
     def link_points(self, q) -> list[list[float]]:
         """Base-frame origins of every joint from the base to the TCP: the page's stick robot."""
-        pose, values, points = np.eye(4), iter(np.asarray(q, float)), [[0.0, 0.0, 0.0]]
-        for joint in self.chain.joints:
-            pose = pose @ joint.origin
-            if joint.kind != "fixed":
-                motion = np.eye(4)
-                angle = next(values)
-                if joint.kind == "prismatic":
-                    motion[:3, 3] = joint.axis * angle
-                else:
-                    motion[:3, :3] = axis_angle_matrix(joint.axis, angle)
-                pose = pose @ motion
-            points.append([round(float(v), 5) for v in pose[:3, 3]])
-        return points
+        return [[0.0, 0.0, 0.0]] + [[round(float(v), 5) for v in f[:3, 3]] for f in self.chain.frames(q)]
 
     # ------------------------------------------------------------------ page -> Zenoh
     def handle_browser_message(self, text: str) -> str | None:
@@ -201,7 +187,7 @@ class WebBridge:
     # ------------------------------------------------------------------ running
     def ssl_context(self) -> ssl.SSLContext | None:
         if self.config.plain_http:
-            if not _loopback(self.config.host):
+            if not is_loopback_host(self.config.host):
                 raise ValueError(f"plain HTTP on {self.config.host} would let anyone on the network watch the token; "
                                  "plain HTTP is for loopback only (adb reverse): drop --plain-http")
             return None
@@ -232,15 +218,6 @@ class WebBridge:
         self._publisher.undeclare()
         if self._own_session:
             self.zenoh.close()
-
-
-def _loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def run_operator_web(config: WebOperatorConfig) -> None:

@@ -84,6 +84,18 @@ async def _wait(condition, timeout=5.0):
         await asyncio.sleep(0.05)
 
 
+async def _first_state(robot: Robot, ws, payload: bytes) -> dict:
+    """Publish until the page hears it: right after the sessions open, Zenoh may not have routed
+    the bridge's subscriber to the robot's publisher yet, and a state put before that is lost."""
+    for _ in range(50):
+        robot.states.put(payload)
+        try:
+            return await ws.receive_json(timeout=0.1)
+        except asyncio.TimeoutError:
+            continue
+    raise AssertionError("no state reached the page")
+
+
 def test_the_websocket_needs_the_printed_token(robot):
     async def scenario(bridge, client):
         for query in ("", "?token=wrong", "?token=tok2"):
@@ -144,8 +156,7 @@ def test_states_reach_the_page_with_the_arms_joint_origins(robot):
     async def scenario(bridge, client):
         ws = await client.ws_connect("/ws?token=tok")
         await ws.receive_json()
-        robot.states.put(encode(_state(q)))
-        message = await ws.receive_json(timeout=5)
+        message = await _first_state(robot, ws, encode(_state(q)))
         assert message["type"] == "state" and message["state"]["task_index"] == 1
         points = np.asarray(message["state"]["link_points"])
         tcp = UrdfChain(ARM_URDF, "tcp").forward(np.asarray(q))[:3, 3]
