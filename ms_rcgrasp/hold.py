@@ -5,7 +5,8 @@ grasp would lift the cup, so the evaluation follows every success with this test
 closed and the TCP rises `lift` m over `steps` control steps, steered by the teleop client's
 Jacobian IK toward a target moving straight up. Held = the cup rose at least `min_rise` and stayed
 within `max_slip` of where it sat in the hand at every step. It does not change the training
-success condition; it is measured beside it.
+success condition; it is measured beside it. Each result also says where the hand closed
+(`grasp_placement`): a dropped cup is read against it.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from .objects.cup import grasp_frame_world
 from .scripted import IKExpert
 
 
@@ -36,6 +38,7 @@ def lift_and_check(env, test: HoldTest = HoldTest()) -> dict:
     """Run the lift on `env` (a single RCGrasp env in the state a grasp left it) and judge it.
     Steps the unwrapped env: the episode has ended, and its wrappers' bookkeeping is over."""
     base = env.unwrapped
+    placement = grasp_placement(base)
     expert = IKExpert(base)
     cup0, tcp0 = _cup_position(base), _tcp_position(base)
     start = expert.kinematics.tcp_pose(expert.qpos())
@@ -47,7 +50,23 @@ def lift_and_check(env, test: HoldTest = HoldTest()) -> dict:
         offset_now = _cup_position(base) - _tcp_position(base)
         slip = max(slip, float(np.linalg.norm(offset_now - (cup0 - tcp0))))
     rise = float(_cup_position(base)[2] - cup0[2])
-    return dict(held=rise >= test.min_rise and slip <= test.max_slip, rise=rise, slip=slip)
+    return dict(held=rise >= test.min_rise and slip <= test.max_slip, rise=rise, slip=slip, **placement)
+
+
+PLACEMENT = ("depth_mm", "closing_mm", "normal_mm", "roll_deg")
+"""`grasp_placement`'s keys"""
+
+
+def grasp_placement(base) -> dict[str, float]:
+    """Where the TCP sits against the grasp frame, in the frame's axes: `depth_mm` along the
+    approach (negative: short of the point), `closing_mm` along the closing axis, `normal_mm`
+    along the third axis, and `roll_deg`, the closing axis's misalignment (the env's `roll_error`)."""
+    point, approach, closing = (v[0].double() for v in grasp_frame_world(base.cup.pose, base.cup_spec))
+    offset = base.agent.tcp_pose.p[0].double() - point
+    hand_y = base.agent.tcp_pose.to_transformation_matrix()[0, :3, 1].double()
+    return dict(depth_mm=1000 * float(offset @ approach), closing_mm=1000 * float(offset @ closing),
+                normal_mm=1000 * float(offset @ torch.linalg.cross(approach, closing)),
+                roll_deg=float(np.degrees(np.arccos(min(1.0, abs(float(hand_y @ closing)))))))
 
 
 def _cup_position(base) -> np.ndarray:

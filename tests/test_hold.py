@@ -46,7 +46,10 @@ def test_fingertips_on_the_handle_pass_the_success_test_but_drop_the_cup(env):
     the approach, the env counts a grasp (within its 2.4 cm), and the lift leaves the cup behind."""
     info = close_expert_grasp(env, seed=0, offset=(0.0, 0.0, -0.02))
     assert bool(info["success"][0])
-    assert not lift_and_check(env)["held"]
+    result = lift_and_check(env)
+    assert not result["held"]
+    assert -22 < result["depth_mm"] < -17, "the placement reads the 2 cm short of the point"
+    assert abs(result["closing_mm"]) < 2 and abs(result["normal_mm"]) < 2
 
 
 def test_releasing_the_hand_during_the_lift_drops_the_cup(env):

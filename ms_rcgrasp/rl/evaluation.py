@@ -6,7 +6,8 @@ says so (or the single policy of a baseline), on the seeds of a named range (`se
 rows, so every run is judged on the same episodes: the chained env for `rcgrasp eval`, a single
 task's env for `rcgrasp learn --eval-episodes` (the 100-episode success window of training is too
 noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
-(`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it. The
+(`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it, and
+`hold_placement` where the held and the dropped grasps closed (mean absolute offsets). The
 video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privileged IK expert
 (`ms_rcgrasp.scripted`) on the same episodes: the reference a learned policy is read against.
 """
@@ -20,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..hold import HoldTest, lift_and_check
+from ..hold import PLACEMENT, HoldTest, lift_and_check
 from ..scripted import IKExpert
 from ..seeds import EVALUATION, SeedRange
 from ..tasks import CHAINED_ENV_ID
@@ -133,10 +134,19 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
     outcomes = {k: sum(r["outcome"] == k for r in results) for k in OUTCOMES}
     tested = [r["hold"] for r in successes if "hold" in r]
     hold = dict(held=sum(h["held"] for h in tested), hold_tested=len(tested),
-                hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None)
+                hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None,
+                hold_placement={group: _mean_placement([h for h in tested if h["held"] == (group == "held")])
+                                for group in ("held", "dropped")})
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
                 outcomes=outcomes, mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
                 demo_mean_steps=demo_mean_steps)
+
+
+def _mean_placement(tests: list[dict]) -> dict[str, float] | None:
+    """Mean absolute grasp offsets (`ms_rcgrasp.hold.grasp_placement`) of some hold tests."""
+    if not tests:
+        return None
+    return {key: round(float(np.mean([abs(t[key]) for t in tests])), 2) for key in PLACEMENT}

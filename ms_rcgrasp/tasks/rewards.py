@@ -21,6 +21,8 @@ from .geometry import GraspGeometry
 PRECISION_LENGTH = 0.02
 """length scale (m) of the precision terms' potential 1 - tanh(d / PRECISION_LENGTH): most of its
 rise lies in the last few centimetres, where the linear progress terms pay almost nothing"""
+CENTER_LENGTH = 0.005
+"""length scale (m) of Task 3's `centered_success`: half its value is gone 2.7 mm from the point"""
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,11 @@ class CloseHandRewards:
 
     closing_progress: float = 20.0
     """per m the finger opening shrank while the hand is at the grasp point"""
+    centered_success: float = 0.0
+    """at success, per unit of 1 - tanh(d / CENTER_LENGTH) of the distance d to the grasp point: a
+    grasp's quality, paid once, so (unlike a potential) it also raises the value Task 2 hands
+    over into. Success allows 24 mm; learned grasps that dropped the cup in the hold test closed
+    5-9 mm short of the point, those that held 2 mm (docs/learning.md)"""
     success: float = 100.0
     """hand closed to the grasp at the grasp point, both fingers on the handle (the paper's 100)"""
     timeout: float = -5.0
@@ -128,6 +135,7 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
     if task == 3:
         return dict(
             closing_progress=(before.opening - now.opening) * f(events.at_grasp_point),
+            centered_success=f(events.success) * (1 - torch.tanh(now.grasp_distance / CENTER_LENGTH)),
             success=f(events.success), timeout=f(events.timeout), collision_env=f(events.collided_env),
             moved_away=f(events.moved_away), step=step,
         )

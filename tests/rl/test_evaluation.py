@@ -56,5 +56,8 @@ def test_the_expert_grasps_are_lift_tested_and_hold():
     result = evaluate_expert(episodes=2, env_id="RCGrasp-CloseHand-v1")
     assert result["success_rate"] == 1.0
     assert result["hold_tested"] == 2 and result["hold_rate"] == 1.0
+    held = result["hold_placement"]["held"]
+    assert result["hold_placement"]["dropped"] is None
+    assert held["depth_mm"] < 1.0 and held["closing_mm"] < 1.0 and held["roll_deg"] < 1.0, "the expert closes on the point"
     task1 = evaluate_expert(episodes=1, env_id="RCGrasp-FaceGraspDirection-v1")
     assert task1["hold_tested"] == 0 and task1["hold_rate"] is None  # no grasp to lift before Task 3

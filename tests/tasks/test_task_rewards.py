@@ -133,6 +133,22 @@ def test_task3_closing_progress_and_grasp(task_env):
     assert _terms(history, "task3/closing_progress").sum() > 0
 
 
+@pytest.mark.parametrize("short_mm,paid", [(0.0, (0.85, 1.0)), (8.0, (0.0, 0.1))])
+def test_task3_centered_success_pays_for_a_grasp_at_the_grasp_point(task_env, short_mm, paid):
+    """The hold lever: both grasps succeed, but one closed 8 mm short of the point earns almost
+    nothing of `centered_success` (weight 0 by default, set here)."""
+    weight = 50.0
+    env = task_env("RCGrasp-CloseHand-v1", reward_weights={"3": {"centered_success": weight}})
+    env.reset(seed=0)
+    shift = np.eye(4)
+    shift[2, 3] = -short_mm / 1000  # back along the hand's pointing axis
+    history = drive(env, lambda e: e.goal(3) @ shift, gripper=-1.0, steps=40)
+    assert history[-1][1]["success"][0]
+    terms = _terms(history, "task3/centered_success")
+    assert terms[:-1].sum() == 0.0, "paid at the success step only"
+    assert paid[0] * weight <= terms[-1] <= paid[1] * weight
+
+
 def test_task3_hand_moving_away_fails(task_env):
     env = task_env("RCGrasp-CloseHand-v1")
     env.reset(seed=0)
