@@ -72,7 +72,8 @@ class Heartbeat:
 @dataclass
 class Control:
     """learner (or orchestrator) -> workers: `command` is 'stop', 'set_reward_weights' (args: task,
-    weights) or 'set_start_frontiers' (args: task, frontiers, solved), see docs/protocol.md."""
+    weights), 'set_thresholds' (args: thresholds) or 'set_start_frontiers' (args: task, frontiers,
+    solved), see docs/protocol.md."""
 
     command: str
     args: dict = field(default_factory=dict)
@@ -100,7 +101,7 @@ SCALARS = {"weights": ("policy_version", "task"), "trajectory": ("worker_id", "p
            "stats": ("source", "values")}
 KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk, "heartbeat": Heartbeat, "control": Control,
          "stats": Stats}
-CONTROL_COMMANDS = ("stop", "set_reward_weights", "set_start_frontiers")
+CONTROL_COMMANDS = ("stop", "set_reward_weights", "set_thresholds", "set_start_frontiers")
 Message = WeightsMessage | TrajectoryChunk | Heartbeat | Control | Stats
 
 

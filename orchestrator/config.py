@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ms_rcgrasp.config_dicts import strict_from_dict
 from ms_rcgrasp.rl.config import TrainConfig
+from ms_rcgrasp.tasks.geometry import GraspThresholds, updated_thresholds
 
 PRESETS = Path(__file__).resolve().parent / "presets"
 EXPERIMENTS = ("fused", "gail-only", "rl-only")
@@ -18,21 +19,36 @@ EXPERIMENTS = ("fused", "gail-only", "rl-only")
 
 @dataclass
 class Schedule:
-    """One reward-weight change of the paper's adaptive reward design, applied to the running envs
-    through `set_reward_weights` when its trigger first holds for its task.
+    """One change of the paper's adaptive reward design (reward `weights`, through
+    `set_reward_weights`) or of a precision curriculum (grasp `thresholds`, through
+    `set_thresholds`: a task trained to a tighter tolerance than it is judged by hands the next
+    task states with margin), applied to the running envs when its trigger first holds for its task.
 
     Triggers: `task_steps` (the task has trained `at` env steps), `first_success` (the task's
-    recent success rate is above 0), `stage` (the task is in stage `at`). A task's schedules fire
-    in the order listed: each waits for the ones before it."""
+    recent success rate is above 0), `stage` (the task is in stage `at`), `success_rate` (the
+    task's success rate is at least `at` over `min_episodes` episodes since the schedule before
+    it fired, so a tightening waits for the policy to master the tolerance before it). A task's
+    schedules fire in the order listed: each waits for the ones before it."""
 
     when: str
-    weights: dict[str, float]
+    weights: dict[str, float] = field(default_factory=dict)
     at: float | str | None = None
     note: str = ""
+    thresholds: dict[str, float] = field(default_factory=dict)
+    """`GraspThresholds` fields to set (m, rad); evaluations keep the env's defaults"""
 
     def __post_init__(self):
-        if self.when not in ("task_steps", "first_success", "stage"):
-            raise ValueError(f"schedule trigger must be task_steps, first_success or stage, got {self.when!r}")
+        if self.when not in SCHEDULE_TRIGGERS:
+            raise ValueError(f"schedule trigger must be one of {', '.join(SCHEDULE_TRIGGERS)}, got {self.when!r}")
+        if not (self.weights or self.thresholds):
+            raise ValueError(f"a {self.when} schedule changes nothing: give it weights or thresholds")
+        try:  # a typo is an error when the preset loads, not when the schedule fires
+            updated_thresholds(GraspThresholds(), **self.thresholds)
+        except KeyError as exc:
+            raise ValueError(f"schedule thresholds: {exc.args[0]}") from None
+
+
+SCHEDULE_TRIGGERS = ("task_steps", "first_success", "stage", "success_rate")
 
 
 @dataclass

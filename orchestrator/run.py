@@ -42,7 +42,7 @@ from workers.launcher import start_worker, stop_processes
 from workers.learner import STATS_FILE, LearnerNode, LearnerNodeConfig
 
 from . import checkpoints
-from .config import OrchestratorConfig
+from .config import OrchestratorConfig, Schedule
 from .pools import end_states
 from .provenance import commits_label, source_commit
 from .reporting import MetricsLog, plot, write_report
@@ -88,7 +88,7 @@ class Orchestrator:
         self.n_workers = config.workers if workers is None else workers
         self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
-                                reward_weights={}, demos=self._stored(demos) if demos else None,
+                                reward_weights={}, thresholds={}, demos=self._stored(demos) if demos else None,
                                 evaluation=None, evaluation_before_whole=None, commits=[], wall_s=0.0,
                                 learner_episodes=None, stats_bytes=None)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
@@ -286,6 +286,8 @@ class Orchestrator:
             if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
                 pool = InitialStatePool.load(self._path(self.state["pools"][str(task)]))
                 kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
+            if self.state["thresholds"].get(str(task)):
+                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **self.state["thresholds"][str(task)]}
             weights = self._reward_weights(task)  # this task's only: a one-task env refuses the others'
             kwargs.pop("reward_weights", None)
             if weights:
@@ -299,6 +301,9 @@ class Orchestrator:
         kwargs = dict(base.env.kwargs)
         if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
             kwargs["reward_weights"] = {str(t): {**self._reward_weights(t), "step": 0.0} for t in (1, 2, 3)}
+            tightened = [self.state["thresholds"].get(str(t), {}) for t in (1, 2, 3)]  # one env: a later task's wins
+            if any(tightened):
+                kwargs["thresholds"] = {k: v for t in [kwargs.get("thresholds", {}), *tightened] for k, v in t.items()}
         return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.demos_path,
                        total_env_steps=budget, single_policy=phase == "baseline",
                        seed=base.seed + 7919 * self.state["launches"])
@@ -364,8 +369,7 @@ class Orchestrator:
         """Schedules and the stage machine for one update; True if the stage switched."""
         machine = self.machines[task]
         for schedule in machine.due_schedules(m):
-            self._set_reward_weights(task, schedule.weights)
-            self._note(f"task {task} at {m.task_steps} steps: {schedule.when} schedule {schedule.weights} {schedule.note}")
+            self._apply_schedule(task, schedule, m)
         switch = machine.observe(m)
         if switch is None:
             return False
@@ -382,8 +386,18 @@ class Orchestrator:
             self._note(f"task {task} at {m.task_steps} steps: policy std raised to at least {plan.step_min_std} "
                        f"(mean {std:.3f}) for the step-penalty stage")
         for schedule in machine.due_schedules(m):  # `stage` schedules of the new stage
-            self._set_reward_weights(task, schedule.weights)
+            self._apply_schedule(task, schedule, m)
         return True
+
+    def _apply_schedule(self, task: int, schedule: Schedule, m: Metrics) -> None:
+        if schedule.weights:
+            self._set_reward_weights(task, schedule.weights)
+        if schedule.thresholds:
+            self.state["thresholds"].setdefault(str(task), {}).update(schedule.thresholds)
+            if self.node is not None:
+                self.node.set_thresholds(**schedule.thresholds)
+        changes = {k: v for k, v in dict(weights=schedule.weights, thresholds=schedule.thresholds).items() if v}
+        self._note(f"task {task} at {m.task_steps} steps: {schedule.when} schedule {changes} {schedule.note}".rstrip())
 
     def _apply_stage(self, task: int, stage: Stage, node: LearnerNode | None) -> None:
         plan, tl = self.config.plan(task), self.task_learners[task]

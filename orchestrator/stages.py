@@ -61,6 +61,8 @@ class StageMachine:
     """indices of `plan.schedules` already applied"""
     successes_at_fire: int = 0
     """the success count when the last schedule fired: `first_success` waits for one after it"""
+    episodes_at_fire: int = 0
+    """the episode count when the last schedule fired: `success_rate` counts episodes after it"""
 
     def observe(self, m: Metrics) -> Switch | None:
         """Feed one update's metrics; returns the switch it triggers, already applied to `stage`."""
@@ -108,14 +110,21 @@ class StageMachine:
         for i, schedule in enumerate(self.plan.schedules):
             if i in self.fired:
                 continue
-            if not ((schedule.when == "task_steps" and m.task_steps >= float(schedule.at))
-                    or (schedule.when == "first_success" and m.successes > self.successes_at_fire)
-                    or (schedule.when == "stage" and self.stage.value == schedule.at)):
+            if not self._triggered(schedule, m):
                 break
             self.fired.append(i)
-            self.successes_at_fire = m.successes
+            self.successes_at_fire, self.episodes_at_fire = m.successes, m.episodes
             due.append(schedule)
         return due
+
+    def _triggered(self, schedule: Schedule, m: Metrics) -> bool:
+        if schedule.when == "task_steps":
+            return m.task_steps >= float(schedule.at)
+        if schedule.when == "first_success":
+            return m.successes > self.successes_at_fire
+        if schedule.when == "stage":
+            return self.stage.value == schedule.at
+        return m.episodes - self.episodes_at_fire >= self.plan.min_episodes and m.success_rate >= float(schedule.at)
 
     def _follow_counter_restart(self, m: Metrics) -> None:
         """A run resumed from a checkpoint without the learner's episode counts (written before
@@ -125,16 +134,19 @@ class StageMachine:
             self.stage_start_episodes = 0
         if m.successes < self.successes_at_fire:
             self.successes_at_fire = 0
+        if m.episodes < self.episodes_at_fire:
+            self.episodes_at_fire = 0
 
     def state(self) -> dict:
         return dict(stage=self.stage.value, stage_start_steps=self.stage_start_steps,
                     stage_start_episodes=self.stage_start_episodes, points=self.points, fired=self.fired,
-                    successes_at_fire=self.successes_at_fire)
+                    successes_at_fire=self.successes_at_fire, episodes_at_fire=self.episodes_at_fire)
 
     @classmethod
     def from_state(cls, plan: TaskPlan, state: dict) -> "StageMachine":
         return cls(plan, Stage(state["stage"]), state["stage_start_steps"], state["stage_start_episodes"],
-                   [tuple(p) for p in state["points"]], list(state["fired"]), state.get("successes_at_fire", 0))
+                   [tuple(p) for p in state["points"]], list(state["fired"]), state.get("successes_at_fire", 0),
+                   state.get("episodes_at_fire", 0))
 
 
 def plateau_change(points: list[tuple[float, float]], window: int) -> float | None:

@@ -150,6 +150,13 @@ class LearnerNode:
         current[str(task)] = {**current.get(str(task), {}), **weights}
         self.send_control("set_reward_weights", task=task, weights=weights)
 
+    def set_thresholds(self, **thresholds: float) -> None:
+        """Change the grasp tolerances on every worker (the orchestrator's precision schedules);
+        workers that join later get them with the run config."""
+        kwargs = self.config.env.kwargs  # a new dict, not an update: the preset's may be shared
+        kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **thresholds}
+        self.send_control("set_thresholds", thresholds=thresholds)
+
     # ------------------------------------------------------------------ main loop
     def run(self, on_update: Callable[[int, dict], None] | None = None, timeout_s: float | None = None,
             restart_workers: bool = False, local_workers: Sequence[BaseProcess] = ()) -> dict:

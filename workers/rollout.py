@@ -239,6 +239,8 @@ class RolloutWorker:
                 self.stop_requested.set()
             elif message.command == "set_reward_weights":
                 self._set_reward_weights(env, message)
+            elif message.command == "set_thresholds":
+                self._set_thresholds(env, message)
             elif message.command == "set_start_frontiers":
                 self._set_start_frontiers(collector, message)
 
@@ -249,6 +251,13 @@ class RolloutWorker:
             log.info("worker %s: task %d reward weights now %s", self.config.worker_id, task, new)
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             self.rate_log.warning("reward weights", "ignored set_reward_weights %s: %s", message.args, exc)
+
+    def _set_thresholds(self, env, message: Control) -> None:
+        try:
+            new = env.get_wrapper_attr("set_thresholds")(**dict(message.args["thresholds"]))
+            log.info("worker %s: grasp thresholds now %s", self.config.worker_id, new)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            self.rate_log.warning("thresholds", "ignored set_thresholds %s: %s", message.args, exc)
 
     def _set_start_frontiers(self, collector: RolloutCollector, message: Control) -> None:
         sampler = collector.start_sampler

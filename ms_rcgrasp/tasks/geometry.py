@@ -7,7 +7,8 @@ without a simulator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import torch
@@ -57,6 +58,19 @@ class GraspGeometry:
 def grasp_thresholds(value: GraspThresholds | dict | None) -> GraspThresholds:
     """The env's `thresholds=` argument as a config (see `config_argument`)."""
     return config_argument(GraspThresholds, value, "grasp thresholds")
+
+
+def updated_thresholds(thresholds: GraspThresholds, **changes: float) -> GraspThresholds:
+    """A copy with `changes` applied to scalar tolerances; unknown names (or `pregrasp_range`, a
+    pair) and values that are not finite and positive are errors naming them."""
+    scalars = {f.name for f in fields(GraspThresholds) if f.type in (float, "float")}
+    unknown = sorted(set(changes) - scalars)
+    if unknown:
+        raise KeyError(f"no scalar grasp threshold(s) {unknown}; they are {sorted(scalars)}")
+    for name, value in changes.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"grasp threshold {name!r} must be a finite positive number, got {value!r}")
+    return replace(thresholds, **{k: float(v) for k, v in changes.items()})
 
 
 def _angle(cos: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,7 @@ is committed in `step`, after the reward is known.
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import asdict, fields
 
 import numpy as np
 import torch
@@ -32,6 +32,7 @@ from .geometry import (
     grasp_geometry,
     grasp_thresholds,
     keeps_facing,
+    updated_thresholds,
 )
 from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
 from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
@@ -99,6 +100,13 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
 
     def get_reward_weights(self) -> dict[int, dict[str, float]]:
         return {task: as_dict(w) for task, w in self.reward_weights.items()}
+
+    def set_thresholds(self, **changes: float) -> dict:
+        """Change the tasks' tolerances (`GraspThresholds` fields) from the next step on; returns
+        them all. The orchestrator's precision schedules tighten a task's tolerance this way while
+        its envs run (`docs/orchestrator.md`); evaluations keep the defaults."""
+        self.thresholds = updated_thresholds(self.thresholds, **changes)
+        return asdict(self.thresholds)
 
     @property
     def reward_scale(self) -> float:

@@ -6,8 +6,9 @@ import json
 
 import pytest
 
-from orchestrator.config import OrchestratorConfig
+from orchestrator.config import OrchestratorConfig, Schedule
 from orchestrator.run import Orchestrator
+from orchestrator.stages import Metrics
 
 
 def _orchestrator(tmp_path, demos, **train) -> Orchestrator:
@@ -25,6 +26,26 @@ def test_a_schedule_keeps_the_presets_own_reward_weights(tmp_path, recorded_demo
     assert whole == {"position_precision": 5.0, "step": 0.0}  # the whole motion drops the step penalty
     # a task the preset gives no weights gets none of the others' (its one-task env refuses them)
     assert "reward_weights" not in orchestrator._phase_config("task3").env.kwargs
+
+
+def test_a_precision_schedule_tightens_its_tasks_envs_and_the_whole_motions(tmp_path, recorded_demos):
+    from ms_rcgrasp.rl.rollout import make_env
+
+    orchestrator = _orchestrator(tmp_path, recorded_demos[0])
+    schedule = Schedule("success_rate", at=0.8, thresholds={"grasp_distance": 0.006})
+    orchestrator._apply_schedule(2, schedule, Metrics(task_steps=1000, episodes=100, success_rate=0.9,
+                                                      mean_return=0.0, mean_length=20.0))
+    assert orchestrator._phase_config("task2").env.kwargs["thresholds"] == {"grasp_distance": 0.006}
+    assert "thresholds" not in orchestrator._phase_config("task1").env.kwargs
+    whole = orchestrator._phase_config("whole").env
+    assert whole.kwargs["thresholds"] == {"grasp_distance": 0.006}
+    env = make_env(whole)
+    try:
+        assert env.unwrapped.thresholds.grasp_distance == 0.006
+    finally:
+        env.close()
+    assert "grasp_distance" in orchestrator.state["notes"][-1]
+    assert orchestrator.config.train.env.kwargs.get("thresholds") is None, "the preset itself is unchanged"
 
 
 def test_every_phase_of_the_goal_preset_makes_its_env(tmp_path, recorded_demos):

@@ -93,6 +93,23 @@ def test_schedules_fire_once_in_order_at_their_trigger():
     assert machine.due_schedules(m(900, 0, 0.1)) == []
 
 
+def test_a_precision_schedule_waits_until_the_tolerance_before_it_is_mastered():
+    """Each tightening needs `min_episodes` episodes since the one before it, at the success rate:
+    the window right after a tightening still holds the looser tolerance's episodes."""
+    plan = TaskPlan(2, min_episodes=10, schedules=[
+        Schedule("success_rate", at=0.8, thresholds={"grasp_distance": 0.009}),
+        Schedule("success_rate", at=0.8, thresholds={"grasp_distance": 0.006})])
+    machine = StageMachine(plan)
+    assert machine.due_schedules(m(100, 5, 0.9)) == []  # too few episodes
+    assert machine.due_schedules(m(200, 12, 0.7)) == []  # not yet mastered
+    assert [s.thresholds for s in machine.due_schedules(m(300, 14, 0.85))] == [{"grasp_distance": 0.009}]
+    assert machine.due_schedules(m(400, 20, 0.9)) == []  # 6 episodes since: the window is the old tolerance's
+    assert machine.due_schedules(m(500, 26, 0.6)) == []
+    assert [s.thresholds for s in machine.due_schedules(m(600, 30, 0.8))] == [{"grasp_distance": 0.006}]
+    back = StageMachine.from_state(plan, machine.state())
+    assert back.episodes_at_fire == 30 and back.due_schedules(m(700, 60, 1.0)) == []
+
+
 def test_a_resume_restarting_the_learners_counters_delays_no_rule():
     """After `--resume` the learner counts episodes and successes from 0 again: the stage's episode
     count and the schedules' success mark follow, instead of waiting for the old totals."""
@@ -124,6 +141,11 @@ def test_presets_load_and_bad_configs_name_the_problem():
         OrchestratorConfig(experiment="dagger")
     with pytest.raises(ValueError, match="trigger"):
         Schedule("sometimes", {})
+    with pytest.raises(ValueError, match="changes nothing"):
+        Schedule("success_rate", at=0.8)
+    with pytest.raises(ValueError, match="grasp_distanse"):
+        OrchestratorConfig.from_dict({"tasks": [{"task": 1}, {"task": 3}, {"task": 2, "schedules": [
+            {"when": "success_rate", "at": 0.8, "thresholds": {"grasp_distanse": 0.006}}]}]})
     with pytest.raises(ValueError, match="gail_sucess"):
         OrchestratorConfig.from_dict({"tasks": [{"task": 1, "gail_sucess": 0.3}, {"task": 2}, {"task": 3}]})
     for floors in (0.0, [0.0, 0.0], [-0.1, 0.3]):

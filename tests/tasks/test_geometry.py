@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from ms_rcgrasp.tasks.geometry import GraspThresholds, at_pregrasp, faces_grasp_direction, grasp_geometry, grasp_thresholds
+from ms_rcgrasp.tasks.geometry import (
+    GraspThresholds,
+    at_pregrasp,
+    faces_grasp_direction,
+    grasp_geometry,
+    grasp_thresholds,
+    updated_thresholds,
+)
 
 T = GraspThresholds()
 GRASP = torch.tensor([[0.0, 0.0, 0.05]])
@@ -56,3 +63,15 @@ def test_thresholds_from_a_json_dict_and_typos_rejected():
     assert grasp_thresholds(None) == T and grasp_thresholds(t) is t
     with pytest.raises(ValueError, match="axis_distanse"):
         grasp_thresholds({"axis_distanse": 0.03})
+
+
+def test_thresholds_change_one_scalar_at_a_time_and_bad_changes_name_the_problem():
+    tight = updated_thresholds(T, grasp_distance=0.006)
+    assert tight.grasp_distance == 0.006 and tight.hold_distance == T.hold_distance and T.grasp_distance == 0.012
+    with pytest.raises(KeyError, match="grasp_distanse"):
+        updated_thresholds(T, grasp_distanse=0.006)
+    with pytest.raises(KeyError, match="pregrasp_range"):
+        updated_thresholds(T, pregrasp_range=0.1)  # a pair, not a scalar tolerance
+    for bad in (float("nan"), float("inf"), 0.0, -0.01, True, "0.01"):
+        with pytest.raises(ValueError, match="grasp_distance"):
+            updated_thresholds(T, grasp_distance=bad)

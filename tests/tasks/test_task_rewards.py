@@ -229,3 +229,23 @@ def test_gripper_holds_the_lifted_cup_by_the_handle_without_jitter(task_env):
     assert float(raw.cup.pose.p[0, 2]) > lift_from + 0.04, "the cup must come up with the hand"
     assert raw.agent.is_grasping(raw.cup)[0]
     assert np.std(np.array(offsets), axis=0).max() < 1e-3, "the cup must not jitter in the hand"
+
+
+def test_a_tightened_grasp_tolerance_judges_the_next_step(task_env):
+    """The precision curriculum's env side: 8 mm short of the grasp point is Task 2's success at
+    the default 12 mm, not once the tolerance is 5 mm; a bad change leaves the tolerances as they were."""
+    env = task_env("RCGrasp-ApproachGraspPoint-v1")
+    env.reset(seed=1)
+    shift = np.eye(4)
+    shift[2, 3] = -0.008
+    env.get_wrapper_attr("set_thresholds")(grasp_distance=0.005)
+    history = drive(env, lambda e: e.goal(2) @ shift, steps=60)
+    assert not any(bool(info["success"][0]) for _, info in history)
+    assert 0.006 < float(history[-1][1]["geometry"]["grasp_distance"][0]) < 0.010
+    with pytest.raises(ValueError):
+        env.get_wrapper_attr("set_thresholds")(grasp_distance=float("nan"))
+    assert env.unwrapped.thresholds.grasp_distance == 0.005
+    new = env.get_wrapper_attr("set_thresholds")(grasp_distance=0.012)
+    assert new["grasp_distance"] == 0.012
+    _, _, _, _, info = env.step(IKExpert(env).action_to(IKExpert(env).goal(2) @ shift, 1.0))
+    assert info["success"][0]

@@ -1,5 +1,5 @@
-"""Control messages reach the env: reward-weight changes apply on a worker's env, bad ones are
-ignored with a log line, and late joiners get the changed weights with the run config."""
+"""Control messages reach the env: reward-weight and threshold changes apply on a worker's env,
+bad ones are ignored with a log line, and late joiners get the changes with the run config."""
 
 from __future__ import annotations
 
@@ -52,6 +52,39 @@ def test_late_workers_get_changed_reward_weights_with_the_config():
     env = make_env(served.env)
     try:
         assert env.unwrapped.get_reward_weights()[2]["step"] == -0.1
+    finally:
+        env.close()
+
+
+def test_threshold_commands_apply_to_the_workers_env_and_bad_ones_change_nothing(caplog):
+    worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
+    env = make_env(EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
+    try:
+        worker._controls = [encode(Control("set_thresholds", {"thresholds": {"grasp_distance": 0.006}}))]
+        worker._apply_controls(env, NO_CURRICULUM)
+        assert env.unwrapped.thresholds.grasp_distance == 0.006
+        with caplog.at_level(logging.WARNING):
+            worker._controls = [encode(Control("set_thresholds", {"thresholds": {"grasp_distance": 0.003, "nope": 1.0}})),
+                                encode(Control("set_thresholds", {"thresholds": {"grasp_distance": -1.0}}))]
+            worker._apply_controls(env, NO_CURRICULUM)
+        assert "nope" in caplog.text  # (the second warning of a kind within a second is rate-limited)
+        assert env.unwrapped.thresholds.grasp_distance == 0.006 and not worker.stop_requested.is_set()
+    finally:
+        env.close()
+        worker.close()
+
+
+def test_late_workers_get_changed_thresholds_with_the_config():
+    config = TrainConfig(env=EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1", kwargs={"thresholds": {"too_far": 0.5}}))
+    node = LearnerNode(config, LearnerNodeConfig(run="ctl", zenoh=ZenohConfig(listen=[free_endpoint()])), tasks=(2,))
+    try:
+        node.set_thresholds(grasp_distance=0.006)
+        served = TrainConfig.from_json(config.to_json())
+    finally:
+        node.close()
+    env = make_env(served.env)
+    try:
+        assert env.unwrapped.thresholds.grasp_distance == 0.006 and env.unwrapped.thresholds.too_far == 0.5
     finally:
         env.close()
 
