@@ -20,10 +20,13 @@ from ms_rcgrasp.tasks.initial_states import InitialStatePool
 
 
 def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: int, seed: int,
-               step_limit: int = 400) -> tuple[InitialStatePool | None, int]:
+               step_limit: int = 400, thresholds: dict[str, float] | None = None) -> tuple[InitialStatePool | None, int]:
     """Roll out tasks 1..`last_task`; returns (pool of states where `last_task` completed or None,
-    number of episodes that got there)."""
-    env = make_env(EnvConfig(env_id=CHAINED_ENV_ID, kwargs={"step_limit": step_limit}))
+    number of episodes that got there). `thresholds`: the tolerances the tasks were trained to (a
+    precision curriculum's), so a task hands over where its training taught it to, not at the
+    env's looser default."""
+    kwargs = {"step_limit": step_limit, **({"thresholds": thresholds} if thresholds else {})}
+    env = make_env(EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs))
     qpos, cup = [], []
     try:
         for episode in range(episodes):

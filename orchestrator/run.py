@@ -286,8 +286,8 @@ class Orchestrator:
             if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
                 pool = InitialStatePool.load(self._path(self.state["pools"][str(task)]))
                 kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
-            if self.state["thresholds"].get(str(task)):
-                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **self.state["thresholds"][str(task)]}
+            if self._trained_thresholds((task,)):
+                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **self._trained_thresholds((task,))}
             weights = self._reward_weights(task)  # this task's only: a one-task env refuses the others'
             kwargs.pop("reward_weights", None)
             if weights:
@@ -301,12 +301,16 @@ class Orchestrator:
         kwargs = dict(base.env.kwargs)
         if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
             kwargs["reward_weights"] = {str(t): {**self._reward_weights(t), "step": 0.0} for t in (1, 2, 3)}
-            tightened = [self.state["thresholds"].get(str(t), {}) for t in (1, 2, 3)]  # one env: a later task's wins
-            if any(tightened):
-                kwargs["thresholds"] = {k: v for t in [kwargs.get("thresholds", {}), *tightened] for k, v in t.items()}
+            if self._trained_thresholds((1, 2, 3)):
+                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **self._trained_thresholds((1, 2, 3))}
         return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.demos_path,
                        total_env_steps=budget, single_policy=phase == "baseline",
                        seed=base.seed + 7919 * self.state["launches"])
+
+    def _trained_thresholds(self, tasks) -> dict[str, float]:
+        """The tolerances precision schedules set for `tasks`, merged for one chained env (a later
+        task's value wins where two set the same one)."""
+        return {k: v for t in tasks for k, v in self.state["thresholds"].get(str(t), {}).items()}
 
     def _whole_base(self) -> int:
         if "whole_start_steps" not in self.state:
@@ -429,7 +433,8 @@ class Orchestrator:
     def _pool(self, task: int) -> None:
         """Roll out the learned policies of tasks 1..`task` for Task `task + 1`'s initial states."""
         policies = {t: self.task_learners[t].policy for t in range(1, task + 1)}
-        pool, reached = end_states(policies, task, self.config.pool_episodes, seed=50_000 + 1000 * task)
+        pool, reached = end_states(policies, task, self.config.pool_episodes, seed=50_000 + 1000 * task,
+                                   thresholds=self._trained_thresholds(range(1, task + 1)))
         if pool is None or reached < self.config.min_pool_states:
             self.state["pools"][str(task + 1)] = None
             self._note(f"task {task + 1} initial states: the learned policies reached the end of task {task} in "

@@ -45,6 +45,8 @@ def test_a_precision_schedule_tightens_its_tasks_envs_and_the_whole_motions(tmp_
     finally:
         env.close()
     assert "grasp_distance" in orchestrator.state["notes"][-1]
+    assert orchestrator._trained_thresholds(range(1, 3)) == {"grasp_distance": 0.006}, "Task 3's pool: where Task 2 learned to stop"
+    assert orchestrator._trained_thresholds((1,)) == {}
     assert orchestrator.config.train.env.kwargs.get("thresholds") is None, "the preset itself is unchanged"
 
 
@@ -120,3 +122,22 @@ def test_every_launch_counts_even_one_killed_before_its_first_checkpoint(tmp_pat
         with pytest.raises(Killed):
             orchestrator.run()
     assert orchestrator.launch_count() == 3 and len(orchestrator.launches_path.read_text().splitlines()) == 3
+
+
+def test_a_pool_is_rolled_out_at_the_tolerances_its_tasks_learned(monkeypatch):
+    """With Task 2 trained to 6 mm, its end states for Task 3 are taken where it reaches 6 mm,
+    not where the env's default 12 mm would already switch to Task 3."""
+    from orchestrator import pools
+
+    made = []
+
+    def make_env(config):
+        made.append(config.kwargs)
+        raise RuntimeError("stop here: only the env's config is tested")
+
+    monkeypatch.setattr(pools, "make_env", make_env)
+    for thresholds, expected in (({"grasp_distance": 0.006}, {"step_limit": 400, "thresholds": {"grasp_distance": 0.006}}),
+                                 (None, {"step_limit": 400})):
+        with pytest.raises(RuntimeError, match="stop here"):
+            pools.end_states({}, 2, episodes=1, seed=0, thresholds=thresholds)
+        assert made[-1] == expected
