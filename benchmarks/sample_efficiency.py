@@ -33,7 +33,7 @@ import torch
 from orchestrator.config import EXPERIMENTS, OrchestratorConfig
 from orchestrator.provenance import commits_label, source_commit
 from orchestrator.reporting import read_rows
-from orchestrator.run import Orchestrator
+from orchestrator.run import Orchestrator, evaluation_env_kwargs
 
 from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS, policy_variant, variant_label
@@ -96,7 +96,7 @@ def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
     chained = {"whole"} if config.experiment == "fused" else {"baseline"}  # where the chained grasp is trained
     policies = {t: tl.policy for t, tl in orchestrator.task_learners.items()}
     test = evaluate(policies, TEST_EPISODES, single_policy=config.experiment != "fused",
-                    demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=TEST)
+                    demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=TEST, env_kwargs=evaluation_env_kwargs(state))
     variant = config.train.policy_variant
     wall = state["wall_s"]
     return dict(
@@ -112,7 +112,7 @@ def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
 
 def _brief(evaluation: dict | None) -> dict | None:
     keys = ("episodes", "seed_range", "first_seed", "success_rate", "mean_steps", "mean_success_steps", "hold_rate",
-            "held", "hold_tested", "hold_placement", "outcomes", "demo_mean_steps")
+            "held", "hold_tested", "hold_placement", "thresholds", "outcomes", "demo_mean_steps")
     return None if evaluation is None else {k: evaluation.get(k) for k in keys}
 
 

@@ -74,7 +74,7 @@ def _eval(args: argparse.Namespace) -> int:
     from ms_rcgrasp.rl.evaluation import evaluate
     from ms_rcgrasp.seeds import EVALUATION, SeedRange
 
-    from .run import learned_policies
+    from .run import evaluation_env_kwargs, learned_policies
 
     run_dir = Path(args.dir)
     if args.seed_base is not None and args.seed_base < 0:
@@ -87,7 +87,7 @@ def _eval(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else run_dir / ("eval.json" if args.seed_base is None else f"eval_seed{args.seed_base}.json")
     result = evaluate(policies, args.episodes, single_policy=config.experiment != "fused",
                       demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=seeds,
-                      video_dir=run_dir / "videos" if args.video else None)
+                      video_dir=run_dir / "videos" if args.video else None, env_kwargs=evaluation_env_kwargs(state))
     print(json.dumps(result, indent=1))
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}", file=sys.stderr)

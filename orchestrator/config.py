@@ -21,8 +21,8 @@ EXPERIMENTS = ("fused", "gail-only", "rl-only")
 class Schedule:
     """One change of the paper's adaptive reward design (reward `weights`, through
     `set_reward_weights`) or of a precision curriculum (grasp `thresholds`, through
-    `set_thresholds`: a task trained to a tighter tolerance than it is judged by hands the next
-    task states with margin), applied to the running envs when its trigger first holds for its task.
+    `set_thresholds`: a task trained to a tighter tolerance hands the next task states with
+    margin), applied to the running envs when its trigger first holds for its task.
 
     Triggers: `task_steps` (the task has trained `at` env steps), `first_success` (the task's
     recent success rate is above 0), `stage` (the task is in stage `at`), `success_rate` (the
@@ -35,7 +35,8 @@ class Schedule:
     at: float | str | None = None
     note: str = ""
     thresholds: dict[str, float] = field(default_factory=dict)
-    """`GraspThresholds` fields to set (m, rad); evaluations keep the env's defaults"""
+    """`GraspThresholds` fields to lower (m, rad, N), never above the env's defaults: the run's
+    evaluations judge it at these (`orchestrator.run.evaluation_env_kwargs`)"""
 
     def __post_init__(self):
         if self.when not in SCHEDULE_TRIGGERS:
@@ -46,6 +47,11 @@ class Schedule:
             updated_thresholds(GraspThresholds(), **self.thresholds)
         except KeyError as exc:
             raise ValueError(f"schedule thresholds: {exc.args[0]}") from None
+        defaults = asdict(GraspThresholds())
+        looser = sorted(k for k, v in self.thresholds.items() if v > defaults[k])
+        if looser:  # evaluations judge a run at its trained tolerances: never easier than the task's defaults
+            raise ValueError(f"a schedule only tightens: {looser} above the defaults "
+                             f"{ {k: defaults[k] for k in looser} }")
 
 
 SCHEDULE_TRIGGERS = ("task_steps", "first_success", "stage", "success_rate")

@@ -79,6 +79,20 @@ def learned_policies(run_dir: str | Path) -> tuple[OrchestratorConfig, dict, dic
     return config, data["state"], policies
 
 
+def trained_thresholds(state: dict, tasks=(1, 2, 3)) -> dict[str, float]:
+    """The tolerances a run's precision schedules set for `tasks`, merged for one chained env (a
+    later task's value wins where two set the same one); {} without schedules."""
+    return {k: v for t in tasks for k, v in state.get("thresholds", {}).get(str(t), {}).items()}
+
+
+def evaluation_env_kwargs(state: dict) -> dict:
+    """A run's chained evaluations judge the task it trained: at its tightened tolerances (a
+    schedule only tightens, so this is never easier than the defaults), handing over between the
+    tasks where its policies learned to."""
+    thresholds = trained_thresholds(state)
+    return {"thresholds": thresholds} if thresholds else {}
+
+
 class Orchestrator:
     def __init__(self, config: OrchestratorConfig, run_dir: str | Path, demos: str | Path | None = None,
                  listen: str | None = None, workers: int | None = None, security: RunSecurity = RunSecurity()):
@@ -286,8 +300,8 @@ class Orchestrator:
             if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
                 pool = InitialStatePool.load(self._path(self.state["pools"][str(task)]))
                 kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
-            if self._trained_thresholds((task,)):
-                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **self._trained_thresholds((task,))}
+            if trained_thresholds(self.state, (task,)):
+                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **trained_thresholds(self.state, (task,))}
             weights = self._reward_weights(task)  # this task's only: a one-task env refuses the others'
             kwargs.pop("reward_weights", None)
             if weights:
@@ -301,16 +315,11 @@ class Orchestrator:
         kwargs = dict(base.env.kwargs)
         if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
             kwargs["reward_weights"] = {str(t): {**self._reward_weights(t), "step": 0.0} for t in (1, 2, 3)}
-            if self._trained_thresholds((1, 2, 3)):
-                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **self._trained_thresholds((1, 2, 3))}
+            if trained_thresholds(self.state, (1, 2, 3)):
+                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **trained_thresholds(self.state, (1, 2, 3))}
         return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.demos_path,
                        total_env_steps=budget, single_policy=phase == "baseline",
                        seed=base.seed + 7919 * self.state["launches"])
-
-    def _trained_thresholds(self, tasks) -> dict[str, float]:
-        """The tolerances precision schedules set for `tasks`, merged for one chained env (a later
-        task's value wins where two set the same one)."""
-        return {k: v for t in tasks for k, v in self.state["thresholds"].get(str(t), {}).items()}
 
     def _whole_base(self) -> int:
         if "whole_start_steps" not in self.state:
@@ -434,7 +443,7 @@ class Orchestrator:
         """Roll out the learned policies of tasks 1..`task` for Task `task + 1`'s initial states."""
         policies = {t: self.task_learners[t].policy for t in range(1, task + 1)}
         pool, reached = end_states(policies, task, self.config.pool_episodes, seed=50_000 + 1000 * task,
-                                   thresholds=self._trained_thresholds(range(1, task + 1)))
+                                   thresholds=trained_thresholds(self.state, range(1, task + 1)))
         if pool is None or reached < self.config.min_pool_states:
             self.state["pools"][str(task + 1)] = None
             self._note(f"task {task + 1} initial states: the learned policies reached the end of task {task} in "
@@ -463,7 +472,7 @@ class Orchestrator:
     def _chained_evaluation(self, episodes: int, label: str) -> dict:
         policies = {t: tl.policy for t, tl in self.task_learners.items()}
         e = evaluate(policies, episodes, single_policy=self.config.experiment != "fused",
-                     demo_mean_steps=self.state.get("demo_mean_steps", 0.0))
+                     demo_mean_steps=self.state.get("demo_mean_steps", 0.0), env_kwargs=evaluation_env_kwargs(self.state))
         self._note(f"{label}: {e['success_rate']:.1%} success over {e['episodes']} seeded episodes, "
                    f"{e['mean_steps']:.1f} steps per episode (demos: {e['demo_mean_steps']:.1f})")
         return e

@@ -111,7 +111,8 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
         finally:
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
-    return _summary(results, env_id, demo_mean_steps, seeds, first) | {"videos": videos}
+    return _summary(results, env_id, demo_mean_steps, seeds, first) | {"videos": videos,
+                                                                        "thresholds": env_kwargs.get("thresholds", {})}
 
 
 def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: str = CHAINED_ENV_ID,

@@ -104,7 +104,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
     def set_thresholds(self, **changes: float) -> dict:
         """Change the tasks' tolerances (`GraspThresholds` fields) from the next step on; returns
         them all. The orchestrator's precision schedules tighten a task's tolerance this way while
-        its envs run (`docs/orchestrator.md`); evaluations keep the defaults."""
+        its envs run (`docs/orchestrator.md`)."""
         self.thresholds = updated_thresholds(self.thresholds, **changes)
         return asdict(self.thresholds)
 

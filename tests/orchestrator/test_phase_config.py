@@ -7,7 +7,7 @@ import json
 import pytest
 
 from orchestrator.config import OrchestratorConfig, Schedule
-from orchestrator.run import Orchestrator
+from orchestrator.run import Orchestrator, evaluation_env_kwargs, trained_thresholds
 from orchestrator.stages import Metrics
 
 
@@ -45,8 +45,11 @@ def test_a_precision_schedule_tightens_its_tasks_envs_and_the_whole_motions(tmp_
     finally:
         env.close()
     assert "grasp_distance" in orchestrator.state["notes"][-1]
-    assert orchestrator._trained_thresholds(range(1, 3)) == {"grasp_distance": 0.006}, "Task 3's pool: where Task 2 learned to stop"
-    assert orchestrator._trained_thresholds((1,)) == {}
+    assert trained_thresholds(orchestrator.state, range(1, 3)) == {"grasp_distance": 0.006}, "Task 3's pool"
+    assert trained_thresholds(orchestrator.state, (1,)) == {}
+    # the run is judged where its Task 2 learned to hand over
+    assert evaluation_env_kwargs(orchestrator.state) == {"thresholds": {"grasp_distance": 0.006}}
+    assert evaluation_env_kwargs({"thresholds": {}}) == {} and evaluation_env_kwargs({}) == {}
     assert orchestrator.config.train.env.kwargs.get("thresholds") is None, "the preset itself is unchanged"
 
 

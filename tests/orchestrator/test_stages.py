@@ -143,6 +143,8 @@ def test_presets_load_and_bad_configs_name_the_problem():
         Schedule("sometimes", {})
     with pytest.raises(ValueError, match="changes nothing"):
         Schedule("success_rate", at=0.8)
+    with pytest.raises(ValueError, match=r"only tightens: \['grasp_distance'\]"):
+        Schedule("success_rate", at=0.8, thresholds={"grasp_distance": 0.02, "hold_distance": 0.02})
     with pytest.raises(ValueError, match="grasp_distanse"):
         OrchestratorConfig.from_dict({"tasks": [{"task": 1}, {"task": 3}, {"task": 2, "schedules": [
             {"when": "success_rate", "at": 0.8, "thresholds": {"grasp_distanse": 0.006}}]}]})

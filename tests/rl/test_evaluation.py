@@ -32,6 +32,10 @@ def test_the_same_policy_scores_the_same_on_the_seeded_episodes():
     assert {k: first[k] for k in same} == {k: again[k] for k in same}
     assert first["env"] == "RCGrasp-FaceGraspDirection-v1" and sum(first["outcomes"].values()) == 2
     assert first["mean_steps"] <= 12
+    assert first["thresholds"] == {}
+    tight = evaluate({1: policy}, episodes=1, env_id="RCGrasp-FaceGraspDirection-v1",
+                     env_kwargs={**env_kwargs, "thresholds": {"axis_distance": 0.005}})
+    assert tight["thresholds"] == {"axis_distance": 0.005}, "a row names the tolerances it was judged by"
 
 
 def test_the_ik_expert_is_scored_on_the_same_episodes_and_reaches_the_pregrasp_pose():
