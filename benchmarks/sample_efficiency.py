@@ -68,8 +68,10 @@ def steps_to(rows: list[dict], phases: set[str], success: float) -> int | None:
     return None
 
 
-def preset_config(preset: str, experiment: str, variant: str | None, seed: int | None) -> OrchestratorConfig:
-    data = json.loads(OrchestratorConfig.preset_config(preset).to_json())
+def preset_config(preset: str, experiment: str, variant: str | None, seed: int | None,
+                  config_file: Path | None = None) -> OrchestratorConfig:
+    base = OrchestratorConfig.load(config_file) if config_file else OrchestratorConfig.preset_config(preset)
+    data = json.loads(base.to_json())
     data["experiment"] = experiment
     if variant:
         data["train"]["policy_variant"] = variant
@@ -128,6 +130,8 @@ def pipeline_reference(security: RunSecurity) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="goal")
+    parser.add_argument("--config", type=Path, help="an orchestrator config JSON instead of the preset (e.g. a preset "
+                                                    "with a lever to measure; its `preset` field labels the rows)")
     parser.add_argument("--experiments", nargs="*", default=[], choices=EXPERIMENTS)
     parser.add_argument("--policy", choices=sorted(POLICY_VARIANTS), help="policy variant (default: the preset's)")
     parser.add_argument("--seed", type=int, help="training seed (default: the preset's)")
@@ -151,7 +155,7 @@ def main() -> None:
         results[name] = check_row(name, figures(run, Path(folder)))
         demos = demos or run.state["demos"]
     for experiment in args.experiments:
-        config = preset_config(args.preset, experiment, args.policy, args.seed)
+        config = preset_config(args.preset, experiment, args.policy, args.seed, args.config)
         name = f"{experiment}-{config.train.policy_variant}-seed{config.train.seed}{args.tag}"
         print(f"== {name} ({args.preset} preset)", flush=True)
         run_dir = args.out_dir / name

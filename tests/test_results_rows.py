@@ -42,3 +42,20 @@ def test_a_row_without_its_seed_or_test_evaluation_is_rejected():
         sample_efficiency.check_row("fused", _row(seed=None))
     with pytest.raises(ValueError, match="test"):
         sample_efficiency.check_row("fused", _row(test=None))
+
+
+def test_a_config_file_replaces_the_preset_and_names_the_rows(tmp_path):
+    """`--config`: a preset with a lever to measure runs under the benchmark like a preset."""
+    import json
+
+    from orchestrator.config import OrchestratorConfig
+
+    data = json.loads(OrchestratorConfig.preset_config("goal").to_json())
+    data["preset"] = "goal+precision"
+    data["tasks"][1]["schedules"].append({"when": "success_rate", "at": 0.8, "thresholds": {"grasp_distance": 0.006}})
+    path = tmp_path / "goal_precision.json"
+    path.write_text(json.dumps(data))
+    config = sample_efficiency.preset_config("goal", "fused", "pose63", 3, path)
+    assert config.preset == "goal+precision" and config.train.policy_variant == "pose63" and config.train.seed == 3
+    assert config.plan(2).schedules[-1].thresholds == {"grasp_distance": 0.006}
+    assert sample_efficiency.preset_config("goal", "fused", None, None).plan(2).schedules[-1].thresholds == {}
