@@ -300,8 +300,7 @@ class Orchestrator:
             if self.state["pools"].get(str(task)):  # inlined: the config reaches remote workers, files do not
                 pool = InitialStatePool.load(self._path(self.state["pools"][str(task)]))
                 kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
-            if trained_thresholds(self.state, (task,)):
-                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **trained_thresholds(self.state, (task,))}
+            self._add_trained_thresholds(kwargs, (task,))
             weights = self._reward_weights(task)  # this task's only: a one-task env refuses the others'
             kwargs.pop("reward_weights", None)
             if weights:
@@ -315,11 +314,17 @@ class Orchestrator:
         kwargs = dict(base.env.kwargs)
         if phase == "whole":  # the paper: step penalty off, next-task reward on, all three policies
             kwargs["reward_weights"] = {str(t): {**self._reward_weights(t), "step": 0.0} for t in (1, 2, 3)}
-            if trained_thresholds(self.state, (1, 2, 3)):
-                kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **trained_thresholds(self.state, (1, 2, 3))}
+            self._add_trained_thresholds(kwargs, (1, 2, 3))
         return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=self.demos_path,
                        total_env_steps=budget, single_policy=phase == "baseline",
                        seed=base.seed + 7919 * self.state["launches"])
+
+    def _add_trained_thresholds(self, kwargs: dict, tasks: tuple[int, ...]) -> None:
+        """Env kwargs with `tasks`' tightened tolerances over the preset's (a new dict: the
+        preset's own must not change)."""
+        tightened = trained_thresholds(self.state, tasks)
+        if tightened:
+            kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **tightened}
 
     def _whole_base(self) -> int:
         if "whole_start_steps" not in self.state:
