@@ -8,7 +8,7 @@ from ms_rcgrasp.rl.variants import policy_variant
 from orchestrator.config import OrchestratorConfig
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "goal", "paper"])
+@pytest.mark.parametrize("name", ["smoke", "quick", "goal", "goal-precision", "paper"])
 def test_every_shipped_preset_runs_a_learned_policy(name):
     """The IK hint and the residual are options a user names (`--policy`), never a preset's default."""
     assert policy_variant(OrchestratorConfig.preset_config(name).train.policy_variant).learned
@@ -22,3 +22,17 @@ def test_the_goal_preset_and_its_baselines_spend_the_same_budget():
     config = OrchestratorConfig.preset_config("goal")
     fused = sum(plan.max_env_steps for plan in config.tasks) + config.whole.env_steps
     assert fused <= 1_500_000 and config.baseline_env_steps == 1_500_000
+
+
+def test_the_precision_preset_is_the_goal_preset_plus_tightenings():
+    """Its row measures one lever against the goal rows: only schedules that tighten tolerances are
+    added, after the goal preset's own, and nothing else differs."""
+    goal, precision = (OrchestratorConfig.preset_config(n) for n in ("goal", "goal-precision"))
+    added = []
+    for plain, tight in zip(goal.tasks, precision.tasks):
+        assert tight.schedules[:len(plain.schedules)] == plain.schedules
+        added += tight.schedules[len(plain.schedules):]
+        tight.schedules = plain.schedules
+    assert added and all(s.thresholds and not s.weights for s in added)
+    precision.preset = goal.preset
+    assert precision == goal

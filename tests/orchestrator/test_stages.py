@@ -132,7 +132,7 @@ def test_state_round_trips():
 
 
 def test_presets_load_and_bad_configs_name_the_problem():
-    for name in ("smoke", "quick", "goal", "paper"):
+    for name in ("smoke", "quick", "goal", "goal-precision", "paper"):
         config = OrchestratorConfig.preset_config(name)
         assert [p.task for p in config.tasks] == [1, 2, 3]
     with pytest.raises(ValueError, match="unknown preset 'fast'"):
