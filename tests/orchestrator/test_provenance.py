@@ -24,6 +24,22 @@ def test_a_clean_checkout_names_its_commit_and_a_changed_one_says_so(tmp_path):
     assert source_commit(tmp_path) == head + "+dirty"
 
 
+def test_a_rewritten_results_file_is_output_not_code(tmp_path):
+    """The second benchmark command in one checkout rewrites the first one's results file."""
+    results = tmp_path / "benchmarks" / "results"
+    results.mkdir(parents=True)
+    (results / "rows.json").write_text("{}\n")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    _git(tmp_path, "init", "-q")
+    _git(tmp_path, "add", ".")
+    _git(tmp_path, "commit", "-qm", "a")
+    head = _git(tmp_path, "rev-parse", "--short", "HEAD")
+    (results / "rows.json").write_text('{"rows": 1}\n')
+    assert source_commit(tmp_path) == head
+    (tmp_path / "a.py").write_text("x = 2\n")
+    assert source_commit(tmp_path) == head + "+dirty"
+
+
 def test_outside_a_checkout_the_commit_is_unknown(tmp_path):
     assert source_commit(tmp_path) == "unknown"
 
