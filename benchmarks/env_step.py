@@ -16,7 +16,6 @@ writes benchmarks/results/env_step.json; the README's table quotes it.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import time
@@ -27,6 +26,7 @@ import mani_skill.envs  # noqa: F401
 import torch
 
 import ms_rcgrasp  # noqa: F401
+from ms_rcgrasp.results import write_results
 from ms_rcgrasp.tasks import CHAINED_ENV_ID, TASK_ENV_IDS
 
 REFERENCE = "PickCube-v1"
@@ -189,9 +189,7 @@ def main(argv=None) -> dict:
     print(f"headline ratio (slowest of ours / {REFERENCE}, median of {args.rounds} rounds): {result['ratio']:.2f} "
           f"({slowest}, range {result['ratio_spread']['min']:.2f}-{result['ratio_spread']['max']:.2f}); in "
           f"{args.episode_steps}-step episodes with resets: {result['episode_ratio']:.2f} ({slowest_episodes})")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, result)
     return result
 
 

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ms_rcgrasp.results import write_results
+
 RESULT = Path(__file__).resolve().parent / "results" / "faults.json"
 REPO = Path(__file__).resolve().parents[1]
 
@@ -277,9 +279,7 @@ def main() -> None:
         drop = result.get("session_drop")  # both of its workers must outlive the drop
         result["worker_crashes"] = 0 if drop is None else 2 - drop["workers_after"]
     print(json.dumps(result, indent=1))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, result)
 
 
 if __name__ == "__main__":

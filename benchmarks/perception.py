@@ -32,7 +32,6 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # "one core": before open3d starts its OpenMP pool
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -45,6 +44,7 @@ import ms_rcgrasp  # noqa: E402, F401
 from ms_rcgrasp.perception.cup_model import fpfh, load_cup_model  # noqa: E402
 from ms_rcgrasp.perception.estimator import CupPoseEstimator, pose_error  # noqa: E402
 from ms_rcgrasp.pointclouds import CameraCloud, capture_camera_cloud  # noqa: E402
+from ms_rcgrasp.results import write_results  # noqa: E402
 
 RESULT = Path(__file__).resolve().parent / "results" / "perception.json"
 WRONG_M, WRONG_DEG = 0.01, 5.0
@@ -185,14 +185,12 @@ def main() -> None:
           f"{upright['wrong_rate']:.0%}, tutorial {reference['wrong_rate']:.0%}")
     summary = {key: head[key] for key in ("median_trans_mm", "median_rot_deg", "success_rate", "failure_rate",
                                           "ms_per_estimate")}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(dict(
+    write_results(args.out, dict(
         **summary, wrong_rate=head["wrong_rate"], ratios=ratios, methods=results, capture_ms=capture_ms,
         camera="depth_camera 128 x 96, fov 54 deg, fixed beside the workspace",
         threads="one core (sched_setaffinity) and OMP_NUM_THREADS=" + os.environ["OMP_NUM_THREADS"],
         machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
-    ), indent=2) + "\n")
-    print(f"wrote {args.out}")
+    ))
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ import torch
 from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.rollout import make_env
 from ms_rcgrasp.rl.trainer import SyncTrainer
+from ms_rcgrasp.results import write_results
 from ms_rcgrasp.transport import (RunSecurity, add_security_arguments, free_loopback_endpoint,
                                   security_from_arguments)
 from workers.launcher import LocalCluster
@@ -143,9 +144,7 @@ def main() -> None:
                                                       for name, row in (("distributed", dist), ("synchronous", sync),
                                                                         ("RecurrentPPO", sb3))))
     print(f"distributed from launch (worker start-up included): {dist['steps_per_s_from_launch']:.0f} env steps/s")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, result)
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ from orchestrator.run import Orchestrator, evaluation_env_kwargs
 
 from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS, policy_variant, variant_label
+from ms_rcgrasp.results import read_results, write_results
 from ms_rcgrasp.seeds import TEST
 from ms_rcgrasp.transport import RunSecurity, add_security_arguments, security_from_arguments
 
@@ -145,7 +146,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=RESULT)
     add_security_arguments(parser, local_workers=True)
     args = parser.parse_args()
-    earlier = json.loads(args.out.read_text()) if args.out.exists() else {}
+    earlier = read_results(args.out)
     results = {name: check_row(name, row) for name, row in earlier.get("rows", {}).items()}
     demos = args.demos
     for item in args.from_run:
@@ -180,9 +181,7 @@ def main() -> None:
     out = dict(preset=args.preset, rows=results, reference=reference,
                machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
                command=" ".join(["python", *sys.argv]))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, out)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ browser).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import multiprocessing as mp
 import platform
@@ -41,6 +40,7 @@ import numpy as np
 
 import ms_rcgrasp  # noqa: F401
 from ms_rcgrasp.scripted import IKExpert
+from ms_rcgrasp.results import write_results
 from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
 from ms_rcgrasp.teleop.demos import record_demos
 from ms_rcgrasp.teleop.operator import ScriptedOperator
@@ -189,9 +189,7 @@ def main(argv=None) -> dict:
                   lockstep_ratio_vs_bare=lockstep_hz / bare, period_ms=1000 / rt["control_hz"],
                   pointcloud_every=args.pointcloud_every, tls=bool(args.tls),
                   machine=dict(platform=platform.platform()))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, result)
     return result
 
 

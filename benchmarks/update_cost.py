@@ -17,7 +17,6 @@ writes benchmarks/results/update_cost.json.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 
 from ms_rcgrasp.messages import TrajectoryChunk
+from ms_rcgrasp.results import write_results
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from orchestrator.config import OrchestratorConfig
@@ -100,9 +100,7 @@ def main() -> None:
         print(f"{row['label']:44s} {row['vs_pipeline']:.2f}x the pipeline benchmark's learner time per env step")
     out = dict(rows=rows, commit=source_commit(), machine=f"{platform.machine()}, torch {torch.__version__}, 1 thread",
                command=" ".join(["python", *sys.argv]))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    write_results(args.out, out)
 
 
 if __name__ == "__main__":

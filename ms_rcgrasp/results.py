@@ -1,0 +1,34 @@
+"""The benchmarks' results files (`benchmarks/results/*.json`, quoted by the README's tables).
+
+Written atomically: the sample-efficiency file collects rows from several commands of an hour or
+more each, and a write cut short (a killed command, a full disk) must not lose the rows already
+in it. Read with an error that names the file: a hand-edited or truncated file otherwise surfaced
+as a bare JSONDecodeError in the middle of a benchmark."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+
+def write_results(path: Path, result: dict) -> None:
+    """Write beside, then rename into place, and say where the results went."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    os.replace(tmp, path)
+    print(f"wrote {path}")
+
+
+def read_results(path: Path) -> dict:
+    """An earlier command's results, or {} when there are none yet."""
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not a results file ({exc}); fix or move it, nothing was overwritten") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a results file holds a JSON object, got {type(data).__name__}")
+    return data
