@@ -74,6 +74,19 @@ def _collect(session, key, into: list):
     return session.declare_subscriber(key, lambda sample: into.append(sample.payload.to_bytes()))
 
 
+def _await_routes(*routes: tuple, timeout_s: float = 30.0) -> None:
+    """Wait until each allowed (session, key) put has a subscriber to reach: a put made before the
+    TLS peers have connected and exchanged declarations is lost, which a fixed sleep only makes
+    unlikely on a loaded machine. Refused puts have no route to wait for; they are made after."""
+    publishers = [(session.declare_publisher(key), key) for session, key in routes]
+    deadline = time.monotonic() + timeout_s
+    for publisher, key in publishers:
+        while not publisher.matching_status.matching:
+            assert time.monotonic() < deadline, f"no subscriber for {key} after {timeout_s} s: the peers never connected"
+            time.sleep(0.05)
+        publisher.undeclare()
+
+
 @pytest.mark.slow
 def test_only_the_labs_peers_join_and_each_role_only_does_its_own_part(lab, tmp_path):
     endpoint = free_endpoint()
@@ -90,7 +103,8 @@ def test_only_the_labs_peers_join_and_each_role_only_does_its_own_part(lab, tmp_
         subs = [_collect(learner, "rcgrasp/run/trajectory", trajectories), _collect(other_worker, "rcgrasp/run/control", controls),
                 _collect(worker, "rcgrasp/run/weights/*", weights), _collect(stranger, "rcgrasp/run/weights/*", stranger_weights)]
         learner.declare_queryable("rcgrasp/run/config", lambda q: q.reply("rcgrasp/run/config", b"the run config"))
-        time.sleep(2)
+        _await_routes((worker, "rcgrasp/run/trajectory"), (learner, "rcgrasp/run/control"),
+                      (learner, "rcgrasp/run/weights/1"))
         worker.put("rcgrasp/run/trajectory", b"chunk")
         worker.put("rcgrasp/run/control", b"stop from a worker")  # a learner's key: no peer accepts it
         stranger.put("rcgrasp/run/trajectory", b"stranger chunk")
@@ -163,7 +177,7 @@ def test_the_operator_drives_the_teleop_client_and_nothing_else(lab):
     try:
         targets, states = [], []
         subs = [_collect(robot, "rcgrasp/teleop/s/target", targets), _collect(watcher, "rcgrasp/teleop/s/state", states)]
-        time.sleep(2)
+        _await_routes((operator, "rcgrasp/teleop/s/target"), (robot, "rcgrasp/teleop/s/state"))
         operator.put("rcgrasp/teleop/s/target", b"pose")
         worker.put("rcgrasp/teleop/s/target", b"a worker steering the robot")
         operator.put("rcgrasp/teleop/s/state", b"an operator faking the robot's state")
