@@ -18,6 +18,7 @@ import torch
 
 from .objects.cup import grasp_frame_world
 from .scripted import IKExpert
+from .tasks.geometry import roll_error
 
 
 @dataclass(frozen=True)
@@ -63,10 +64,10 @@ def grasp_placement(base) -> dict[str, float]:
     along the third axis, and `roll_deg`, the closing axis's misalignment (the env's `roll_error`)."""
     point, approach, closing = (v[0].double() for v in grasp_frame_world(base.cup.pose, base.cup_spec))
     offset = base.agent.tcp_pose.p[0].double() - point
-    hand_y = base.agent.tcp_pose.to_transformation_matrix()[0, :3, 1].double()
+    hand_y = base.hand_axes()[0][0].double()
     return dict(depth_mm=1000 * float(offset @ approach), closing_mm=1000 * float(offset @ closing),
                 normal_mm=1000 * float(offset @ torch.linalg.cross(approach, closing)),
-                roll_deg=float(np.degrees(np.arccos(min(1.0, abs(float(hand_y @ closing)))))))
+                roll_deg=float(torch.rad2deg(roll_error(hand_y[None], closing[None]))[0]))
 
 
 def _cup_position(base) -> np.ndarray:

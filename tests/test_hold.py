@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import ms_rcgrasp  # noqa: F401
-from ms_rcgrasp.hold import HoldTest, close_expert_grasp, lift_and_check
+from ms_rcgrasp.hold import HoldTest, close_expert_grasp, grasp_placement, lift_and_check
 
 
 def _make():
@@ -50,6 +51,19 @@ def test_fingertips_on_the_handle_pass_the_success_test_but_drop_the_cup(env):
     assert not result["held"]
     assert -22 < result["depth_mm"] < -17, "the placement reads the 2 cm short of the point"
     assert abs(result["closing_mm"]) < 2 and abs(result["normal_mm"]) < 2
+
+
+def test_the_placements_roll_is_the_envs_roll_error(env):
+    """The hold test reads the hand's closing axis as the tasks' conditions do, on hands rolled by
+    random joint motions."""
+    base = env.unwrapped
+    env.reset(seed=2)
+    rolls = []
+    for _ in range(6):
+        env.step(env.action_space.sample())
+        rolls.append(float(np.degrees(base.evaluate()["geometry"]["roll_error"][0])))
+        assert grasp_placement(base)["roll_deg"] == pytest.approx(rolls[-1], abs=1e-3)
+    assert max(rolls) - min(rolls) > 0.5, "the random motions did not roll the hand: nothing was compared"
 
 
 def test_releasing_the_hand_during_the_lift_drops_the_cup(env):

@@ -77,6 +77,12 @@ def _angle(cos: torch.Tensor) -> torch.Tensor:
     return torch.arccos(torch.clamp(cos, -1.0, 1.0))
 
 
+def roll_error(hand_y: torch.Tensor, closing: torch.Tensor) -> torch.Tensor:
+    """[B] angle between the hand's closing (y) axis and the grasp's closing axis, modulo the half
+    turn: the parallel gripper is symmetric, so either sign of the axis is the same grasp."""
+    return _angle((hand_y * closing).sum(-1).abs())
+
+
 def grasp_geometry(tcp_pos: torch.Tensor, hand_y: torch.Tensor, hand_z: torch.Tensor, grasp_point: torch.Tensor,
                    approach: torch.Tensor, closing: torch.Tensor, opening: torch.Tensor,
                    thresholds: GraspThresholds) -> GraspGeometry:
@@ -89,7 +95,7 @@ def grasp_geometry(tcp_pos: torch.Tensor, hand_y: torch.Tensor, hand_z: torch.Te
     along_gap = along - torch.clamp(along, low, high)
     return GraspGeometry(
         direction_error=_angle((hand_z * approach).sum(-1)),
-        roll_error=_angle((hand_y * closing).sum(-1).abs()),
+        roll_error=roll_error(hand_y, closing),
         along_axis=along,
         off_axis=off_axis,
         pregrasp_distance=torch.sqrt(off_axis**2 + along_gap**2),

@@ -195,9 +195,9 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
     def evaluate(self) -> dict:
         t = self.thresholds
         point, approach, closing = grasp_frame_world(self.cup.pose, self.cup_spec)
-        tcp = self.agent.tcp_pose
-        hand_y, hand_z = rotate_vectors(tcp.q, self._hand_axes).unbind(1)
-        geometry = grasp_geometry(tcp.p, hand_y, hand_z, point, approach, closing, self.agent.gripper_opening, t)
+        hand_y, hand_z = self.hand_axes()
+        geometry = grasp_geometry(self.agent.tcp_pose.p, hand_y, hand_z, point, approach, closing,
+                                  self.agent.gripper_opening, t)
         forces = self.contacts.measure()
         near = geometry.grasp_distance <= t.hold_distance
         is_grasped = self.agent.grasp_test(forces.fingers_cup) & near
@@ -240,6 +240,12 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             **flags,
             **self._perception_info(),
         )
+
+    def hand_axes(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """[B, 3] world directions of the hand's closing (y) and pointing (z) axes, the ones the
+        tasks' conditions are read on."""
+        y, z = rotate_vectors(self.agent.tcp_pose.q, self._hand_axes).unbind(1)
+        return y, z
 
     def _perception_info(self) -> dict:
         """With a perceived target: whether each env's target entry is an estimate (not the prior)
