@@ -83,9 +83,12 @@ def update_cost(label: str, config: TrainConfig, mix: dict[str, float], repeats:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--demos", required=True, help="a demo set (the goal rows' discriminator learns from it)")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=3, help="timed updates per shape (the median is reported)")
+    parser.add_argument("--quick", action="store_true", help="one timed update per shape (the tests' mode)")
     parser.add_argument("--out", type=Path, default=RESULT)
     args = parser.parse_args()
+    if args.quick:
+        args.repeats = 1
     torch.set_num_threads(1)
     goal = OrchestratorConfig.preset_config("goal").train
     goal = replace(goal, demos=args.demos, ppo=replace(goal.ppo, target_kl=None),

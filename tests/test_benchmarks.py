@@ -63,3 +63,15 @@ def test_teleop_benchmark_measures_the_browser_page_through_the_bridge(tmp_path)
     browser = result["browser"]
     assert browser["samples"] > 0 and 0 < browser["latency_p50_ms"] <= browser["latency_p99_ms"]
     assert browser["loop_hz"] > 0 and result["latency_p50_ms"] > 0
+
+
+@pytest.mark.slow
+def test_update_cost_benchmark_times_the_goal_shapes_against_the_pipelines(tmp_path, recorded_demos):
+    result = _run("update_cost.py", tmp_path / "update_cost.json", "--demos", str(recorded_demos[0]))
+    rows = result["rows"]
+    assert [(r["batch_steps"], r["minibatches"], r["gail"]) for r in rows] == [(1024, 4, False), (4096, 8, False),
+                                                                               (4096, 8, True)]
+    assert all(r["seconds_per_update"] > 0 for r in rows) and rows[0]["vs_pipeline"] == 1.0
+    for row in rows:  # the ratio is of the measured times, per env step
+        assert row["vs_pipeline"] == pytest.approx(row["ms_per_env_step"] / rows[0]["ms_per_env_step"])
+        assert row["ms_per_env_step"] == pytest.approx(1000 * row["seconds_per_update"] / row["batch_steps"])
