@@ -320,8 +320,8 @@ class Orchestrator:
                        seed=base.seed + 7919 * self.state["launches"])
 
     def _add_trained_thresholds(self, kwargs: dict, tasks: tuple[int, ...]) -> None:
-        """Env kwargs with `tasks`' tightened tolerances over the preset's (a new dict: the
-        preset's own must not change)."""
+        """Put `tasks`' tightened tolerances over the preset's into `kwargs` (a copy of the
+        preset's env kwargs) as a new `thresholds` dict: the preset's own must not change."""
         tightened = trained_thresholds(self.state, tasks)
         if tightened:
             kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **tightened}
