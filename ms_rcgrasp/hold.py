@@ -4,14 +4,12 @@ The paper's (and the envs') success is a closed hand on the handle. A user also 
 grasp would lift the cup, so the evaluation follows every success with this test: the hand stays
 closed and the TCP rises `lift` m over `steps` control steps, steered by the teleop client's
 Jacobian IK toward a target moving straight up. Held = the cup rose at least `min_rise` and stayed
-within `max_slip` of where it sat in the hand at every step. It does not change the training
-success condition; it is measured beside it. Each result also says where the hand closed
+within `max_slip` of where it sat in the hand at every step (`tasks.hold_check`, the criterion an
+env built with `hold_test=` also makes Task 3's success). Each result also says where the hand closed
 (`grasp_placement`): a dropped cup is read against it.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -19,39 +17,17 @@ import torch
 from .objects.cup import grasp_frame_world
 from .scripted import IKExpert
 from .tasks.geometry import roll_error
+from .tasks.hold_check import HoldTest, lift
 
-
-@dataclass(frozen=True)
-class HoldTest:
-    lift: float = 0.05
-    """how far the TCP is lifted, m"""
-    steps: int = 20
-    """control steps of the lift (1 s at the envs' 20 Hz)"""
-    min_rise: float = 0.04
-    """the cup counts as carried if it rose at least this much, m"""
-    max_slip: float = 0.01
-    """... and never moved more than this relative to the TCP, m"""
-    gripper: float = -1.0
-    """the hand's command during the lift (-1: keep closing, as a grasp that holds would)"""
+__all__ = ["HoldTest", "lift_and_check", "grasp_placement", "close_expert_grasp", "PLACEMENT"]
 
 
 def lift_and_check(env, test: HoldTest = HoldTest()) -> dict:
-    """Run the lift on `env` (a single RCGrasp env in the state a grasp left it) and judge it.
-    Steps the unwrapped env: the episode has ended, and its wrappers' bookkeeping is over."""
+    """Run the lift on `env` (a single RCGrasp env in the state a grasp left it) and judge it
+    (`tasks.hold_check.lift`); the result also says where the hand closed (`grasp_placement`)."""
     base = env.unwrapped
     placement = grasp_placement(base)
-    expert = IKExpert(base)
-    cup0, tcp0 = _cup_position(base), _tcp_position(base)
-    start = expert.kinematics.tcp_pose(expert.qpos())
-    slip = 0.0
-    for k in range(1, test.steps + 1):
-        target = start.copy()
-        target[2, 3] += test.lift * k / test.steps
-        base.step(expert.action_to(target, gripper=test.gripper)[None])
-        offset_now = _cup_position(base) - _tcp_position(base)
-        slip = max(slip, float(np.linalg.norm(offset_now - (cup0 - tcp0))))
-    rise = float(_cup_position(base)[2] - cup0[2])
-    return dict(held=rise >= test.min_rise and slip <= test.max_slip, rise=rise, slip=slip, **placement)
+    return dict(**lift(base, test), **placement)
 
 
 PLACEMENT = ("depth_mm", "closing_mm", "normal_mm", "roll_deg")
@@ -68,14 +44,6 @@ def grasp_placement(base) -> dict[str, float]:
     return dict(depth_mm=1000 * float(offset @ approach), closing_mm=1000 * float(offset @ closing),
                 normal_mm=1000 * float(offset @ torch.linalg.cross(approach, closing)),
                 roll_deg=float(torch.rad2deg(roll_error(hand_y[None], closing[None]))[0]))
-
-
-def _cup_position(base) -> np.ndarray:
-    return base.cup.pose.p[0].cpu().numpy().astype(np.float64)
-
-
-def _tcp_position(base) -> np.ndarray:
-    return base.agent.tcp_pose.p[0].cpu().numpy().astype(np.float64)
 
 
 def close_expert_grasp(env, seed: int, offset: tuple[float, float, float] = (0.0, 0.0, 0.0), steps: int = 40) -> dict:

@@ -55,6 +55,26 @@ class Schedule:
 
 
 SCHEDULE_TRIGGERS = ("task_steps", "first_success", "stage", "success_rate")
+SWITCH_SOURCES = ("window", "evaluation")
+
+
+@dataclass
+class ProgressEvaluation:
+    """Deterministic episodes on the evaluation seeds while the run trains (the policy's mean
+    action, as the final evaluation acts): what the stage switches read when a task's
+    `switch_on` is "evaluation", and the run's learning curve. The training window acts with the
+    exploration noise and lags the policy badly (Task 2: 99 of 100 deterministic episodes while
+    its window read 14%). Episodes that steer the run (task phases, the whole stage) count in its
+    env steps; those that only draw a baseline's curve do not (`docs/orchestrator.md`)."""
+
+    every: int = 0
+    """env steps a task (or the whole stage, or a baseline) trains between two evaluations; 0: off"""
+    episodes: int = 20
+    """episodes per evaluation, the first ones of the evaluation seed range (the same each time)"""
+
+    def __post_init__(self):
+        if self.every < 0 or self.episodes < 1:
+            raise ValueError(f"progress evaluation needs every >= 0 and episodes >= 1, got {self.every}, {self.episodes}")
 
 
 @dataclass
@@ -110,8 +130,15 @@ class TaskPlan:
     max_env_steps: int = 500_000
     """the task moves on when its stages have taken this many env steps (logged as 'budget')"""
     schedules: list[Schedule] = field(default_factory=list)
+    switch_on: str = "window"
+    """what the success thresholds and the plateau test read: "window" (the last 100 training
+    episodes, acted with exploration noise: the paper's rule) or "evaluation" (the run's progress
+    evaluation of this task, deterministic, computed by the orchestrator; `ProgressEvaluation`):
+    the plateau test then compares the evaluations' success rate and steps per episode"""
 
     def __post_init__(self):
+        if self.switch_on not in SWITCH_SOURCES:
+            raise ValueError(f"task {self.task}: switch_on must be one of {SWITCH_SOURCES}, got {self.switch_on!r}")
         if self.step_min_std is None:
             return
         floors = self.step_min_std if isinstance(self.step_min_std, list) else [self.step_min_std]
@@ -125,6 +152,11 @@ class WholeMotionPlan:
     env_steps: int = 200_000
     next_task_weight: float = 1.0
     gail_weight: float = 0.0
+    patience: int = 0
+    """with progress evaluation: end the stage after this many evaluations in a row that did not
+    beat the best one's held grasps (successes whose hold test carried the cup), and keep the
+    best evaluated policies (model selection on the evaluation seeds, never the test seeds); 0:
+    the stage runs its budget and ends with its last policies"""
 
 
 @dataclass
@@ -148,6 +180,7 @@ class OrchestratorConfig:
     eval_before_whole_episodes: int | None = None
     """chained evaluation of the per-task policies before the whole-motion stage (fused runs), on
     the first seeds of the final evaluation; None: `eval_episodes`, 0: skipped"""
+    progress: ProgressEvaluation = field(default_factory=ProgressEvaluation)
 
     def __post_init__(self):
         if self.experiment not in EXPERIMENTS:
@@ -155,6 +188,10 @@ class OrchestratorConfig:
         if sorted(p.task for p in self.tasks) != [1, 2, 3]:
             raise ValueError(f"the curriculum needs one plan per task 1, 2, 3, got {[p.task for p in self.tasks]}")
         actions = self.train.policy.action_dim
+        evaluated = [p.task for p in self.tasks if p.switch_on == "evaluation"]
+        if (evaluated or self.whole.patience) and not self.progress.every:
+            raise ValueError(f"tasks {evaluated} switch on the progress evaluation (or whole.patience is set) but "
+                             "progress.every is 0: give it an interval in env steps")
         for p in self.tasks:
             if isinstance(p.step_min_std, list) and len(p.step_min_std) != actions:
                 raise ValueError(f"task {p.task}: step_min_std lists {len(p.step_min_std)} stds for {actions} actions")

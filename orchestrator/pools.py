@@ -20,25 +20,26 @@ from ms_rcgrasp.tasks.initial_states import InitialStatePool
 
 
 def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: int, seed: int,
-               step_limit: int = 400, thresholds: dict[str, float] | None = None) -> tuple[InitialStatePool | None, int]:
+               step_limit: int = 400, thresholds: dict[str, float] | None = None) -> tuple[InitialStatePool | None, int, int]:
     """Roll out tasks 1..`last_task`; returns (pool of states where `last_task` completed or None,
-    number of episodes that got there). `thresholds`: the tolerances the tasks were trained to (a
+    number of episodes that got there, env steps taken). `thresholds`: the tolerances the tasks were trained to (a
     precision curriculum's), so a task hands over where its training taught it to, not at the
     env's looser default."""
     kwargs = {"step_limit": step_limit, **({"thresholds": thresholds} if thresholds else {})}
     env = make_env(EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs))
-    qpos, cup = [], []
+    qpos, cup, steps = [], [], 0
     try:
         for episode in range(episodes):
-            state = _rollout(env, policies, last_task, seed + episode)
+            state, taken = _rollout(env, policies, last_task, seed + episode)
+            steps += taken
             if state is not None:
                 qpos.append(state[0])
                 cup.append(state[1])
     finally:
         env.close()
     if not qpos:
-        return None, 0
-    return InitialStatePool(qpos=np.stack(qpos), cup_pose=np.stack(cup)), len(qpos)
+        return None, 0, steps
+    return InitialStatePool(qpos=np.stack(qpos), cup_pose=np.stack(cup)), len(qpos), steps
 
 
 @torch.no_grad()
@@ -46,16 +47,17 @@ def _rollout(env, policies: dict[int, RecurrentPolicy], last_task: int, seed: in
     obs, info = env.reset(seed=seed)
     task = int(info["next_task"])
     states = {t: p.initial_state(1) for t, p in policies.items()}
-    start = True
+    start, steps = True, 0
     while True:
         action, _, _, states[task] = policies[task].act(torch.as_tensor(obs, dtype=torch.float32)[None],
                                                         torch.tensor([start]), states[task], deterministic=True)
         obs, _, terminated, truncated, info = env.step(action[0].clamp(-1, 1).numpy())
+        steps += 1
         next_task = int(info["next_task"])
         if next_task > last_task or (next_task == last_task and bool(info.get("success"))):
             base = env.unwrapped
-            return (base.agent.robot.get_qpos()[0].cpu().numpy(), base.cup.pose.raw_pose[0].cpu().numpy())
+            return (base.agent.robot.get_qpos()[0].cpu().numpy(), base.cup.pose.raw_pose[0].cpu().numpy()), steps
         if terminated or truncated:
-            return None
+            return None, steps
         start = next_task != task
         task = next_task

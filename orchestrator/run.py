@@ -29,7 +29,7 @@ import torch
 from tqdm import tqdm
 
 from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
-from ms_rcgrasp.rl.evaluation import evaluate
+from ms_rcgrasp.rl.evaluation import SeededEvaluation, evaluate
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.task_learner import TaskLearner
@@ -46,7 +46,7 @@ from .config import OrchestratorConfig, Schedule
 from .pools import end_states
 from .provenance import commits_label, source_commit
 from .reporting import MetricsLog, plot, write_report
-from .stages import Metrics, Stage, StageMachine, switch_row
+from .stages import Evaluated, Metrics, Stage, StageMachine, switch_row
 
 log = logging.getLogger("rcgrasp.orchestrator")
 FUSED_PHASES = ("demos", "task1", "task2", "task3", "eval-before-whole", "whole", "eval", "done")
@@ -104,13 +104,18 @@ class Orchestrator:
         self.state: dict = dict(phase="demos", total_steps=0, launches=0, switches=[], notes=[], pools={},
                                 reward_weights={}, thresholds={}, demos=self._stored(demos) if demos else None,
                                 evaluation=None, evaluation_before_whole=None, commits=[], wall_s=0.0,
-                                learner_episodes=None, stats_bytes=None)
+                                learner_episodes=None, stats_bytes=None, progress=[], progress_clock=0,
+                                eval_steps=0, pool_steps=0, curve_steps=0, whole_best=None)
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
         self.node: LearnerNode | None = None
         self.workers: list[BaseProcess] = []
         """the rollout worker processes this run spawned (`--workers`)"""
+        self.progress_env: SeededEvaluation | None = None
+        """the current phase's progress-evaluation env (`ProgressEvaluation`), kept across its evaluations"""
+        self.best_policies: dict[int, dict] | None = None
+        """the whole stage's best evaluated policies (`WholeMotionPlan.patience`), restored at its end"""
         self._wall_mark = time.monotonic()
         """when the wall time last went into `state["wall_s"]` (at each checkpoint)"""
         (self.run_dir / "config.json").write_text(config.to_json())
@@ -156,7 +161,7 @@ class Orchestrator:
         data = dict(state=checkpoints.plain(self.state),
                     machines={t: checkpoints.plain(m.state()) for t, m in self.machines.items()},
                     task_learners={t: tl.state_dict() for t, tl in self.task_learners.items()},
-                    rng=checkpoints.rng_state())
+                    best_policies=self.best_policies, rng=checkpoints.rng_state())
         checkpoints.save(self.run_dir, data)
         log.info("checkpoint at %d env steps (%s)", self.state["total_steps"], self.state["phase"])
 
@@ -189,6 +194,7 @@ class Orchestrator:
         for task, state in data["task_learners"].items():
             orchestrator.task_learners[task] = orchestrator._new_task_learner(task)
             orchestrator.task_learners[task].load_state_dict(state)
+        orchestrator.best_policies = data.get("best_policies")
         checkpoints.set_rng_state(data["rng"])
         total = orchestrator.state["total_steps"]
         orchestrator.next_checkpoint = (total // config.checkpoint_every + 1) * config.checkpoint_every
@@ -222,6 +228,7 @@ class Orchestrator:
             stop_processes(self.workers)
             session.close()
             self.metrics.close()
+            self._close_progress_env()
         return self.run_dir / "report.md"
 
     @property
@@ -349,9 +356,13 @@ class Orchestrator:
         saved = self.state["learner_episodes"]
         if saved and saved["phase"] == phase:
             learner.load_episode_state(saved)
+        if self.state.get("progress_phase") != phase:  # a new phase, not a resume inside it
+            self.state["progress_phase"], self.state["progress_clock"] = phase, 0
         node_config = LearnerNodeConfig(run=RUN_NAME, zenoh=self.security.learner([self.listen]),
                                         out=str(self.run_dir), log_updates=False)
         self.node = LearnerNode(config, node_config, learner=learner, session=session)
+        if phase == "whole" and self.config.whole.patience and self.state["whole_best"] is None:
+            self._whole_start_evaluation()
         if learner.done:
             log.info("%s: budget already learned", phase)
         total = config.total_env_steps - learner.env_steps
@@ -364,14 +375,19 @@ class Orchestrator:
             finally:
                 self.node.close()
                 self.node = None
+        self._close_progress_env()
+        if phase == "whole" and self.best_policies is not None:
+            self._keep_best_policies()
 
     def _on_update(self, phase: str, task: int, stats: dict) -> None:
         self.state["total_steps"] += self.config.train.batch_steps
+        self.state["progress_clock"] += self.config.train.batch_steps
         tl = self.task_learners[task]
+        evaluated = self._progress_evaluation(phase, task) if self._progress_due() else None
         m = Metrics(task_steps=tl.env_steps, episodes=int(stats.get("episodes", 0)),
                     success_rate=float(stats.get("episode/success_rate", 0.0)),
                     mean_return=float(stats.get("episode/return", 0.0)), mean_length=float(stats.get("episode/length", 0.0)),
-                    successes=int(stats.get("successes", 0)))
+                    successes=int(stats.get("successes", 0)), evaluation=evaluated)
         stage_label = self.machines[task].stage.value if phase.startswith("task") else (
             "whole" if phase == "whole" else self.config.experiment)
         switched = self._task_rules(phase, task, m) if phase.startswith("task") else False
@@ -382,6 +398,88 @@ class Orchestrator:
         if self.state["total_steps"] >= self.next_checkpoint:
             self.next_checkpoint += self.config.checkpoint_every
             self.save_checkpoint()
+
+    # ------------------------------------------------------------------ progress evaluation
+    def _progress_due(self) -> bool:
+        every = self.config.progress.every
+        return bool(every) and self.state["progress_clock"] >= every
+
+    def _progress_evaluation(self, phase: str, task: int) -> Evaluated:
+        """Deterministic episodes of the phase's policies on the first evaluation seeds: a task
+        phase on its own env and starts (what its stage switches read), the whole stage and the
+        baselines on the chained env with the hold test (the run's learning curve). Steps that
+        steer the run count in its env steps; a baseline's only draw its curve."""
+        self.state["progress_clock"] = 0
+        env_id, kwargs = self._progress_target(phase)
+        if self.progress_env is None or (self.progress_env.env_id, self.progress_env.env_kwargs) != (env_id, kwargs):
+            self._close_progress_env()
+            self.progress_env = SeededEvaluation(env_id, kwargs)
+        tasks = (task,) if phase.startswith("task") else tuple(self.task_learners)
+        policies = {t: self.task_learners[t].policy for t in tasks}
+        e = self.progress_env(policies, self.config.progress.episodes, single_policy=phase == "baseline")
+        counted = phase != "baseline"
+        self._count_steps(e["env_steps"], "eval_steps" if counted else "curve_steps", counted)
+        record = dict(phase=phase, task=task, env=env_id, total_steps=self.state["total_steps"],
+                      task_steps=self.task_learners[task].env_steps, episodes=e["episodes"],
+                      success_rate=e["success_rate"], mean_steps=e["mean_steps"], hold_rate=e["hold_rate"],
+                      held=e["held"], env_steps=e["env_steps"], counted=counted)
+        self.state["progress"].append(record)
+        with open(self.run_dir / "progress.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+        held = f", hold {e['hold_rate']:.0%}" if e["hold_rate"] is not None else ""
+        tqdm.write(f"[orchestrator] {phase} progress at {record['total_steps']} env steps: {e['success_rate']:.0%} of "
+                   f"{e['episodes']} deterministic episodes in {e['mean_steps']:.1f} steps{held}")
+        if phase == "whole" and self.config.whole.patience:
+            self._track_best(record)
+        return Evaluated(e["success_rate"], e["mean_steps"])
+
+    def _progress_target(self, phase: str) -> tuple[str, dict]:
+        """The env (id, kwargs) a phase's progress is judged on: its training env without the
+        reward weights, which change nothing an evaluation reads."""
+        env = self._phase_config(phase).env
+        return env.env_id, {k: v for k, v in env.kwargs.items() if k != "reward_weights"}
+
+    def _close_progress_env(self) -> None:
+        if self.progress_env is not None:
+            self.progress_env.close()
+            self.progress_env = None
+
+    def _count_steps(self, steps: int, counter: str, in_budget: bool = True) -> None:
+        """Env steps the run took outside its learners' batches (evaluations, pools)."""
+        self.state[counter] = self.state.get(counter, 0) + steps
+        if in_budget:
+            self.state["total_steps"] += steps
+
+    def _track_best(self, record: dict) -> None:
+        """The whole stage's model selection: the policies whose evaluation held the most grasps;
+        `patience` evaluations in a row without beating them end the stage."""
+        score = record["held"] / record["episodes"]
+        best = self.state["whole_best"]
+        if best is None or score > best["score"]:
+            self.state["whole_best"] = dict(score=score, total_steps=record["total_steps"], stale=0)
+            self.best_policies = {t: {k: v.clone() for k, v in tl.policy.state_dict().items()}
+                                  for t, tl in self.task_learners.items()}
+            return
+        best["stale"] += 1
+        if best["stale"] >= self.config.whole.patience and self.node is not None:
+            self._note(f"whole stage: {best['stale']} evaluations without beating {best['score']:.0%} held grasps "
+                       f"(at {best['total_steps']} env steps): the stage ends")
+            self.node.stop()
+
+    def _whole_start_evaluation(self) -> None:
+        """The per-task policies chained, before the whole stage moves them: the first candidate
+        of its model selection (and, without a separate before-whole evaluation, that one)."""
+        self._progress_evaluation("whole", 3)
+        if self.state["evaluation_before_whole"] is None:
+            record = self.state["progress"][-1]
+            self.state["evaluation_before_whole"] = dict(record, note="the whole stage's first progress evaluation")
+
+    def _keep_best_policies(self) -> None:
+        best = self.state["whole_best"]
+        for t, state in self.best_policies.items():
+            self.task_learners[t].policy.load_state_dict(state)
+        self._note(f"whole stage: kept the policies of {best['total_steps']} env steps ({best['score']:.0%} of the "
+                   f"progress evaluation's episodes held)")
 
     def _task_rules(self, phase: str, task: int, m: Metrics) -> bool:
         """Schedules and the stage machine for one update; True if the stage switched."""
@@ -447,8 +545,9 @@ class Orchestrator:
     def _pool(self, task: int) -> None:
         """Roll out the learned policies of tasks 1..`task` for Task `task + 1`'s initial states."""
         policies = {t: self.task_learners[t].policy for t in range(1, task + 1)}
-        pool, reached = end_states(policies, task, self.config.pool_episodes, seed=50_000 + 1000 * task,
-                                   thresholds=trained_thresholds(self.state, range(1, task + 1)))
+        pool, reached, steps = end_states(policies, task, self.config.pool_episodes, seed=50_000 + 1000 * task,
+                                          thresholds=trained_thresholds(self.state, range(1, task + 1)))
+        self._count_steps(steps, "pool_steps")
         if pool is None or reached < self.config.min_pool_states:
             self.state["pools"][str(task + 1)] = None
             self._note(f"task {task + 1} initial states: the learned policies reached the end of task {task} in "

@@ -3,7 +3,9 @@
 GAIL -> (success rate >= gail_success) GAIL with a lowered discriminator learning rate plus env
 reward -> (success rate >= rl_success) plus the per-step penalty -> (mean return and mean steps per
 episode stop changing, by a windowed test) done, next task. A task also moves on when its budget
-is spent. Nothing here touches a learner: `observe` returns the `Switch` to apply, so every rule
+is spent. The success rate is the training window's (the paper's) or, with `switch_on`
+"evaluation", the orchestrator's deterministic progress evaluation, whose success rate and steps
+per episode then also feed the plateau test. Nothing here touches a learner: `observe` returns the `Switch` to apply, so every rule
 is testable with synthetic metrics.
 """
 
@@ -36,6 +38,16 @@ class Metrics:
     mean_return: float
     mean_length: float
     successes: int = 0
+    evaluation: Evaluated | None = None
+    """the progress evaluation run after this update, if one was"""
+
+
+@dataclass(frozen=True)
+class Evaluated:
+    """A deterministic progress evaluation of the task: success rate and mean steps per episode."""
+
+    success_rate: float
+    mean_steps: float
 
 
 @dataclass(frozen=True)
@@ -69,7 +81,10 @@ class StageMachine:
         if self.stage is Stage.DONE:
             return None
         self._follow_counter_restart(m)
-        self.points.append((m.mean_return, m.mean_length))
+        if self.plan.switch_on == "window":
+            self.points.append((m.mean_return, m.mean_length))
+        elif m.evaluation is not None:
+            self.points.append((m.evaluation.success_rate, m.evaluation.mean_steps))
         switch = self._rule(m)
         if switch is not None:
             self.stage = Stage(switch.target)
@@ -80,14 +95,17 @@ class StageMachine:
         p = self.plan
         if m.task_steps >= p.max_env_steps:
             return self._switch(Stage.DONE, m, "budget", m.task_steps, p.max_env_steps)
-        enough = m.episodes - self.stage_start_episodes >= p.min_episodes
-        if self.stage is Stage.GAIL and enough and m.success_rate >= p.gail_success:
-            return self._switch(Stage.GAIL_RL, m, "success_rate", m.success_rate, p.gail_success)
+        if p.switch_on == "evaluation":
+            enough, rate, metric = m.evaluation is not None, m.evaluation and m.evaluation.success_rate, "evaluation"
+        else:
+            enough, rate, metric = m.episodes - self.stage_start_episodes >= p.min_episodes, m.success_rate, "success_rate"
+        if self.stage is Stage.GAIL and enough and rate >= p.gail_success:
+            return self._switch(Stage.GAIL_RL, m, metric, rate, p.gail_success)
         in_stage = m.task_steps - self.stage_start_steps
         if self.stage is Stage.GAIL and p.gail_max_env_steps is not None and in_stage >= p.gail_max_env_steps:
             return self._switch(Stage.GAIL_RL, m, "stage budget", in_stage, p.gail_max_env_steps)
-        if self.stage is Stage.GAIL_RL and enough and m.success_rate >= p.rl_success:
-            return self._switch(Stage.RL_STEP, m, "success_rate", m.success_rate, p.rl_success)
+        if self.stage is Stage.GAIL_RL and enough and rate >= p.rl_success:
+            return self._switch(Stage.RL_STEP, m, metric, rate, p.rl_success)
         if self.stage is Stage.GAIL_RL and p.rl_max_env_steps is not None and in_stage >= p.rl_max_env_steps:
             return self._switch(Stage.RL_STEP, m, "stage budget", in_stage, p.rl_max_env_steps)
         if self.stage is Stage.RL_STEP:

@@ -27,7 +27,7 @@ from ..seeds import EVALUATION, SeedRange
 from ..tasks import CHAINED_ENV_ID
 from ..tasks.grasp_env import TASK_FAILURES, with_time_limit
 from .policy import RecurrentPolicy
-OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away", "timeout")
+OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away", "dropped", "timeout")
 """how an episode ended: success, the failure that ended the task it was in, or the step limit"""
 
 
@@ -87,6 +87,28 @@ def _policy_actor(policies: dict[int, RecurrentPolicy]) -> Actor:
     return act
 
 
+class SeededEvaluation:
+    """One env kept for repeated evaluations of changing policies (the orchestrator's periodic
+    deterministic evaluation: a new env per call costs about a second of gym.make)."""
+
+    def __init__(self, env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None):
+        self.env_id, self.env_kwargs = env_id, dict(env_kwargs or {})
+        self.env = _make(None, env_id, self.env_kwargs)
+
+    def __call__(self, policies: dict[int, RecurrentPolicy], episodes: int, single_policy: bool = False,
+                 seeds: SeedRange = EVALUATION, first: int = 0, hold: HoldTest | None = HoldTest(),
+                 demo_mean_steps: float = 0.0) -> dict:
+        for policy in policies.values():
+            policy.eval()
+        results = [_episode(self.env, _policy_actor(policies), seeds.seed(first + i), single_policy, hold)
+                   for i in range(episodes)]
+        return _summary(results, self.env_id, demo_mean_steps, seeds, first) | {
+            "thresholds": self.env_kwargs.get("thresholds", {})}
+
+    def close(self) -> None:
+        self.env.close()
+
+
 def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_policy: bool = False,
              demo_mean_steps: float = 0.0, video_dir: str | Path | None = None, video_episodes: int = 3,
              env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None, seeds: SeedRange = EVALUATION,
@@ -94,14 +116,11 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
     """`policies` by task (1, 2, 3; only the env's tasks are needed); `env_kwargs` as for `gym.make`
     (e.g. a run's `thresholds`); episodes `first` .. `first + episodes - 1` of the range `seeds`."""
     env_kwargs = dict(env_kwargs or {})
-    for policy in policies.values():
-        policy.eval()
-    env = _make(None, env_id, env_kwargs)
+    evaluation = SeededEvaluation(env_id, env_kwargs)
     try:
-        results = [_episode(env, _policy_actor(policies), seeds.seed(first + i), single_policy, hold)
-                   for i in range(episodes)]
+        result = evaluation(policies, episodes, single_policy, seeds, first, hold, demo_mean_steps)
     finally:
-        env.close()
+        evaluation.close()
     videos = []
     if video_dir is not None:
         video_env = _make(Path(video_dir), env_id, env_kwargs)
@@ -111,8 +130,7 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
         finally:
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
-    return _summary(results, env_id, demo_mean_steps, seeds, first) | {"videos": videos,
-                                                                        "thresholds": env_kwargs.get("thresholds", {})}
+    return result | {"videos": videos}
 
 
 def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: str = CHAINED_ENV_ID,
@@ -143,7 +161,7 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
                 outcomes=outcomes, mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
-                demo_mean_steps=demo_mean_steps)
+                env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps)
 
 
 def _mean_placement(tests: list[dict]) -> dict[str, float] | None:

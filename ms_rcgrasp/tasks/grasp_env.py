@@ -18,9 +18,11 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from ..ik import ArmKinematics
+from ..config_dicts import config_argument
 from ..objects.cup import grasp_frame_world
 from ..perception.config import TARGET_SOURCES, perception_config
 from ..rotations import rotate_vectors
+from ..scripted import IKExpert
 from .base_env import RCGraspBaseEnv
 from .contacts import ContactMonitor
 from .geometry import (
@@ -34,6 +36,7 @@ from .geometry import (
     keeps_facing,
     updated_thresholds,
 )
+from .hold_check import HoldTest, lift
 from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
 from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
 from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms, updated_weights, weighted
@@ -41,7 +44,7 @@ from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms,
 HAND_AXES = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the TCP's closing (y) and pointing (z) axes
 TASK_FAILURES = {1: ("collided_target", "collided_env", "too_far"),
                  2: ("collided_target", "collided_env", "too_far"),
-                 3: ("collided_env", "moved_away")}
+                 3: ("collided_env", "moved_away", "dropped")}
 
 
 def with_time_limit(env_kwargs: dict) -> dict:
@@ -69,7 +72,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
                  reward_weights: dict[int, TaskRewards | dict] | None = None,
                  initial_state_pool=None, start_noise: ScriptedStartNoise | None = None,
                  terminate_on_failure: bool = True, step_limit: int | None = None,
-                 target_source: str = "sim", perception=None, **kwargs):
+                 target_source: str = "sim", perception=None, hold_test: HoldTest | dict | None = None, **kwargs):
         if target_source not in TARGET_SOURCES:
             raise ValueError(f"target_source must be one of {TARGET_SOURCES}, got {target_source!r}")
         self.target_source = target_source
@@ -83,6 +86,12 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         self.start_noise = start_noise or ScriptedStartNoise()
         self.terminate_on_failure = terminate_on_failure
         self.step_limit = step_limit or self.default_step_limit
+        self.hold_test = config_argument(HoldTest, hold_test, "hold test") if hold_test is not None else None
+        self._hold_expert = None
+        if self.hold_test is not None and (kwargs.get("num_envs", 1) != 1 or "cuda" in str(kwargs.get("sim_backend", ""))):
+            raise ValueError("hold_test lifts the hand inside the env and puts the scene back: it needs the CPU sim "
+                             f"with one env per process (num_envs=1), got num_envs={kwargs.get('num_envs', 1)}, "
+                             f"sim_backend={kwargs.get('sim_backend', 'auto')!r}")
         super().__init__(*args, **kwargs)
 
     # ------------------------------------------------------------------ reward weights
@@ -203,19 +212,18 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         is_grasped = self.agent.grasp_test(forces.fingers_cup) & near
         facing, on_axis = faces_grasp_direction(geometry, t), at_pregrasp(geometry, t)
         still_facing = keeps_facing(geometry, t)
-        task_success = {
-            1: facing & on_axis,
-            2: at_grasp_point(geometry, t) & still_facing,
-            3: is_grasped & (geometry.grasp_distance <= 2 * t.grasp_distance)
-               & (geometry.opening <= self.cup_spec.grasp_width + t.closed_margin),
-        }
+        closed = is_grasped & (geometry.grasp_distance <= 2 * t.grasp_distance) \
+            & (geometry.opening <= self.cup_spec.grasp_width + t.closed_margin)
+        task = self.current_task()
+        held = self._held(closed & (task == 3))
+        task_success = {1: facing & on_axis, 2: at_grasp_point(geometry, t) & still_facing, 3: closed & held}
         flags = dict(
             collided_target=forces.with_cup.amax(1) > t.contact_force,
             collided_env=forces.with_env.amax(1) > t.contact_force,
             too_far=geometry.grasp_distance > t.too_far,
             moved_away=geometry.grasp_distance > t.hold_distance,
+            dropped=closed & ~held,
         )
-        task = self.current_task()
         active_success = self._select(task, task_success)
         fail = torch.zeros_like(active_success)
         for k in self.task_sequence:
@@ -240,6 +248,20 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             **flags,
             **self._perception_info(),
         )
+
+    def _held(self, closed: torch.Tensor) -> torch.Tensor:
+        """[B] whether each env whose hand just closed in Task 3 (`closed`) carries the cup in the
+        hold test's lift; True elsewhere and without `hold_test`. The lift runs on the scene and
+        the state is put back, so the step's observation is the grasp, not the lifted cup."""
+        held = torch.ones_like(closed)
+        if self.hold_test is None or not bool(closed.any()):
+            return held
+        if self._hold_expert is None:
+            self._hold_expert = IKExpert(self)
+        saved = self.get_state_dict()
+        held[0] = bool(lift(self, self.hold_test, self._hold_expert)["held"])
+        self.set_state_dict(saved)
+        return held
 
     def hand_axes(self) -> tuple[torch.Tensor, torch.Tensor]:
         """[B, 3] world directions of the hand's closing (y) and pointing (z) axes, the ones the
@@ -315,6 +337,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         events = StepEvents(
             success=info["task_success"], timeout=info["timeout"], collided_target=info["collided_target"],
             collided_env=info["collided_env"], too_far=info["too_far"], moved_away=info["moved_away"],
+            dropped=info["dropped"],
             facing=info["keeps_facing"], at_grasp_point=geometry.grasp_distance <= self.thresholds.hold_distance,
         )
         zeros = torch.zeros(self.num_envs, device=self.device)
@@ -406,10 +429,12 @@ class CloseHandEnv(RCGraspTaskEnv):
 
     **Success Conditions:** both fingers press on the handle as ManiSkill's `is_grasping` judges
     it, with the TCP within twice `grasp_distance` of the grasp point and the finger opening at
-    most the handle's width plus `closed_margin`.
+    most the handle's width plus `closed_margin`; with `hold_test=`, also the hold test's lift
+    carries the cup (run when the hand closes, the scene then put back).
 
     **Failure Conditions:** collision with the environment; the TCP farther than `hold_distance`
-    from the grasp point (the hand moved away from the cup).
+    from the grasp point (the hand moved away from the cup); with `hold_test=`, a closed hand whose
+    lift leaves the cup behind (`dropped`).
     """
 
     task_sequence = (3,)

@@ -21,6 +21,9 @@ from .geometry import GraspGeometry
 PRECISION_LENGTH = 0.02
 """length scale (m) of the precision terms' potential 1 - tanh(d / PRECISION_LENGTH): most of its
 rise lies in the last few centimetres, where the linear progress terms pay almost nothing"""
+ANGLE_PRECISION = 0.15
+"""angle scale (rad, about 9 deg) of the orientation precision potential 1 - tanh(angle / ANGLE_PRECISION):
+its rise lies within the tolerances' neighbourhood (Task 1 succeeds within 10 deg of direction, 15 of roll)"""
 CENTER_LENGTH = 0.005
 """length scale (m) of Task 3's `centered_success`: half its value is gone 2.7 mm from the point"""
 
@@ -33,6 +36,13 @@ class FaceGraspDirectionRewards:
     """per rad the hand's direction error shrank this step"""
     position_progress: float = 50.0
     """per m the TCP came closer to the pre-grasp segment of the grasp axis"""
+    roll_progress: float = 0.0
+    """per rad the closing axis's misalignment (`roll_error`) shrank this step. Success needs it
+    within 15 deg, and without this term nothing but the success bonus pays for it: a Task 1 policy
+    learned without it ended its timeouts 30-78 deg rolled, often more than where it started"""
+    orientation_precision: float = 0.0
+    """per unit the potentials 1 - tanh(angle / ANGLE_PRECISION) of the direction and the roll
+    errors rose this step (their sum): like `position_precision`, steepest near the tolerances"""
     position_precision: float = 0.0
     """per unit the potential 1 - tanh(d / PRECISION_LENGTH) of that distance rose this step (a
     telescoping term whose slope is steepest within a few cm of the segment)"""
@@ -90,6 +100,8 @@ class CloseHandRewards:
     collision_env: float = -10.0
     moved_away: float = -10.0
     """the hand moved away from the grasp point"""
+    dropped: float = -10.0
+    """the hand closed on the handle but the env's hold test (`hold_test=`) left the cup behind"""
     step: float = 0.0
 
 
@@ -107,6 +119,7 @@ class StepEvents:
     collided_env: torch.Tensor
     too_far: torch.Tensor
     moved_away: torch.Tensor
+    dropped: torch.Tensor
     facing: torch.Tensor
     at_grasp_point: torch.Tensor
 
@@ -120,6 +133,9 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
             direction_progress=before.direction_error - now.direction_error,
             position_progress=before.pregrasp_distance - now.pregrasp_distance,
             position_precision=_precision(before.pregrasp_distance, now.pregrasp_distance),
+            roll_progress=before.roll_error - now.roll_error,
+            orientation_precision=_precision(before.direction_error, now.direction_error, ANGLE_PRECISION)
+            + _precision(before.roll_error, now.roll_error, ANGLE_PRECISION),
             success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
             collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,
         )
@@ -137,14 +153,14 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
             closing_progress=(before.opening - now.opening) * f(events.at_grasp_point),
             centered_success=f(events.success) * (1 - torch.tanh(now.grasp_distance / CENTER_LENGTH)),
             success=f(events.success), timeout=f(events.timeout), collision_env=f(events.collided_env),
-            moved_away=f(events.moved_away), step=step,
+            moved_away=f(events.moved_away), dropped=f(events.dropped), step=step,
         )
     raise ValueError(f"unknown task {task}: tasks are 1, 2 and 3")
 
 
-def _precision(before: torch.Tensor, now: torch.Tensor) -> torch.Tensor:
-    """Rise of the potential 1 - tanh(d / PRECISION_LENGTH) from distance `before` to `now`."""
-    return torch.tanh(before / PRECISION_LENGTH) - torch.tanh(now / PRECISION_LENGTH)
+def _precision(before: torch.Tensor, now: torch.Tensor, scale: float = PRECISION_LENGTH) -> torch.Tensor:
+    """Rise of the potential 1 - tanh(d / scale) from `before` to `now` (a distance or an angle)."""
+    return torch.tanh(before / scale) - torch.tanh(now / scale)
 
 
 def weighted(weights: TaskRewards, terms: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -3,10 +3,13 @@ condition holds; schedules fire once, at the right step."""
 
 from __future__ import annotations
 
+import json
+from dataclasses import replace
+
 import pytest
 
 from orchestrator.config import OrchestratorConfig, Schedule, TaskPlan
-from orchestrator.stages import Metrics, Stage, StageMachine, plateau_change
+from orchestrator.stages import Evaluated, Metrics, Stage, StageMachine, plateau_change
 
 PLAN = TaskPlan(1, gail_success=0.3, rl_success=0.7, min_episodes=10, plateau_points=3, plateau_tolerance=0.05,
                 max_env_steps=10_000)
@@ -178,3 +181,38 @@ def test_train_refuses_bad_run_directories_without_touching_them(tmp_path):
     assert (run / "checkpoint.pt").read_bytes() == b"not a checkpoint"
     result = train("--preset", "smoke", "--run-dir", str(run))
     assert result.returncode != 0 and "holds a run already" in result.stderr
+
+
+EVALUATED = TaskPlan(1, gail_success=0.2, rl_success=0.8, min_episodes=10, plateau_points=1, plateau_tolerance=0.05,
+                     max_env_steps=100_000, switch_on="evaluation")
+
+
+def test_an_evaluation_switched_task_moves_on_the_deterministic_rate_not_the_window():
+    """The window (exploring) reads 14% while the policy's mean action succeeds in 90%: the
+    evaluation-switched machine moves, the window-switched one would not."""
+    machine = StageMachine(EVALUATED, stage=Stage.GAIL_RL)
+    assert machine.observe(m(8000, 200, 0.95)) is None, "no evaluation yet: a window of 95% moves nothing"
+    assert machine.observe(Metrics(12_000, 260, 0.14, 0.0, 100.0, evaluation=Evaluated(0.79, 90.0))) is None
+    switch = machine.observe(Metrics(16_000, 300, 0.14, 0.0, 100.0, evaluation=Evaluated(0.9, 80.0)))
+    assert (switch.target, switch.metric, switch.value) == ("rl+step", "evaluation", 0.9)
+    window = StageMachine(replace(EVALUATED, switch_on="window"), stage=Stage.GAIL_RL)
+    assert window.observe(Metrics(16_000, 300, 0.14, 0.0, 100.0, evaluation=Evaluated(0.9, 80.0))) is None
+
+
+def test_an_evaluation_switched_step_stage_ends_when_its_evaluations_stop_changing():
+    machine = StageMachine(EVALUATED, stage=Stage.RL_STEP)
+    for steps, evaluation in ((4000, Evaluated(0.9, 80.0)), (8000, Evaluated(0.95, 60.0))):
+        assert machine.observe(Metrics(steps, 0, 0.1, 0.0, 100.0, evaluation=evaluation)) is None
+    assert machine.observe(Metrics(10_000, 0, 0.1, 0.0, 100.0)) is None, "updates between evaluations add no point"
+    switch = machine.observe(Metrics(12_000, 0, 0.1, 0.0, 100.0, evaluation=Evaluated(0.95, 58.0)))
+    assert switch.metric == "plateau" and switch.target == "done"
+
+
+def test_evaluation_switches_need_a_progress_interval():
+    config = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
+    config["tasks"][0]["switch_on"] = "evaluation"
+    config["progress"] = {"every": 0}
+    with pytest.raises(ValueError, match="progress.every"):
+        OrchestratorConfig.from_dict(config)
+    with pytest.raises(ValueError, match="switch_on"):
+        TaskPlan(1, switch_on="deterministic")

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from ms_rcgrasp.scripted import IKExpert, run_expert_episode
-from ms_rcgrasp.tasks.rewards import TASK_REWARDS
+from ms_rcgrasp.tasks.rewards import ANGLE_PRECISION, TASK_REWARDS
 
 from .conftest import drive, offset
 
@@ -44,6 +44,24 @@ def test_task1_progress_terms_reward_approaching(task_env):
         expected = weight * float(start["geometry"][name][0] - end["geometry"][name][0])
         assert expected > 0 and terms.sum() == pytest.approx(expected, rel=1e-4)
     assert _terms(history, "task1/success")[:-1].max() == 0.0
+
+
+def test_task1_roll_and_orientation_terms_telescope(task_env):
+    """The roll term pays for aligning the closing axis (Task 1's success needs it within 15
+    degrees), the orientation potential for both angles; each sums to its potential's change."""
+    env = task_env("RCGrasp-FaceGraspDirection-v1",
+                   reward_weights={1: {"roll_progress": 10.0, "orientation_precision": 5.0}})
+    _, start = env.reset(seed=1)
+    history = drive(env, lambda e: e.goal(1), steps=150)
+    end = history[-1][1]
+    assert end["success"].item()
+    g0, g1 = ({k: float(v[0]) for k, v in info["geometry"].items()} for info in (start, end))
+    roll = _terms(history, "task1/roll_progress")
+    assert roll.sum() == pytest.approx(10.0 * (g0["roll_error"] - g1["roll_error"]), rel=1e-4)
+    potential = lambda g: sum(1 - np.tanh(g[k] / ANGLE_PRECISION) for k in ("direction_error", "roll_error"))  # noqa: E731
+    orientation = _terms(history, "task1/orientation_precision")
+    assert orientation.sum() == pytest.approx(5.0 * (potential(g1) - potential(g0)), rel=1e-3)
+    assert g0["roll_error"] - g1["roll_error"] > 0.05, "the expert's motion did not roll the hand: nothing was checked"
 
 
 TASK_ENVS = [("RCGrasp-FaceGraspDirection-v1", 1), ("RCGrasp-ApproachGraspPoint-v1", 2), ("RCGrasp-CloseHand-v1", 3)]
