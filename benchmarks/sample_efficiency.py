@@ -32,16 +32,20 @@ import torch
 
 from orchestrator.config import EXPERIMENTS, OrchestratorConfig
 from orchestrator.provenance import commits_label, source_commit
-from orchestrator.reporting import read_rows
+from orchestrator.reporting import first_reaching, learning_curve, read_rows
 from orchestrator.run import Orchestrator, evaluation_env_kwargs
 
 from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS, policy_variant, variant_label
 from ms_rcgrasp.results import read_results, write_results
 from ms_rcgrasp.seeds import TEST
+from ms_rcgrasp.tasks import CHAINED_ENV_ID
 from ms_rcgrasp.transport import RunSecurity, add_security_arguments, security_from_arguments
 
-RESULT = Path(__file__).resolve().parent / "results" / "sample_efficiency_plain.json"
+RESULTS = Path(__file__).resolve().parent / "results"
+RESULT = RESULTS / "sample_efficiency_plain.json"
+MAIN_RESULT = RESULTS / "sample_efficiency_main.json"
+"""the main job's rows (the `quick` preset, issue 29): the README's Results table leads with them"""
 TEST_EPISODES = 100
 ROW_FIELDS = ("experiment", "policy_variant", "learned", "seed", "demos", "commit", "env_steps", "evaluation", "test")
 
@@ -102,13 +106,18 @@ def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
                     demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=TEST, env_kwargs=evaluation_env_kwargs(state))
     variant = config.train.policy_variant
     wall = state["wall_s"]
+    curve = learning_curve(state.get("progress", []), CHAINED_ENV_ID)
     return dict(
         experiment=config.experiment, policy_variant=variant, variant_label=variant_label(variant),
         learned=policy_variant(variant).learned, seed=config.train.seed, preset=config.preset,
         demos=dict(folder=state["demos"], mean_episode_steps=state.get("demo_mean_steps")),
         commit=commits_label(state["commits"]), launches=orchestrator.launch_count(), env_steps=state["total_steps"],
         wall_s=round(wall), env_steps_per_s=state["total_steps"] / wall if wall > 0 else None,
-        steps_to_80pct=steps_to(rows, chained, 0.8), evaluation=_brief(state["evaluation"]),
+        steps_to_80pct=steps_to(rows, chained, 0.8), steps_to_80pct_eval=first_reaching(curve, 0.8),
+        steps_to_90pct_eval=first_reaching(curve, 0.9), curve=curve,
+        env_steps_outside_batches=dict(progress_evaluation=state.get("eval_steps", 0), pools=state.get("pool_steps", 0)),
+        curve_only_env_steps=state.get("curve_steps", 0),
+        evaluation=_brief(state["evaluation"]),
         before_whole=_brief(state.get("evaluation_before_whole")), env_steps_before_whole=state.get("whole_start_steps"),
         test=_brief(test), run_dir=str(run_dir))
 
@@ -143,9 +152,11 @@ def main() -> None:
                         help="take a row from a finished run directory instead of running it")
     parser.add_argument("--no-pipeline-reference", action="store_true",
                         help="skip measuring the pipeline benchmark's throughput beside the rows")
-    parser.add_argument("--out", type=Path, default=RESULT)
+    parser.add_argument("--out", type=Path, help=f"results file (default: {MAIN_RESULT.name} for the quick preset, "
+                                                 f"{RESULT.name} otherwise)")
     add_security_arguments(parser, local_workers=True)
     args = parser.parse_args()
+    args.out = args.out or (MAIN_RESULT if args.preset == "quick" else RESULT)
     earlier = read_results(args.out)
     results = {name: check_row(name, row) for name, row in earlier.get("rows", {}).items()}
     demos = args.demos

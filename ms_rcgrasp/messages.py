@@ -19,8 +19,13 @@ import numpy as np
 import safetensors.numpy
 from safetensors import SafetensorError
 
+from . import bounded_json
+
 FORMAT_VERSION = 2
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
+MAX_HEADER_BYTES = 16 * 1024 * 1024
+"""the JSON header (array names, shapes, offsets, our fields): a training config inlines pools and
+demo frames there, a few MB at most"""
 
 
 class MessageError(ValueError):
@@ -130,8 +135,8 @@ def _header(payload: bytes) -> dict:
     if 8 + length > len(payload):
         raise MessageError(f"truncated message: header says {length} bytes, {len(payload) - 8} present")
     try:
-        header = json.loads(payload[8:8 + length])
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        header = bounded_json.loads(payload[8:8 + length], max_bytes=MAX_HEADER_BYTES, what="header")
+    except bounded_json.JSONInputError as exc:
         raise MessageError(f"malformed header: {exc}") from None
     if not isinstance(header, dict) or not isinstance(header.get("__metadata__"), dict):
         raise MessageError("malformed header: no __metadata__ map")
@@ -161,9 +166,9 @@ def decode(payload: bytes, expect: str | None = None) -> Message:
         if arrays[name].ndim != ndim or not np.all(np.isfinite(arrays[name].astype(np.float64))):
             raise MessageError(f"{kind} array {name!r} must be {ndim}-d and finite, got shape {arrays[name].shape}")
     try:
-        scalars = json.loads(meta["fields"])
+        scalars = bounded_json.loads(meta["fields"], max_bytes=MAX_HEADER_BYTES, what="fields")
         message = KINDS[kind](arrays=arrays, **{name: scalars[name] for name in SCALARS[kind]})
-    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+    except (KeyError, TypeError, bounded_json.JSONInputError) as exc:
         raise MessageError(f"{kind} message has malformed fields: {exc}") from None
     _check_fields(message)
     return message

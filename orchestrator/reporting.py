@@ -116,6 +116,44 @@ def plot(run_dir: Path) -> list[Path]:
     return made
 
 
+CURVE_TITLE = "deterministic chained success (evaluation seeds) against env steps"
+
+
+def learning_curve(progress: list[dict], chained_env: str) -> list[list[float | None]]:
+    """[env steps, success rate, hold rate] of the progress evaluations on the chained env: the
+    run's learning curve (a fused run's starts once its three policies exist)."""
+    return [[r["total_steps"], r["success_rate"], r["hold_rate"]] for r in progress if r["env"] == chained_env]
+
+
+def first_reaching(curve: list[list[float | None]], rate: float) -> int | None:
+    """The first env step at which a curve's success rate reached `rate` (None: never)."""
+    return next((int(steps) for steps, success, _ in curve if success >= rate), None)
+
+
+def plot_curves(curves: dict[str, list[list[float | None]]], path: Path, title: str = CURVE_TITLE,
+                budget: int | None = None) -> Path:
+    """Success (solid) and held grasps (dashed: successes whose hold test carried the cup) per
+    curve, one colour each: a run's own report, or the README's comparison of experiments."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for i, (label, curve) in enumerate(curves.items()):
+        colour = f"C{i}"
+        steps = [c[0] for c in curve]
+        ax.plot(steps, [c[1] for c in curve], ".-", color=colour, label=f"{label}: success")
+        ax.plot(steps, [c[1] * (c[2] or 0.0) for c in curve], "--", color=colour, alpha=0.7, label=f"{label}: held")
+    if budget:
+        ax.axvline(budget, color="gray", lw=0.8, ls=":")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("rate")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: dict | None, notes: list[str],
                  plots: list[Path], before_whole: dict | None = None, variant: str | None = None) -> Path:
     lines = [f"# {title}", ""]
@@ -149,8 +187,9 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
     if plots:
         lines += ["## Plots", ""]
         for path in plots:
-            lines += [f"- [{path.name}]({path.name}): {PLOTS[path.stem][1]}, per task for its own stages, the chained "
-                      f"grasp in its own panel", "", f"![{path.stem}]({path.name})", ""]
+            what = (f"{CURVE_TITLE}; dashed: the successes whose hold test carried the cup" if path.stem == "curve" else
+                    f"{PLOTS[path.stem][1]}, per task for its own stages, the chained grasp in its own panel")
+            lines += [f"- [{path.name}]({path.name}): {what}", "", f"![{path.stem}]({path.name})", ""]
     path = run_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -45,7 +45,7 @@ from . import checkpoints
 from .config import OrchestratorConfig, Schedule
 from .pools import end_states
 from .provenance import commits_label, source_commit
-from .reporting import MetricsLog, plot, write_report
+from .reporting import MetricsLog, learning_curve, plot, plot_curves, write_report
 from .stages import Evaluated, Metrics, Stage, StageMachine, switch_row
 
 log = logging.getLogger("rcgrasp.orchestrator")
@@ -586,6 +586,9 @@ class Orchestrator:
         provenance = (f"code: {commits_label(self.state['commits'])}; {self.launch_count()} launch(es), "
                       f"{wall_min:.1f} min of wall time up to the last checkpoint")
         plots = plot(self.run_dir)
+        curve = learning_curve(self.state["progress"], CHAINED_ENV_ID)
+        if curve:
+            plots.append(plot_curves({self.config.experiment: curve}, self.run_dir / "curve.png"))
         title = f"ms_rcgrasp run: preset {self.config.preset}, experiment {self.config.experiment}"
         path = write_report(self.run_dir, title, self.state["switches"], self.state["evaluation"],
                             [*self.state["notes"], provenance], plots, before_whole=self.state.get("evaluation_before_whole"),

@@ -91,6 +91,37 @@ def test_target_messages_parse_or_fail_with_a_protocol_error(fields, keep_valid_
     assert all(np.isfinite(message.position)) and 0 <= message.gripper <= 1
 
 
+def _hostile_json() -> st.SearchStrategy[str]:
+    """What a 10 KB message can do to a JSON parser: nesting thousands deep (a RecursionError once
+    took down the bridge's handler), numbers beyond floats and int64, NaN literals, inside a
+    valid target or alone."""
+    nested = st.builds(lambda n, o: ("[" if o else '{"a":') * n + "1" + ("]" if o else "}") * n,
+                       st.integers(1, 5000), st.booleans())
+    number = st.sampled_from(["1e999", "-1e400", "1" * 5000, "-" + "9" * 30, "NaN", "Infinity", "-Infinity"])
+    inside = st.builds(lambda field, value: json.dumps(TARGET).replace(f'"{field}": ', f'"{field}": {value}, "x": ', 1),
+                       st.sampled_from(["gripper", "position", "seq", "stamp"]), nested | number)
+    return nested | number | inside
+
+
+@FUZZ
+@given(_hostile_json())
+def test_hostile_json_is_a_protocol_error_not_a_crash(text):
+    with pytest.raises(ProtocolError):
+        decode_target(text.encode())
+
+
+@FUZZ
+@given(_hostile_json())
+def test_hostile_json_in_a_wire_messages_fields_is_a_message_error(text):
+    payload = bytearray(VALID[1])
+    length = int.from_bytes(payload[:8], "little")
+    header = json.loads(payload[8:8 + length])
+    header["__metadata__"]["fields"] = text
+    raw = json.dumps(header).encode()
+    with pytest.raises(MessageError):
+        decode(len(raw).to_bytes(8, "little") + raw + bytes(payload[8 + length:]))
+
+
 @FUZZ
 @given(st.binary(max_size=2048))
 def test_random_bytes_are_not_a_target(payload):

@@ -11,10 +11,15 @@ import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from .. import bounded_json
 from ..config_dicts import strict_from_dict
 from .policy import PolicyConfig
 from .reverse_curriculum import ReverseCurriculumConfig
 from .variants import IK_HINT_GOALS, policy_variant
+
+
+MAX_CONFIG_BYTES = 64 * 1024 * 1024
+"""a training config inlines initial-state pools and demo frames; far larger is not one of ours"""
 
 
 @dataclass
@@ -219,8 +224,8 @@ class TrainConfig:
     @classmethod
     def from_json(cls, text: str) -> "TrainConfig":
         try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
+            data = bounded_json.loads(text, max_bytes=MAX_CONFIG_BYTES, what="training config")
+        except bounded_json.JSONInputError as exc:
             raise ValueError(f"training config is not JSON: {exc}") from None
         if not isinstance(data, dict):
             raise ValueError("training config must be a JSON object")

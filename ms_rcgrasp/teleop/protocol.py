@@ -11,9 +11,13 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 
+from .. import bounded_json
+
 PROTOCOL_VERSION = 1
 COMMANDS = ("none", "start", "discard", "reset")
 MAX_MESSAGE_BYTES = 64 * 1024
+MAX_DEPTH = 8
+"""nesting depth a message may have (a state with its perception block has 4)"""
 
 
 class ProtocolError(ValueError):
@@ -80,22 +84,16 @@ def encode(message: TargetMessage | StateMessage) -> bytes:
 
 
 def _parse(payload: bytes) -> dict:
-    if len(payload) > MAX_MESSAGE_BYTES:
-        raise ProtocolError(f"message of {len(payload)} bytes exceeds {MAX_MESSAGE_BYTES}")
     try:
-        data = json.loads(payload.decode("utf-8"), parse_constant=_reject_constant)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ProtocolError(f"not valid JSON: {exc}") from None
+        data = bounded_json.loads(payload, max_bytes=MAX_MESSAGE_BYTES, max_depth=MAX_DEPTH, what="message")
+    except bounded_json.JSONInputError as exc:
+        raise ProtocolError(str(exc)) from None
     if not isinstance(data, dict):
         raise ProtocolError(f"expected a JSON object, got {type(data).__name__}")
     version = data.get("v")
     if version != PROTOCOL_VERSION:
         raise ProtocolError(f"unsupported protocol version {version!r} (this client speaks {PROTOCOL_VERSION})")
     return data
-
-
-def _reject_constant(name: str):
-    raise ProtocolError(f"{name} is not a number the protocol accepts")
 
 
 def _number(data: dict, name: str, *, integer: bool = False) -> float:

@@ -29,6 +29,8 @@ MALFORMED = {
     "gripper outside [0, 1]": json.dumps({**TARGET, "gripper": 3.0}),
     "missing position": json.dumps({k: v for k, v in TARGET.items() if k != "position"}),
     "not a unit quaternion": json.dumps({**TARGET, "orientation": [2, 0, 0, 0]}),
+    "nested 5000 deep": "[" * 5000 + "]" * 5000,
+    "a number beyond floats": json.dumps(TARGET).replace("0.2", "1e999"),
 }
 
 
@@ -123,6 +125,7 @@ def test_valid_targets_reach_the_robot_and_malformed_ones_never_do(robot):
         await asyncio.sleep(0.5)  # anything wrongly published would have arrived by now
         assert len(robot.targets) == 1 and bridge.counts["rejected"] == len(MALFORMED) + 1
         assert any("BINARY" in r for r in reasons) and any("NaN" in r for r in reasons)
+        assert any("nests 5000 levels" in r for r in reasons) and any("not finite" in r for r in reasons)
         received = decode_target(robot.targets[0])
         assert received.position == (0.4, 0.0, 0.3) and received.command == "start" and received.gripper == 0.2
         await ws.send_str(json.dumps({**TARGET, "operator": "x" * 70000}))  # over 64 KiB: the socket is closed
