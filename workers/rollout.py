@@ -161,7 +161,6 @@ class RolloutWorker:
                 collector.step()
                 chunks = collector.take_chunks()
                 if chunks:
-                    chunks[0].episode_stats = collector.take_episode_stats()
                     t0 = time.perf_counter()
                     for chunk in chunks:
                         publisher.put(encode(chunk))

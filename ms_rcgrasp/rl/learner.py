@@ -1,9 +1,10 @@
 """The central learner's logic, independent of transport: accept chunks, bound policy lag, update.
 
-`Learner.submit` checks each chunk against the run (task, shapes, chunk length) and against the
-policy lag cap (versions between the policy that acted and the one that would learn from it),
-and queues it per task; `Learner.step` runs one `TaskLearner.update` for every task with a full
-batch. The Zenoh learner node (`workers/learner.py`) and the synchronous trainer both drive it.
+`Learner.submit` checks each chunk against the run (task, and every array's dtype, shape and
+bounds: `chunk_checks`), its episode statistics against its own arrays, and the policy lag cap
+(versions between the policy that acted and the one that would learn from it), and queues it per
+task; `Learner.step` runs one `TaskLearner.update` for every task with a full batch, and an
+update that raises drops its batch instead of the learner. The Zenoh learner node (`workers/learner.py`) and the synchronous trainer both drive it.
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..logs import RateLimitedLog
 from ..messages import TrajectoryChunk
 from ..teleop.demos import DemoSet, TaskSegments
+from .chunk_checks import chunk_problem, supported_episodes
 from .config import TrainConfig
 from .task_learner import TaskLearner
 
@@ -83,6 +86,7 @@ class Learner:
         self.rejected_episodes: Counter[str] = Counter()
         """finished episodes' stats not booked, by the field that was wrong"""
         self.lags: list[int] = []
+        self.rate_log = RateLimitedLog(log)
         self.started = time.monotonic()
         self.first_chunk_at: float | None = None
         """when the first chunk was accepted: throughput is measured from there (process start-up
@@ -102,17 +106,10 @@ class Learner:
         return self._structure_problem(chunk) or self._lag_problem(chunk)
 
     def _structure_problem(self, chunk: TrajectoryChunk) -> str | None:
-        """Why the chunk is not this run's at all (task, array shapes), or None."""
+        """Why the chunk is not this run's at all (task, array dtypes, shapes and bounds), or None."""
         if chunk.task not in self.task_learners:
             return f"task {chunk.task} is not trained in this run (tasks {self.tasks})"
-        policy = self.config.policy
-        a = chunk.arrays
-        expected = {"obs": (self.config.chunk_steps, policy.obs_dim), "actions": (self.config.chunk_steps, policy.action_dim),
-                    "h0": (policy.layers, policy.hidden), "c0": (policy.layers, policy.hidden)}
-        for name, shape in expected.items():
-            if a[name].shape != shape:
-                return f"array {name!r} has shape {a[name].shape}, this run expects {shape}"
-        return None
+        return chunk_problem(chunk, self.config)
 
     def _lag_problem(self, chunk: TrajectoryChunk) -> str | None:
         lag = self.task_learners[chunk.task].version - chunk.policy_version
@@ -128,7 +125,7 @@ class Learner:
         chunk's finished episodes happened, a foreign chunk's did not."""
         problem = self._structure_problem(chunk)
         if problem is None:
-            self.record_episodes(chunk.episode_stats)
+            self._book_supported(chunk)
             problem = self._lag_problem(chunk)
         if problem is not None:
             self.dropped[problem.split(":")[0]] += 1
@@ -140,14 +137,33 @@ class Learner:
         self.queues[chunk.task].append(chunk)
         return None
 
+    def _book_supported(self, chunk: TrajectoryChunk) -> None:
+        """Book the chunk's well-formed episode statistics that its arrays support (one policy
+        sees whole episodes when this learner trains one task, or a single policy)."""
+        well_formed = self._well_formed(chunk.episode_stats)
+        booked, refused = supported_episodes(TrajectoryChunk(chunk.worker_id, chunk.policy_version, chunk.task,
+                                                             chunk.arrays, well_formed), whole_episodes=len(self.tasks) == 1)
+        for reason in refused:
+            self.rejected_episodes[reason] += 1
+        if refused:
+            self.rate_log.warning("episode statistics", "refused %d episode statistics from %s: %s", len(refused),
+                                  chunk.worker_id, refused[0])
+        self.record_episodes(booked)
+
+    def _well_formed(self, stats: list) -> list[dict]:
+        good = []
+        for episode in stats:
+            problem = episode_problem(episode)
+            if problem is None:
+                good.append(episode)
+            else:
+                self.rejected_episodes[problem] += 1
+        return good
+
     def record_episodes(self, stats: list) -> None:
         """Book finished episodes: those from the env's own starts in the window the stage rules
         read, those from demo frames in their own window and in their task's curriculum."""
-        for episode in stats:
-            problem = episode_problem(episode)
-            if problem is not None:
-                self.rejected_episodes[problem] += 1
-                continue
+        for episode in self._well_formed(stats):
             start = episode.get("start")
             if start is None:
                 self.episodes.append(episode)
@@ -189,7 +205,13 @@ class Learner:
                 continue
             batch, self.queues[task] = queue[: self.config.batch_chunks], queue[self.config.batch_chunks:]
             t0 = time.perf_counter()
-            stats = self.task_learners[task].update(batch)
+            try:
+                stats = self.task_learners[task].update(batch)
+            except Exception as exc:  # noqa: BLE001  one bad batch must not end a day-long run
+                self.dropped["update failed"] += len(batch)
+                log.error("task %d: an update raised %s: %s; its batch (chunks from %s) is dropped", task,
+                          type(exc).__name__, exc, sorted({c.worker_id for c in batch}))
+                continue
             stats["time/update_s"] = time.perf_counter() - t0
             stats.update(self.summary())
             results[task] = stats

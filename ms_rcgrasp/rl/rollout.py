@@ -77,6 +77,9 @@ class _Stream:
     starting: bool = True
     """the next step this policy takes begins one of its episodes (hidden state resets)"""
     held: bool = False
+    episode_stats: list[dict] = field(default_factory=list)
+    """the episodes whose last step is in these steps: they travel with the chunk that holds it,
+    so the learner can check each against the chunk's arrays (`chunk_checks`)"""
 
     def __len__(self) -> int:
         return len(self.steps["obs"])
@@ -109,7 +112,6 @@ class RolloutCollector:
         self.versions = {task: 0 for task in self.tasks}
         self._pending_weights: dict[int, tuple[int, dict]] = {}
         self.streams = {task: _Stream(task, policy.initial_state(1)) for task, policy in policies.items()}
-        self.finished_episodes: list[dict] = []
         self.timing = CollectorTiming()
         self.env_steps = 0
         self._stream, self._episodes_started = seed, 0
@@ -199,17 +201,18 @@ class RolloutCollector:
             self._credit[next_task] = (stream, len(stream) - 1)
             self.streams[next_task].starting = True
         self.obs, self.task = next_obs, next_task
+        if terminated or truncated:
+            stream.episode_stats.append({"return": self._episode["ret"], "length": self._episode["length"],
+                                         "success": bool(info.get("success", False)),
+                                         "fail": bool(info.get("fail", False)),
+                                         "tasks_completed": self._episode["completed"],
+                                         **({"start": self._start.meta()} if self._start else {})})
         if len(stream) >= self.chunk_steps:
             if any(s is stream for s, _ in self._credit.values()):
                 stream.held = True
             else:
                 self._finish(stream, 0.0 if (terminated or truncated or switched) else None)
         if terminated or truncated:
-            self.finished_episodes.append({"return": self._episode["ret"], "length": self._episode["length"],
-                                           "success": bool(info.get("success", False)),
-                                           "fail": bool(info.get("fail", False)),
-                                           "tasks_completed": self._episode["completed"],
-                                           **({"start": self._start.meta()} if self._start else {})})
             self._release_held()
             self._reset()
 
@@ -250,10 +253,6 @@ class RolloutCollector:
             arrays[name] = arrays[name].astype(np.float32)
         arrays.update(h0=stream.h0, c0=stream.c0, last_value=np.array([last_value], np.float32))
         self._ready.append(TrajectoryChunk(worker_id=self.worker_id, policy_version=stream.version, task=stream.task,
-                                           arrays=arrays))
+                                           arrays=arrays, episode_stats=stream.episode_stats))
         stream.steps = {name: [] for name in STEP_ARRAYS}
-        stream.held = False
-
-    def take_episode_stats(self) -> list[dict]:
-        stats, self.finished_episodes = self.finished_episodes, []
-        return stats
+        stream.held, stream.episode_stats = False, []

@@ -55,7 +55,6 @@ class SyncTrainer:
         history = []
         while not self.learner.done:
             chunks = self.collector.collect(self.config.chunk_steps)
-            self.learner.record_episodes(self.collector.take_episode_stats())
             for chunk in chunks:
                 self.learner.submit(chunk)
             for task, stats in self.learner.step().items():

@@ -39,8 +39,9 @@ def test_each_task_policy_gets_its_own_stream_ending_in_success():
         assert a["terminated"].tolist() == [False, False, False, True] and a["success"][-1]
         assert np.all(a["rewards"] == task)  # each policy only sees its own task's steps
         assert a["last_value"][0] == 0.0
-    assert collector.take_episode_stats() == [{"return": 24.0, "length": 12, "success": True, "fail": False,
-                                               "tasks_completed": 3}]
+    assert chunks[3][0].episode_stats == [{"return": 24.0, "length": 12, "success": True, "fail": False,
+                                           "tasks_completed": 3}], "the episode's stats travel with its last step"
+    assert chunks[1][0].episode_stats == [] and chunks[2][0].episode_stats == []
 
 
 def test_next_task_return_is_credited_to_the_previous_tasks_last_step():

@@ -102,13 +102,17 @@ def _chunk(config: TrainConfig, task: int, obs_dim: int, stats: list[dict]) -> T
 
 def test_a_chunk_that_is_not_this_runs_books_no_episodes():
     """Fake successes on a foreign chunk would drive the stage machine's switches."""
-    config = TrainConfig(policy=SMALL, policy_variant="pose63", chunk_steps=4)
+    config = TrainConfig(policy=SMALL, policy_variant="pose63", chunk_steps=8)
     learner = Learner(config, (1,))
     fake = [{"return": 10.0, "length": 3, "success": True}] * 50
     assert learner.submit(_chunk(config, 2, 63, fake)) is not None  # a task this run does not train
     assert learner.submit(_chunk(config, 1, 60, fake)) is not None  # the wrong observation width
     assert learner.episodes_seen == 0
-    assert learner.submit(_chunk(config, 1, 63, fake[:2])) is None and learner.episodes_seen == 2
+    real = _chunk(config, 1, 63, fake[:2])  # two 3-step episodes that end in success, 10 reward each
+    a = real.arrays
+    a["episode_starts"][[0, 3]] = a["terminated"][[2, 5]] = a["success"][[2, 5]] = True
+    a["rewards"][:6] = [3, 3, 4, 3, 3, 4]
+    assert learner.submit(real) is None and learner.episodes_seen == 2
 
 
 @pytest.mark.parametrize("env_id", ["os:system", "builtins:eval", "NoSuchEnv-v9"])
