@@ -228,3 +228,36 @@ def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_pa
     assert [(c["episodes"], c["seed"]) for c in calls] == [(3, 102)]  # 2 complete of 5: 3 more, seeds from 102 on
     assert (demos / "unreadable" / cut.name).is_file() and not cut.exists()  # kept, out of the numbering
     assert orchestrator.state["demos"] == "demos"  # stored relative to the run folder, so the folder can move
+
+
+def test_an_evaluation_switched_run_counts_its_evaluations_and_keeps_the_whole_stages_best(tmp_path, recorded_demos):
+    """The quick preset's machinery on the smoke preset's budgets: every task switches on its
+    deterministic progress evaluation, the whole stage selects its best evaluated policies, and
+    the evaluations' and pools' env steps are in the run's total."""
+    config = json.loads((REPO / "orchestrator" / "presets" / "smoke.json").read_text())
+    for plan in config["tasks"]:
+        plan.update(switch_on="evaluation", plateau_tolerance=100.0)
+    config.update(progress={"every": 256, "episodes": 1}, whole={"env_steps": 768, "patience": 1},
+                  eval_before_whole_episodes=0)
+    config["train"]["env"] = {"kwargs": {"hold_test": {}}}
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(config))
+    run_dir = tmp_path / "run"
+    proc = _train(["--config", str(path), "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])])
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, out[-3000:]
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=True)["state"]
+    progress = [json.loads(line) for line in (run_dir / "progress.jsonl").read_text().splitlines()]
+    assert progress == state["progress"] and {p["phase"] for p in progress} >= {"task1", "task2", "task3", "whole"}
+    assert all(p["counted"] and p["episodes"] == 1 and p["env_steps"] > 0 for p in progress)
+    assert [p["env"] for p in progress if p["phase"] == "whole"][0] == "RCGrasp-Grasp-v1"
+    switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
+    assert any(s["metric"] == "evaluation" for s in switches), "a success threshold of 0 fires at the first evaluation"
+    data = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    learned = sum(tl["env_steps"] for tl in data["task_learners"].values())
+    assert state["eval_steps"] == sum(p["env_steps"] for p in progress) and state["pool_steps"] > 0
+    assert state["total_steps"] == learned + state["eval_steps"] + state["pool_steps"]
+    best = state["whole_best"]
+    assert best is not None and data["best_policies"] is not None
+    assert state["evaluation_before_whole"]["note"] == "the whole stage's first progress evaluation"
+    assert (run_dir / "curve.png").stat().st_size > 1000 and "curve.png" in (run_dir / "report.md").read_text()
