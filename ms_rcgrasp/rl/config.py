@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .. import bounded_json
 from ..config_dicts import strict_from_dict
+from .corrective_demos import CorrectiveConfig
 from .policy import PolicyConfig
 from .reverse_curriculum import ReverseCurriculumConfig
 from .variants import IK_HINT_GOALS, policy_variant
@@ -119,6 +120,9 @@ class BCConfig:
     fine-tuning otherwise forgets what BC learned before its own signal takes over (0: off). The
     orchestrator's step-penalty stage ends it (`TaskLearner.end_demo_term`)"""
     demo_loss_decay: float = 0.97
+    corrective: CorrectiveConfig = field(default_factory=CorrectiveConfig)
+    """corrective copies of the cloned tasks' demo segments (`corrective_demos.py`): the arm moved
+    off the operator's path, labelled with the teleop IK toward the operator's recorded target"""
 
     def __post_init__(self):
         if not set(self.tasks) <= {1, 2, 3}:

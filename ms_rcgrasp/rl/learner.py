@@ -21,20 +21,26 @@ from ..logs import RateLimitedLog
 from ..messages import TrajectoryChunk
 from ..teleop.demos import DemoSet, TaskSegments
 from .chunk_checks import chunk_problem, supported_episodes
+from .corrective_demos import with_corrective_copies
 from .config import TrainConfig
 from .task_learner import TaskLearner
 
 log = logging.getLogger("rcgrasp.learner")
 
 
-def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> dict[int, TaskSegments]:
+def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> tuple[dict[int, TaskSegments], dict[int, TaskSegments]]:
+    """Per task, (the demo segments GAIL learns from, those behaviour cloning fits: the same, with
+    `bc.corrective` copies added for the tasks it clones)."""
     if not config.demos:
-        return {}
+        return {}, {}
     demos = DemoSet(Path(config.demos))
     demos.require_grasp()
     if config.single_policy:
-        return {1: demos.whole_episodes()}
-    return {task: demos.segments(task - 1) for task in tasks}
+        return {1: demos.whole_episodes()}, {}
+    plain = {task: demos.segments(task - 1) for task in tasks}
+    cloned = {task: with_corrective_copies(demos, task - 1, config.bc.corrective, config.seed + task)
+              for task in tasks if config.bc.corrective.copies > 0 and task in config.bc.tasks and config.bc.steps > 0}
+    return plain, cloned
 
 
 MAX_EPISODE_STEPS = 100_000
@@ -71,8 +77,11 @@ class Learner:
         self.config, self.tasks = config, tasks
         task_learners = dict(task_learners or {})
         missing = [task for task in tasks if task not in task_learners]
-        demos = (load_demo_segments(config, tuple(missing)) if demos is None else demos) if missing else {}
-        task_learners.update({task: TaskLearner(task, config, demos.get(task)) for task in missing})
+        bc_demos: dict[int, TaskSegments] = {}
+        if missing and demos is None:
+            demos, bc_demos = load_demo_segments(config, tuple(missing))
+        demos = demos or {}
+        task_learners.update({task: TaskLearner(task, config, demos.get(task), bc_demos.get(task)) for task in missing})
         self.task_learners = {task: task_learners[task] for task in tasks}
         self.queues: dict[int, list[TrajectoryChunk]] = {task: [] for task in tasks}
         self.episodes: deque[dict] = deque(maxlen=100)

@@ -63,7 +63,10 @@ DEMO_PROBE_SEGMENTS = 10
 
 
 class TaskLearner:
-    def __init__(self, task: int, config: TrainConfig, demos: TaskSegments | None = None):
+    def __init__(self, task: int, config: TrainConfig, demos: TaskSegments | None = None,
+                 bc_demos: TaskSegments | None = None):
+        """`demos`: the task's demo segments (GAIL's expert data); `bc_demos`: what behaviour
+        cloning and the DAPG demo term fit (default `demos`; with corrective copies, more)."""
         self.task, self.config, self.device = task, config, config.device
         torch.manual_seed(config.seed + 1000 * task)
         self.policy = RecurrentPolicy(config.policy_for(task)).to(self.device)
@@ -72,6 +75,7 @@ class TaskLearner:
             raise ValueError(f"task {task}: GAIL (mix.gail > 0) and BC (bc.steps > 0) need demo segments; "
                              "set `demos` to a demo set folder")
         self.demos = demos
+        self.bc_demos = bc_demos if bc_demos is not None else demos
         self.gail = GAIL(demos, config.gail, self.device, seed=config.seed + task) if demos is not None else None
         self.mix = replace(config.mix)
         self.warm_started = False
@@ -82,7 +86,7 @@ class TaskLearner:
         self.demo_term = True
         """whether PPO adds the DAPG demo term (`BCConfig.demo_loss_weight`); `end_demo_term` stops it"""
         self._critic_optimizer = torch.optim.Adam(self.policy.value_head.parameters(), lr=config.ppo.lr, eps=1e-5)
-        self._demo_windows = demo_windows(demos, config.bc.sequence_steps) if demos is not None else []
+        self._demo_windows = demo_windows(self.bc_demos, config.bc.sequence_steps) if demos is not None else []
         self._demo_probe = demos.first(DEMO_PROBE_SEGMENTS) if demos is not None else None
         """the segments the per-update demo action error is measured on (a diagnostic: on all 50 it
         took half a second of every update)"""
@@ -152,7 +156,7 @@ class TaskLearner:
             return {}
         self.warm_started, self.warm_start_update = True, self.updates
         self.critic_only_until = self.updates + self.config.ppo.critic_warmup_updates
-        stats = behaviour_cloning(self.policy, self.demos, self.config.bc, self.device, self.config.seed + self.task)
+        stats = behaviour_cloning(self.policy, self.bc_demos, self.config.bc, self.device, self.config.seed + self.task)
         self.version += 1
         return stats
 
@@ -242,7 +246,7 @@ class TaskLearner:
             total, parts = loss.total, {"policy_loss": loss.policy, "value_loss": loss.value, "entropy": loss.entropy,
                                         "clip_fraction": loss.clip_fraction, "approx_kl": loss.approx_kl}
             if demo_weight > 0:
-                parts["demo_loss"] = demo_loss(self.policy, self.demos, self._demo_windows, self._demo_rng,
+                parts["demo_loss"] = demo_loss(self.policy, self.bc_demos, self._demo_windows, self._demo_rng,
                                                self.config.bc, self.device)
                 total = total + demo_weight * parts["demo_loss"]
             parts["grad_norm"] = self._step(self.optimizer, total, self.policy.parameters())

@@ -99,6 +99,16 @@ class DemoSet:
         return TaskSegments(task_index, np.concatenate(obs).astype(np.float32), np.concatenate(actions).astype(np.float32),
                             np.concatenate(starts), lengths)
 
+    def task_steps(self, task_index: int) -> list[list[dict]]:
+        """The recorded step frames labelled `task_index`, one list per successful episode (all
+        fields: pose state, joint positions, the operator's target, the action)."""
+        out = []
+        for episode in self.successful():
+            rows = np.flatnonzero(episode.array("task_index") == task_index)
+            if len(rows):
+                out.append([episode.steps[i] for i in rows])
+        return out
+
     def start_states(self, task_index: int) -> "DemoStarts":
         """The arm configuration and the cup's world pose at every frame labelled `task_index`, one
         segment per successful episode: the reverse curriculum's start states. The cup's pose is

@@ -1,0 +1,146 @@
+"""Corrective demo frames: the demos' states with the arm moved off the operator's path, labelled
+with what the teleop client would have commanded there (DART, Laskey et al. 2017, without new demos).
+
+A cloned policy that never saw a state off the operator's path has no action that leads back to
+it: the plain clones of Task 1 passed within 2-6 cm of the pre-grasp pose and drifted on
+(docs/learning.md). Every recorded frame holds what such a label needs: the arm's joint positions,
+the operator's target pose (the hand the human moved), and the cup's pose. The demos' actions are
+the teleop client's continuous Jacobian IK following that target, so for an arm moved by a joint
+offset the label is the same IK, from the moved arm toward the same target: the action the
+demonstration system itself would have sent had the arm been there. The moved arm's pose state
+comes from the arm's own kinematic model (SAPIEN's Pinocchio model of the URDF), and the cup stays
+where it was. No simulation step is taken and nothing privileged is read: the target is the
+operator's, not the grasp. The network still acts alone; only its training frames are more.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, RCGraspArm
+from ..ik import IKConfig, ik_velocity, pose_error
+from ..paths import ARM_URDF
+from ..tasks.pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, TCP_FRAME_LINK, frame_slice
+
+if TYPE_CHECKING:
+    from ..teleop.demos import DemoSet, TaskSegments
+
+N_ARM = 6
+LABEL_TOLERANCE = 1e-3
+"""a frame whose recorded action is not the IK toward its recorded target (the client held the
+arm before the first target arrived, or its safety filter moved the target) gets no copies"""
+
+
+@dataclass(frozen=True)
+class CorrectiveConfig:
+    copies: int = 0
+    """perturbed copies of each demo segment added to the behaviour-cloning frames (0: off)"""
+    joint_noise: float = 0.05
+    """std (rad) of each copy's offset of the six arm joints, constant along the copy so that the
+    LSTM's window sees a consistent motion beside the operator's"""
+
+    def __post_init__(self):
+        if self.copies < 0 or self.joint_noise < 0:
+            raise ValueError(f"corrective demos need copies >= 0 and joint_noise >= 0, got {self}")
+
+
+class ArmModel:
+    """Forward kinematics of the pose state's arm frames and the teleop client's IK action, from
+    the URDF alone (no env): SAPIEN's Pinocchio model of the arm."""
+
+    def __init__(self):
+        import sapien
+
+        scene = sapien.Scene()
+        articulation = scene.create_urdf_loader().load(str(ARM_URDF))
+        self.model = articulation.create_pinocchio_model()
+        names = [link.name for link in articulation.get_links()]
+        self.frame_links = [names.index(n) for n in (*ARM_FRAME_LINKS, HAND_FRAME_LINK, TCP_FRAME_LINK)]
+        self.tcp = names.index(TCP_FRAME_LINK)
+        limits = np.asarray(articulation.get_qlimits(), dtype=np.float64)
+        self.lower, self.upper = limits[:, 0], limits[:, 1]
+        self.velocity_scale = ARM_VELOCITY_LIMITS * RCGraspArm.velocity_action_fraction
+        self.ik = IKConfig()
+
+    def frames(self, q: np.ndarray) -> np.ndarray:
+        """[56]: position and canonical quaternion (w >= 0) of the arm's eight pose-state frames."""
+        self.model.compute_forward_kinematics(np.asarray(q, dtype=np.float64))
+        out = []
+        for index in self.frame_links:
+            pose = self.model.get_link_pose(index)
+            quaternion = np.asarray(pose.q)
+            out.append(np.concatenate([pose.p, quaternion if quaternion[0] >= 0 else -quaternion]))
+        return np.concatenate(out)
+
+    def action(self, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The arm part (6) of the teleop client's action toward `goal` (4x4, base frame)."""
+        q = np.asarray(q, dtype=np.float64)
+        self.model.compute_forward_kinematics(q)
+        tcp = self.model.get_link_pose(self.tcp).to_transformation_matrix()
+        local = self.model.compute_single_link_local_jacobian(q, self.tcp)[:, :N_ARM]
+        jacobian = np.vstack([tcp[:3, :3] @ local[:3], tcp[:3, :3] @ local[3:]])
+        return ik_velocity(jacobian, pose_error(tcp, goal), self.velocity_scale, self.ik) / self.velocity_scale
+
+
+@lru_cache(maxsize=1)
+def arm_model() -> ArmModel:
+    return ArmModel()
+
+
+def _goal(step: dict) -> np.ndarray:
+    goal = np.eye(4)
+    w, x, y, z = step["target_orientation"]
+    goal[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
+    goal[:3, 3] = step["target_position"]
+    return goal
+
+
+def corrective_copies(steps: list[dict], config: CorrectiveConfig, rng: np.random.Generator,
+                      model: ArmModel | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`config.copies` perturbed copies of one demo segment (its recorded step frames, in order):
+    each an (obs [T', 63], actions [T', 7]) pair over the frames whose label the IK reproduces."""
+    model = model or arm_model()
+    if not steps or any("qpos" not in s for s in steps):
+        return []
+    target = frame_slice("target")
+    usable = []
+    for step in steps:
+        q, action = np.asarray(step["qpos"], dtype=np.float64), np.asarray(step["action"], dtype=np.float64)
+        goal = _goal(step)
+        if np.abs(model.action(q, goal) - action[:N_ARM]).max() <= LABEL_TOLERANCE:
+            usable.append((q, goal, action, np.asarray(step["pose_state"], dtype=np.float64)[target]))
+    copies = []
+    for _ in range(config.copies if usable else 0):
+        offset = rng.normal(0.0, config.joint_noise, N_ARM)
+        obs, actions = [], []
+        for q, goal, action, cup in usable:
+            moved = q.copy()
+            moved[:N_ARM] = np.clip(q[:N_ARM] + offset, model.lower[:N_ARM], model.upper[:N_ARM])
+            obs.append(np.concatenate([model.frames(moved), cup]))
+            actions.append(np.concatenate([model.action(moved, goal), action[N_ARM:]]))
+        copies.append((np.asarray(obs, dtype=np.float32), np.asarray(actions, dtype=np.float32)))
+    return copies
+
+
+def with_corrective_copies(demos: "DemoSet", task_index: int, config: CorrectiveConfig, seed: int = 0) -> "TaskSegments":
+    """The task's demo segments followed by `config.copies` corrective copies of each (every copy
+    a segment of its own: the LSTM's state resets at its start)."""
+    from ..teleop.demos import TaskSegments
+
+    plain = demos.segments(task_index)
+    if config.copies <= 0:
+        return plain
+    rng = np.random.default_rng(seed)
+    obs, actions, starts, lengths = [plain.obs], [plain.actions], [plain.episode_starts], list(plain.lengths)
+    for steps in demos.task_steps(task_index):
+        for copy_obs, copy_actions in corrective_copies(steps, config, rng):
+            obs.append(copy_obs)
+            actions.append(copy_actions)
+            starts.append(np.arange(len(copy_obs)) == 0)
+            lengths.append(len(copy_obs))
+    return TaskSegments(task_index, np.concatenate(obs), np.concatenate(actions), np.concatenate(starts), lengths)
