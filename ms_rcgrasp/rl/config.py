@@ -120,6 +120,9 @@ class BCConfig:
     fine-tuning otherwise forgets what BC learned before its own signal takes over (0: off). The
     orchestrator's step-penalty stage ends it (`TaskLearner.end_demo_term`)"""
     demo_loss_decay: float = 0.97
+    torch_threads: int = 0
+    """torch threads of the warm start (0: every core): nothing else runs meanwhile, the workers
+    wait for its weights"""
     corrective: CorrectiveConfig = field(default_factory=CorrectiveConfig)
     """corrective copies of the cloned tasks' demo segments (`corrective_demos.py`): the arm moved
     off the operator's path, labelled with the teleop IK toward the operator's recorded target"""

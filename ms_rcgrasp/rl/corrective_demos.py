@@ -43,10 +43,13 @@ class CorrectiveConfig:
     joint_noise: float = 0.05
     """std (rad) of each copy's offset of the six arm joints, constant along the copy so that the
     LSTM's window sees a consistent motion beside the operator's"""
+    tasks: tuple[int, ...] = (1, 2)
+    """the cloned tasks that get copies. Not Task 3 by default: its frames close the hand, and a
+    copy moved centimetres off the handle would teach closing there"""
 
     def __post_init__(self):
-        if self.copies < 0 or self.joint_noise < 0:
-            raise ValueError(f"corrective demos need copies >= 0 and joint_noise >= 0, got {self}")
+        if self.copies < 0 or self.joint_noise < 0 or not set(self.tasks) <= {1, 2, 3}:
+            raise ValueError(f"corrective demos need copies >= 0, joint_noise >= 0 and tasks among 1-3, got {self}")
 
 
 class ArmModel:

@@ -39,7 +39,8 @@ def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> tuple[dic
         return {1: demos.whole_episodes()}, {}
     plain = {task: demos.segments(task - 1) for task in tasks}
     cloned = {task: with_corrective_copies(demos, task - 1, config.bc.corrective, config.seed + task)
-              for task in tasks if config.bc.corrective.copies > 0 and task in config.bc.tasks and config.bc.steps > 0}
+              for task in tasks if config.bc.corrective.copies > 0 and task in config.bc.tasks and config.bc.steps > 0
+              and task in config.bc.corrective.tasks}
     return plain, cloned
 
 

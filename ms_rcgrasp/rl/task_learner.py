@@ -8,6 +8,7 @@ chunks; nothing here knows about transport.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 
@@ -156,7 +157,12 @@ class TaskLearner:
             return {}
         self.warm_started, self.warm_start_update = True, self.updates
         self.critic_only_until = self.updates + self.config.ppo.critic_warmup_updates
-        stats = behaviour_cloning(self.policy, self.bc_demos, self.config.bc, self.device, self.config.seed + self.task)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(bc.torch_threads or os.cpu_count() or 1)  # the workers wait for these weights
+        try:
+            stats = behaviour_cloning(self.policy, self.bc_demos, bc, self.device, self.config.seed + self.task)
+        finally:
+            torch.set_num_threads(threads)
         self.version += 1
         return stats
 
