@@ -163,12 +163,14 @@ def rogue_drill(work: Path) -> dict:
     worker = open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(lab), "worker", "w1")))
     received: list[bytes] = []
     subs = [s.declare_subscriber(key, lambda sample: received.append(sample.payload.to_bytes()))
-            for s, key in ((learner, "rcgrasp/run/trajectory"), (worker, "rcgrasp/run/control"),
+            for s, key in ((learner, "rcgrasp/run/trajectory/*/*"), (worker, "rcgrasp/run/control"),
                            (worker, "rcgrasp/run/weights/*"))]
     attempts, refused = [], 0
     rogues = [("no certificate (plain tcp)", lambda: open_session(ZenohConfig(connect=[endpoint.replace("tls/", "tcp/")]))),
               ("another CA", lambda: open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(stranger_lab), "worker", "w1")))),
               ("a worker certificate on the learner's keys",
+               lambda: open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(lab), "worker", "w2")))),
+              ("a worker certificate posing as another worker",
                lambda: open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(lab), "worker", "w2"))))]
     try:
         time.sleep(2.0)
@@ -181,8 +183,9 @@ def rogue_drill(work: Path) -> dict:
                 refused += 1
                 continue
             time.sleep(1.5)
-            keys = ["rcgrasp/run/control", "rcgrasp/run/weights/1"] + (
-                [] if "learner's keys" in name else ["rcgrasp/run/trajectory"])
+            keys = (["rcgrasp/run/trajectory/w1/w1"] if "posing" in name else  # w2's name is its only key
+                    ["rcgrasp/run/control", "rcgrasp/run/weights/1"] + (
+                        [] if "learner's keys" in name else ["rcgrasp/run/trajectory/w1/w1"]))
             for key in keys:
                 rogue.put(key, b"rogue")
             time.sleep(1.5)

@@ -100,20 +100,21 @@ def test_only_the_labs_peers_join_and_each_role_only_does_its_own_part(lab, tmp_
     sessions = [learner, worker, other_worker, stranger, plain]
     try:
         trajectories, controls, weights, stranger_weights = [], [], [], []
-        subs = [_collect(learner, "rcgrasp/run/trajectory", trajectories), _collect(other_worker, "rcgrasp/run/control", controls),
+        subs = [_collect(learner, "rcgrasp/run/trajectory/*/*", trajectories), _collect(other_worker, "rcgrasp/run/control", controls),
                 _collect(worker, "rcgrasp/run/weights/*", weights), _collect(stranger, "rcgrasp/run/weights/*", stranger_weights)]
         learner.declare_queryable("rcgrasp/run/config", lambda q: q.reply("rcgrasp/run/config", b"the run config"))
-        _await_routes((worker, "rcgrasp/run/trajectory"), (learner, "rcgrasp/run/control"),
+        _await_routes((worker, "rcgrasp/run/trajectory/a/w1"), (learner, "rcgrasp/run/control"),
                       (learner, "rcgrasp/run/weights/1"))
-        worker.put("rcgrasp/run/trajectory", b"chunk")
+        worker.put("rcgrasp/run/trajectory/a/w1", b"chunk")
+        worker.put("rcgrasp/run/trajectory/b/w1", b"a chunk under the other worker's name")  # refused
         worker.put("rcgrasp/run/control", b"stop from a worker")  # a learner's key: no peer accepts it
-        stranger.put("rcgrasp/run/trajectory", b"stranger chunk")
-        plain.put("rcgrasp/run/trajectory", b"plain chunk")
+        stranger.put("rcgrasp/run/trajectory/a/w1", b"stranger chunk")
+        plain.put("rcgrasp/run/trajectory/local/w1", b"plain chunk")
         learner.put("rcgrasp/run/control", b"stop from the learner")
         learner.put("rcgrasp/run/weights/1", b"weights")
         time.sleep(1.5)
         answers = [r.ok.payload.to_bytes() for r in worker.get("rcgrasp/run/config", timeout=3) if r.ok is not None]
-        assert trajectories == [b"chunk"]  # neither the stranger's nor the plain peer's
+        assert trajectories == [b"chunk"]  # not under another certificate's name, nor the stranger's or plain peer's
         assert controls == [b"stop from the learner"]
         assert weights == [b"weights"] and stranger_weights == []
         assert answers == [b"the run config"]

@@ -31,7 +31,7 @@ from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
 
-from .topics import config_key, control_key, heartbeat_key, stats_key, trajectory_key, weights_key
+from .topics import LOCAL_SENDER, config_key, control_key, heartbeat_key, sender, stats_key, trajectory_key, weights_key
 
 log = logging.getLogger("rcgrasp.learner")
 RELIABLE = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
@@ -82,7 +82,7 @@ class LearnerNode:
         self.learner = learner
         self.workers: dict[str, WorkerRecord] = {}
         self.rejected: Counter[str] = Counter()
-        self.inbox: queue.Queue[tuple[str, bytes]] = queue.Queue(maxsize=node.inbox_size)
+        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue(maxsize=node.inbox_size)
         self._inbox_bytes = 0
         self._inbox_lock = threading.Lock()
         self.rate_log = RateLimitedLog(log)
@@ -107,23 +107,23 @@ class LearnerNode:
         ]
 
     def _enqueue(self, kind: str, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
+        payload, key = sample.payload.to_bytes(), str(sample.key_expr)
         with self._inbox_lock:
             if self._inbox_bytes + len(payload) > self.node.inbox_bytes:
                 self.rejected["inbox full"] += 1
                 return
             try:
-                self.inbox.put_nowait((kind, payload))
+                self.inbox.put_nowait((kind, key, payload))
             except queue.Full:
                 self.rejected["inbox full"] += 1
                 return
             self._inbox_bytes += len(payload)
 
-    def _next_message(self, timeout: float) -> tuple[str, bytes]:
-        kind, payload = self.inbox.get(timeout=timeout)
+    def _next_message(self, timeout: float) -> tuple[str, str, bytes]:
+        kind, key, payload = self.inbox.get(timeout=timeout)
         with self._inbox_lock:
             self._inbox_bytes -= len(payload)
-        return kind, payload
+        return kind, key, payload
 
     def _answer_config(self, query: zenoh.Query) -> None:
         query.reply(config_key(self.node.run), self.config.to_json().encode())
@@ -176,12 +176,12 @@ class LearnerNode:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while not (self.learner.done or self._stop or (deadline and time.monotonic() > deadline)):
             try:
-                kind, payload = self._next_message(timeout=0.2)
+                kind, key, payload = self._next_message(timeout=0.2)
             except queue.Empty:
                 self._check_workers()
                 self._check_local_workers(local_workers)
                 continue
-            self._handle(kind, payload)
+            self._handle(kind, key, payload)
             for task, stats in self.learner.step().items():
                 self._after_update(task, stats, on_update)
             if self.inbox.empty():  # after a long update, read the backlog first: the "silent" worker's messages may be in it
@@ -193,18 +193,25 @@ class LearnerNode:
     def stop(self) -> None:
         self._stop = True
 
-    def _handle(self, kind: str, payload: bytes) -> None:
+    def _handle(self, kind: str, key: str, payload: bytes) -> None:
         try:
             message = decode(payload, expect=kind)
         except MessageError as exc:
             self.rejected[str(exc).split(":")[0]] += 1
             self.rate_log.warning(str(exc).split(":")[0], "rejected a %s message: %s", kind, exc)
             return
+        certificate, worker_id = sender(key)
+        if message.worker_id != worker_id:  # with TLS the key's certificate chunk is the sender's own
+            self.rejected["worker id not its key's"] += 1
+            self.rate_log.warning("forged id", "rejected a %s message claiming worker %r on %s", kind,
+                                  message.worker_id, key)
+            return
+        name = worker_id if certificate == LOCAL_SENDER else f"{certificate}/{worker_id}"
         if isinstance(message, Heartbeat):
-            self._heard(message.worker_id).timing = dict(message.timing)
+            self._heard(name).timing = dict(message.timing)
         elif isinstance(message, TrajectoryChunk):
-            record = self._heard(message.worker_id)
-            problem = self.learner.submit(message)
+            record = self._heard(name)
+            problem = self.learner.submit(message, source=certificate)
             if problem is None:
                 record.chunks += 1
                 record.latest_version[message.task] = message.policy_version

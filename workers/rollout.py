@@ -32,7 +32,7 @@ from ms_rcgrasp.rl.rollout import RolloutCollector, env_tasks, make_env
 from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
 
-from .topics import RUN_NAME, config_key, control_key, heartbeat_key, trajectory_key, weights_key
+from .topics import LOCAL_SENDER, RUN_NAME, config_key, control_key, heartbeat_key, trajectory_key, weights_key
 
 log = logging.getLogger("rcgrasp.worker")
 RELIABLE = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
@@ -144,9 +144,9 @@ class RolloutWorker:
         for task in collector.tasks:
             weights = self._fetch_weights(task)
             collector.set_weights(task, weights.policy_version, weights.arrays)
-        run = self.config.run
-        publisher = self.session.declare_publisher(trajectory_key(run), **RELIABLE)
-        heartbeat = self.session.declare_publisher(heartbeat_key(run, self.config.worker_id), **RELIABLE)
+        run, me = self.config.run, self.certificate
+        publisher = self.session.declare_publisher(trajectory_key(run, me, self.config.worker_id), **RELIABLE)
+        heartbeat = self.session.declare_publisher(heartbeat_key(run, me, self.config.worker_id), **RELIABLE)
         subs = [self.session.declare_subscriber(weights_key(run), self._on_weights),
                 self.session.declare_subscriber(control_key(run), self._on_control)]
         log.info("worker %s: %s, tasks %s, versions %s", self.config.worker_id, run_config.env.env_id, collector.tasks,
@@ -182,6 +182,17 @@ class RolloutWorker:
         log.info("worker %s: %d env steps, %d chunks, phase over", self.config.worker_id, collector.env_steps,
                  self.chunks_sent)
         return collector.env_steps
+
+    @property
+    def certificate(self) -> str:
+        """The certificate chunk of this worker's keys: its TLS certificate's name (access control
+        lets it put only there), or `local` on a plain loopback session."""
+        tls = self.config.zenoh.tls
+        if tls is None:
+            return LOCAL_SENDER
+        from ms_rcgrasp import certs
+
+        return certs.identity(tls.folder, tls.role, tls.name).name
 
     def _orphaned(self) -> bool:
         if self.config.parent_pid is None or os.getppid() == self.config.parent_pid:

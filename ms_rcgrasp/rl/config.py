@@ -165,6 +165,9 @@ class TrainConfig:
     total_env_steps: int = 100_000
     max_policy_lag: int = 2
     """chunks acted by a policy more than this many versions old are dropped by the learner"""
+    max_sender_share: float = 0.5
+    """the most of one batch a single sender (with TLS: a worker certificate) may fill while other
+    senders' chunks are queued; the rest of its chunks wait (and go stale if it floods)"""
     policy_variant: str = "pose63+rel"
     """what every task's network sees and whether a controller acts beside it (`variants.py`):
     `pose63` and `pose63+rel` are learned policies (the network's output is the action), `hint`
@@ -182,6 +185,8 @@ class TrainConfig:
             raise ValueError(f"need chunk_steps >= 2 and 1 <= ppo.minibatches <= batch_chunks, got chunk_steps="
                              f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
         policy_variant(self.policy_variant)  # an unknown name is an error here, not in a worker
+        if not 0 < self.max_sender_share <= 1:
+            raise ValueError(f"max_sender_share must be in (0, 1], got {self.max_sender_share}")
         if self.ppo.lr_schedule not in ("linear", "constant"):
             raise ValueError(f"ppo.lr_schedule must be 'linear' or 'constant', got {self.ppo.lr_schedule!r}")
 

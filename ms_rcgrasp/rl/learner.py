@@ -84,7 +84,8 @@ class Learner:
         demos = demos or {}
         task_learners.update({task: TaskLearner(task, config, demos.get(task), bc_demos.get(task)) for task in missing})
         self.task_learners = {task: task_learners[task] for task in tasks}
-        self.queues: dict[int, list[TrajectoryChunk]] = {task: [] for task in tasks}
+        self.queues: dict[int, list[tuple[TrajectoryChunk, str]]] = {task: [] for task in tasks}
+        """per task, the chunks waiting for a batch with the sender each came from (`submit`)"""
         self.episodes: deque[dict] = deque(maxlen=100)
         """the last 100 episodes from the env's own starts: what the stage rules judge"""
         self.curriculum_episodes: deque[dict] = deque(maxlen=100)
@@ -129,10 +130,11 @@ class Learner:
             return f"stale: policy lag {lag} > max_policy_lag {self.config.max_policy_lag}"
         return None
 
-    def submit(self, chunk: TrajectoryChunk) -> str | None:
+    def submit(self, chunk: TrajectoryChunk, source: str = "local") -> str | None:
         """Queue a chunk for its task; returns the reason when it is dropped (logged and counted).
         Its episode stats are booked only if the chunk is this run's (task and shapes): a stale
-        chunk's finished episodes happened, a foreign chunk's did not."""
+        chunk's finished episodes happened, a foreign chunk's did not. `source`: who sent it (with
+        TLS, the worker certificate its key proves), for the batch's share per sender."""
         problem = self._structure_problem(chunk)
         if problem is None:
             self._book_supported(chunk)
@@ -144,7 +146,7 @@ class Learner:
         self.lags.append(self.task_learners[chunk.task].version - chunk.policy_version)
         if self.first_chunk_at is None:
             self.first_chunk_at = time.monotonic()
-        self.queues[chunk.task].append(chunk)
+        self.queues[chunk.task].append((chunk, source))
         return None
 
     def _book_supported(self, chunk: TrajectoryChunk) -> None:
@@ -210,10 +212,10 @@ class Learner:
     def step(self) -> dict[int, dict[str, float]]:
         """Update every task that has a full batch; returns each updated task's stats."""
         results = {}
-        for task, queue in self.queues.items():
-            if len(queue) < self.config.batch_chunks:
+        for task in self.queues:
+            batch = self._take_batch(task)
+            if batch is None:
                 continue
-            batch, self.queues[task] = queue[: self.config.batch_chunks], queue[self.config.batch_chunks:]
             t0 = time.perf_counter()
             try:
                 stats = self.task_learners[task].update(batch)
@@ -226,8 +228,29 @@ class Learner:
             stats.update(self.summary())
             results[task] = stats
             # chunks queued meanwhile may now be too old for the new version
-            self.queues[task] = [c for c in self.queues[task] if self._problem(c) is None]
+            self.queues[task] = [(c, s) for c, s in self.queues[task] if self._problem(c) is None]
         return results
+
+    def _take_batch(self, task: int) -> list[TrajectoryChunk] | None:
+        """The oldest queued chunks of `task` for one batch, a sender at most
+        `max_sender_share` of it while chunks from others are queued too (one fast or hostile
+        worker cannot fill every batch); None until a batch is complete."""
+        queue, size = self.queues[task], self.config.batch_chunks
+        if len(queue) < size:
+            return None
+        senders = {source for _, source in queue}
+        cap = size if len(senders) == 1 else max(1, math.ceil(size * self.config.max_sender_share))
+        taken, rest, counts = [], [], Counter()
+        for chunk, source in queue:
+            if len(taken) < size and counts[source] < cap:
+                taken.append(chunk)
+                counts[source] += 1
+            else:
+                rest.append((chunk, source))
+        if len(taken) < size:
+            return None
+        self.queues[task] = rest
+        return taken
 
     def summary(self) -> dict[str, float]:
         """Rolling episode metrics (last 100 episodes), lag and throughput."""

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ms_rcgrasp.messages import Control, TrajectoryChunk, WeightsMessage, encode
-from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
+from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.learner import Learner, episode_problem
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 from ms_rcgrasp.rl.rollout import RolloutCollector, check_env_id, make_env
@@ -132,7 +132,7 @@ def test_the_learners_inbox_is_bounded_in_bytes():
                        LearnerNodeConfig(run="inbox", zenoh=ZenohConfig(listen=[free_endpoint()]), inbox_bytes=1000),
                        tasks=(1,))
     try:
-        big = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: b"x" * 600))
+        big = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: b"x" * 600), key_expr="rcgrasp/inbox/trajectory/local/w")
         node._enqueue("trajectory", big)
         node._enqueue("trajectory", big)  # 1200 bytes would wait: refused, counted
         assert node.inbox.qsize() == 1 and node.rejected["inbox full"] == 1
@@ -141,3 +141,38 @@ def test_the_learners_inbox_is_bounded_in_bytes():
         assert node.inbox.qsize() == 1 and node.rejected["inbox full"] == 1
     finally:
         node.close()
+
+
+def test_a_chunk_whose_worker_id_is_not_its_keys_is_rejected():
+    """With TLS the key's certificate chunk is the sender's own (access control), and its worker
+    chunk must be the id the message claims: a rogue cannot pose as another worker."""
+    from workers.learner import LearnerNode, LearnerNodeConfig
+
+    from ..net import free_endpoint
+
+    config = TrainConfig(policy=SMALL, policy_variant="pose63", chunk_steps=8)
+    node = LearnerNode(config, LearnerNodeConfig(run="ids", zenoh=ZenohConfig(listen=[free_endpoint()])), tasks=(1,))
+    try:
+        payload = encode(_chunk(config, 1, 63, []))  # claims worker "rogue"
+        node._handle("trajectory", "rcgrasp/ids/trajectory/a/w1", payload)
+        assert node.rejected["worker id not its key's"] == 1 and not node.workers
+        node._handle("trajectory", "rcgrasp/ids/trajectory/a/rogue", payload)
+        assert list(node.workers) == ["a/rogue"] and node.learner.queues[1][0][1] == "a"
+    finally:
+        node.close()
+
+
+def test_one_sender_fills_at_most_its_share_of_a_batch_while_others_wait():
+    config = TrainConfig(policy=SMALL, policy_variant="pose63", chunk_steps=8, batch_chunks=4,
+                         ppo=PPOConfig(minibatches=1, epochs=1))
+    learner = Learner(config, (1,))
+    for _ in range(6):
+        assert learner.submit(_chunk(config, 1, 63, []), source="rogue") is None
+    assert learner._take_batch(1) is not None, "a sender alone fills its batch (nothing else to wait for)"
+    for _ in range(3):
+        learner.submit(_chunk(config, 1, 63, []), source="rogue")
+    learner.submit(_chunk(config, 1, 63, []), source="honest")
+    assert learner._take_batch(1) is None, "2 of 4 at most from the rogue: the batch waits for the honest worker"
+    learner.submit(_chunk(config, 1, 63, []), source="honest")
+    batch = learner._take_batch(1)
+    assert batch is not None and len(batch) == 4 and [s for _, s in learner.queues[1]] == ["rogue"] * 3
