@@ -152,6 +152,10 @@ class WholeMotionPlan:
     env_steps: int = 200_000
     next_task_weight: float = 1.0
     gail_weight: float = 0.0
+    lr_factor: float = 1.0
+    """the PPO learning rate of the stage, as a factor of `train.ppo.lr`: the stage fine-tunes
+    three policies that already chain, and at the tasks' rate the quick preset's chained
+    evaluation fell from 85% to 50-65% within 60k steps"""
     patience: int = 0
     """with progress evaluation: end the stage after this many evaluations in a row that did not
     beat the best one's held grasps (successes whose hold test carried the cup), and keep the

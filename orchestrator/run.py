@@ -349,6 +349,7 @@ class Orchestrator:
             for task in tasks:
                 self.task_learners[task].set_mix(env=1.0, gail=self.config.whole.gail_weight,
                                                  next_task=self.config.whole.next_task_weight)
+                self.task_learners[task].lr_factor = self.config.whole.lr_factor
         elif phase == "baseline":
             gail = self.config.experiment == "gail-only"
             self.task_learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)

@@ -95,6 +95,8 @@ class TaskLearner:
         self.version = 0
         self.env_steps = 0
         self.updates = 0
+        self.lr_factor = 1.0
+        """multiplies the PPO learning rate (the orchestrator's whole-motion stage fine-tunes slower)"""
         self.curriculum = self._curriculum(task, config)
 
     @staticmethod
@@ -174,7 +176,7 @@ class TaskLearner:
         ppo = self.config.ppo
         progress = min(1.0, self.env_steps / max(1, self.config.total_env_steps))
         decay = 1.0 - progress if ppo.lr_schedule == "linear" else 1.0
-        return ppo.lr * max(decay, 0.02)
+        return ppo.lr * self.lr_factor * max(decay, 0.02)
 
     def _rewards(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
         """(mixed per-step rewards, terminal bootstrap values, stats) under the current stage's mix."""
@@ -297,7 +299,7 @@ class TaskLearner:
                 "warm_started": self.warm_started, "warm_start_update": self.warm_start_update,
                 "critic_only_until": self.critic_only_until, "demo_term": self.demo_term,
                 "critic_optimizer": self._critic_optimizer.state_dict(), "version": self.version,
-                "env_steps": self.env_steps, "updates": self.updates,
+                "env_steps": self.env_steps, "updates": self.updates, "lr_factor": self.lr_factor,
                 "curriculum": self.curriculum.state_dict() if self.curriculum else None}
 
     def load_state_dict(self, state: dict) -> None:
@@ -311,6 +313,7 @@ class TaskLearner:
         self.warm_start_update = state.get("warm_start_update")  # absent in checkpoints before it existed
         self.critic_only_until = state.get("critic_only_until", 0)
         self.demo_term = state.get("demo_term", True)
+        self.lr_factor = state.get("lr_factor", 1.0)
         if "critic_optimizer" in state:
             self._critic_optimizer.load_state_dict(state["critic_optimizer"])
         if self.curriculum is not None and state.get("curriculum"):
