@@ -256,7 +256,7 @@ def _demos(args: argparse.Namespace) -> int:
 
     if args.action == "record":
         summary = demos.record_demos(args.dir, episodes=args.episodes, seed=args.seed, endpoint=args.endpoint,
-                                     tls=args.tls)
+                                     tls=args.tls, parallel=args.parallel)
         print(demos.format_summary(summary))
         return 0 if summary["successful"] > 0 else 1
     if args.action == "info":
@@ -277,6 +277,8 @@ def _add_demos(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="record: the client's Zenoh listen endpoint")
     p.add_argument("--tls", metavar="DIR", help="record: the client and the scripted operator join with TLS as the "
                                                 "teleop and operator certificates of the lab folder DIR")
+    p.add_argument("--parallel", type=int, default=1,
+                   help="record: client-operator pairs recording consecutive seed ranges at once (one core each)")
     p.add_argument("--format", choices=["maniskill"], default="maniskill", help="export: the target format")
     p.add_argument("--out", default=None,
                    help="record: the set's folder (same as DIR); export: output folder (default: DIR/maniskill)")

@@ -279,7 +279,7 @@ class Orchestrator:
                 log.info("recording %d demonstrations with the scripted operator -> %s%s", missing, folder,
                          f" ({have} recorded before the restart)" if have else "")
                 record_demos(folder, episodes=missing, seed=self.config.demo_seed + have,
-                             endpoint=free_loopback_endpoint())
+                             endpoint=free_loopback_endpoint(), parallel=max(1, self.n_workers))
             self.state["demos"] = self._stored(folder)
         demos = DemoSet(self.demos_path)
         demos.require_grasp()  # a set given for another grasp fails here, not in phase 1
