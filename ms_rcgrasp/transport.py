@@ -45,17 +45,22 @@ class ZenohConfig:
     insecure: bool = False
     """allow listening on a non-loopback address without TLS (anyone who reaches it joins the run)"""
 
+    def endpoints(self) -> tuple[list[str], list[str]]:
+        """(listen, connect) as the session opens them: `tls/` ones with TLS (a `tcp/` endpoint
+        given with `--tls` is made `tls/`)."""
+        if self.tls is None:
+            return list(self.listen), list(self.connect)
+        return [_as_tls(e) for e in self.listen], [_as_tls(e) for e in self.connect]
+
     def to_zenoh(self) -> zenoh.Config:
         if self.mode not in ("peer", "client"):
             raise ValueError(f"zenoh mode must be 'peer' or 'client', got {self.mode!r}")
-        connect, listen = self.connect, self.listen
+        listen, connect = self.endpoints()
         if self.tls is None:
             exposed = [e for e in listen if not _loopback(e)]
             if exposed and not self.insecure:
                 raise ValueError(f"refusing to listen on {exposed} without TLS: any process that reaches it could "
                                  "drive the run; give --tls DIR (see docs/security.md) or --insecure to do it anyway")
-        else:
-            connect, listen = [_as_tls(e) for e in connect], [_as_tls(e) for e in listen]
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps(self.mode))
         config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))

@@ -208,3 +208,10 @@ def test_the_certs_command_makes_a_lab(tmp_path):
     assert {str(ip) for ip in sans.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "10.0.0.7"}
     again = certs_cli("init", str(tmp_path))
     assert again.returncode != 0 and "already holds a CA" in again.stderr and "Traceback" not in again.stderr
+
+
+def test_a_tls_sessions_endpoints_are_named_as_it_opens_them(lab):
+    """The learner's start line names what it listens on: with --tls a tcp/ endpoint is tls/."""
+    config = ZenohConfig(listen=["tcp/127.0.0.1:7447"], connect=["tcp/10.0.0.5:7447"], tls=TLSConfig(str(lab), "learner", "main"))
+    assert config.endpoints() == (["tls/127.0.0.1:7447"], ["tls/10.0.0.5:7447"])
+    assert ZenohConfig(listen=["tcp/127.0.0.1:7447"]).endpoints() == (["tcp/127.0.0.1:7447"], [])

@@ -171,8 +171,9 @@ class LearnerNode:
             if stats:
                 log.info("task %d BC warm start: %s", task, stats)
             self.publish_weights(task)
-        log.info("learner for run %r on %s: tasks %s, waiting for workers", self.node.run,
-                 self.node.zenoh.listen or self.node.zenoh.connect, self.learner.tasks)
+        listen, connect = self.node.zenoh.endpoints()
+        log.info("learner for run %r on %s: tasks %s, waiting for workers", self.node.run, listen or connect,
+                 self.learner.tasks)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while not (self.learner.done or self._stop or (deadline and time.monotonic() > deadline)):
             try:
