@@ -35,7 +35,7 @@ from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 from .protocol import ProtocolError, StateMessage, TargetMessage, decode_target, encode, state_key, target_key
 from .perception_feed import PerceptionFeed
 from .recording import EpisodeRecorder
-from .safety import TargetFilter, TargetLimits
+from .safety import TargetFilter, TargetLimits, TargetTooFar
 
 log = logging.getLogger("rcgrasp.teleop")
 REPUBLISH_S = 0.25
@@ -117,6 +117,8 @@ class TeleopClient:
             self.perception = PerceptionFeed(config.perception, config.state_cloud_voxel, config.state_cloud_max_points)
         if config.pointcloud_every > 0:  # the first capture builds the renderer (seconds): not mid-episode
             self._capture()  # ... and the operator sees the cup's estimate before the first episode
+        self.last_refusal: dict | None = None
+        """the latest refused target (why, when, how far), in every state from then on"""
         self.latencies: list[float] = []
         """per target used: seconds from the operator's `stamp` to the action computed from it"""
         self._last_used_seq: int | None = None
@@ -127,6 +129,7 @@ class TeleopClient:
             target = decode_target(sample.payload.to_bytes())
         except ProtocolError as exc:
             self.rejections.warning(str(exc)[:24], "rejected target: %s", exc)
+            self._refused(exc)
             return
         with self._lock:
             self._heard_operator = True
@@ -138,7 +141,17 @@ class TeleopClient:
                 self._target = target
             except ProtocolError as exc:
                 self.rejections.warning("jump", "rejected target: %s", exc)
+                self._refused(exc)
             self._lock.notify_all()
+
+    def _refused(self, exc: ProtocolError) -> None:
+        """Keep the latest refusal for the state: the operator sees why the robot stopped following."""
+        far = isinstance(exc, TargetTooFar)
+        self.last_refusal = dict(
+            reason=str(exc)[:300], step=self.step, episode=self.episode, stamp=time.time(),
+            distance=round(exc.distance, 4) if far else None,
+            advice=("bring the target back toward the hand, or send Home (command reset) to re-centre" if far
+                    else "the message broke the protocol (docs/teleop-protocol.md): fix the sender"))
 
     def _wait_for_ack(self) -> bool:
         """Lockstep: wait for a target acknowledging the current step (or a command), re-publishing
@@ -290,6 +303,7 @@ class TeleopClient:
             collided_target=bool(info["collided_target"][0]), collided_env=bool(info["collided_env"][0]),
             status=self.status,
             perception=self.perception.state_field() if self.perception is not None else None,
+            refusal=self.last_refusal,
         )
         self._state_pub.put(encode(message))
 

@@ -76,6 +76,9 @@ class StateMessage:
     v: int = PROTOCOL_VERSION
     perception: dict | None = None
     """the latest cup pose estimate from the depth camera (docs/teleop-protocol.md), None without one"""
+    refusal: dict | None = None
+    """the client's latest refused target: `reason`, `step`, `episode`, `stamp`, `distance` (m from
+    the hand, for a target too far; else None) and `advice`; None until one is refused"""
     extra: dict = field(default_factory=dict)
 
 

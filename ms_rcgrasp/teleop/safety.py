@@ -17,6 +17,14 @@ from ..logs import RateLimitedLog
 from .protocol import ProtocolError, TargetMessage
 
 
+class TargetTooFar(ProtocolError):
+    """A target farther from the hand than `max_jump`: the operator is told how far, and what to do."""
+
+    def __init__(self, distance: float, limit: float):
+        super().__init__(f"target {distance:.3f} m from the hand (limit {limit} m); holding the previous target")
+        self.distance, self.limit = distance, limit
+
+
 @dataclass(frozen=True)
 class TargetLimits:
     workspace_low: tuple[float, float, float] = (0.05, -0.45, -0.02)
@@ -40,6 +48,5 @@ class TargetFilter:
                              np.round(position, 3).tolist(), np.round(clamped, 3).tolist())
         jump = float(np.linalg.norm(clamped - tcp_position))
         if jump > self.limits.max_jump:
-            raise ProtocolError(f"target {jump:.3f} m from the hand (limit {self.limits.max_jump} m); "
-                                "holding the previous target")
+            raise TargetTooFar(jump, self.limits.max_jump)
         return clamped

@@ -32,6 +32,8 @@ class TestOperator:
         self.answered = None
         self.perception: list[dict] = []
         """every distinct `perception` field the states carried"""
+        self.refusals: list[dict] = []
+        """every distinct `refusal` field the states carried"""
 
     def _target(self, state) -> TargetMessage:
         self.seq += 1
@@ -56,6 +58,8 @@ class TestOperator:
             state = decode_state(sample.payload.to_bytes())
             if state.perception is not None and (not self.perception or "cloud" in state.perception):
                 self.perception.append(state.perception)
+            if state.refusal is not None and state.refusal not in self.refusals:
+                self.refusals.append(state.refusal)
             if state.status in ("success", "failed", "timeout") and state.episode != last_episode:
                 last_episode, self.ended = state.episode, self.ended + 1
                 if self.ended >= self.episodes:

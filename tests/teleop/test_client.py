@@ -93,6 +93,11 @@ def test_bad_inputs_are_rejected_and_the_client_keeps_serving(teleop):
     limit = ARM_VELOCITY_LIMITS * RCGraspArm.velocity_action_fraction
     ratio = np.abs(np.array(velocities)) / limit
     assert np.all(ratio <= 1.05), "never faster than the velocity limits"
+    # the operator was told: the states carry the latest refusal (here the last one sent, the jump)
+    # with its distance and what to do
+    far = [r for r in operator.refusals if r["distance"] is not None]
+    assert far and far[0]["distance"] > 0.25 and "bring the target back" in far[0]["advice"]
+    assert far[0]["episode"] == 0 and far[0]["stamp"] > 0
 
 
 def test_a_lockstep_client_waits_longer_for_an_operator_it_has_not_heard_yet(teleop):

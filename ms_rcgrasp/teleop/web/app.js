@@ -237,7 +237,17 @@ function show(s) {
   ui("task", `${s.task_index} (${TASKS[s.task_index] ?? "?"})`);
   ui("status", s.status, s.status === "success" ? "good" : ["failed", "timeout"].includes(s.status) ? "bad" : "");
   ui("lines", lines, s.facing ? "good" : "");
+  showRefusal(s.refusal);
   drawHud(s, lines);
+}
+
+function showRefusal(r) {
+  // the client refused a target: the robot holds the previous one, and the operator must know why
+  if (!r) return;
+  const age = Math.max(0, Date.now() / 1000 - r.stamp);
+  const what = r.distance !== null ? `target ${r.distance.toFixed(2)} m from the hand` : r.reason;
+  ui("rejected", age < 5 ? `${what}: ${r.advice} (${age.toFixed(1)} s ago)` : `last: ${what} (step ${r.step})`,
+     age < 5 ? "bad" : "");
 }
 
 function showPerception(p) {
