@@ -211,7 +211,7 @@ def fuzz_corpus(n: int, demos: Path, rng: np.random.Generator) -> dict:
     from ms_rcgrasp.tasks.initial_states import InitialStatePool
     from ms_rcgrasp.teleop.protocol import ProtocolError, TargetMessage, decode_target
     from ms_rcgrasp.teleop.protocol import encode as encode_teleop
-    from ms_rcgrasp.teleop.recording import RecordingError, read_episode
+    from ms_rcgrasp.demos.episodes import RecordingError, read_episode
     from orchestrator import checkpoints
 
     def mutate(data: bytes) -> bytes:
@@ -348,7 +348,7 @@ def main() -> None:
         work = Path(folder)
         demos = args.demos
         if demos is None:
-            from ms_rcgrasp.teleop.demos import record_demos
+            from ms_rcgrasp.teleop.record import record_demos
             from ms_rcgrasp.transport import free_loopback_endpoint
 
             demos = work / "demos"

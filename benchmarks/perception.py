@@ -43,7 +43,7 @@ import open3d as o3d  # noqa: E402
 import ms_rcgrasp  # noqa: E402, F401
 from ms_rcgrasp.perception.cup_model import fpfh, load_cup_model  # noqa: E402
 from ms_rcgrasp.perception.estimator import CupPoseEstimator, pose_error  # noqa: E402
-from ms_rcgrasp.pointclouds import CameraCloud, capture_camera_cloud  # noqa: E402
+from ms_rcgrasp.perception.pointclouds import CameraCloud, capture_camera_cloud  # noqa: E402
 from ms_rcgrasp.results import write_results  # noqa: E402
 
 RESULT = Path(__file__).resolve().parent / "results" / "perception.json"

@@ -252,18 +252,19 @@ def _add_operator_web(sub: argparse._SubParsersAction) -> None:
 def _demos(args: argparse.Namespace) -> int:
     import json
 
-    from .teleop import demos
+    from .demos import dataset, export
+    from .teleop.record import record_demos
 
     if args.action == "record":
-        summary = demos.record_demos(args.dir, episodes=args.episodes, seed=args.seed, endpoint=args.endpoint,
+        summary = record_demos(args.dir, episodes=args.episodes, seed=args.seed, endpoint=args.endpoint,
                                      tls=args.tls, parallel=args.parallel)
-        print(demos.format_summary(summary))
+        print(dataset.format_summary(summary))
         return 0 if summary["successful"] > 0 else 1
     if args.action == "info":
-        summary = demos.DemoSet(args.dir).summary()
-        print(json.dumps(summary, indent=2) if args.json else demos.format_summary(summary))
+        summary = dataset.DemoSet(args.dir).summary()
+        print(json.dumps(summary, indent=2) if args.json else dataset.format_summary(summary))
         return 0
-    path = demos.export_maniskill(args.dir, args.out)
+    path = export.export_maniskill(args.dir, args.out)
     print(f"wrote {path} and its .json")
     return 0
 

@@ -22,7 +22,8 @@ import numpy as np
 
 from .render import render_scene, save_frame
 from .scripted import run_expert_episode
-from .teleop.demos import format_summary, record_demos
+from .demos.dataset import format_summary
+from .teleop.record import record_demos
 from .tasks import CHAINED_ENV_ID
 from .transport import free_loopback_endpoint
 

@@ -36,7 +36,8 @@ from ms_rcgrasp.rl.task_learner import TaskLearner
 from ms_rcgrasp.rl.variants import variant_label
 from ms_rcgrasp.tasks import CHAINED_ENV_ID, TASK_ENV_IDS
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
-from ms_rcgrasp.teleop.demos import DemoSet, record_demos, set_aside_unreadable
+from ms_rcgrasp.demos.dataset import DemoSet, set_aside_unreadable
+from ms_rcgrasp.teleop.record import record_demos
 from ms_rcgrasp.transport import RunSecurity, free_loopback_endpoint, open_session
 from workers.launcher import start_worker, stop_processes
 from workers.learner import STATS_FILE, LearnerNode, LearnerNodeConfig

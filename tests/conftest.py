@@ -38,7 +38,7 @@ def arm_env(make_env):
 def recorded_demos(tmp_path_factory):
     """(folder, summary): three demonstrations by the scripted operator in its own process, over
     Zenoh, lockstep; shared read-only by the teleop and learning tests."""
-    from ms_rcgrasp.teleop.demos import record_demos
+    from ms_rcgrasp.teleop.record import record_demos
 
     from .net import free_endpoint
 

@@ -17,11 +17,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ms_rcgrasp.messages import MessageError, TrajectoryChunk, WeightsMessage, decode, encode
-from ms_rcgrasp.rl.reverse_curriculum import DemoStarts
+from ms_rcgrasp.demos.starts import DemoStarts
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 from ms_rcgrasp.teleop.protocol import ProtocolError, TargetMessage, decode_target
 from ms_rcgrasp.teleop.protocol import encode as encode_teleop
-from ms_rcgrasp.teleop.recording import RecordingError, read_episode
+from ms_rcgrasp.demos.episodes import RecordingError, read_episode
 from orchestrator import checkpoints
 
 FUZZ = settings(max_examples=150, derandomize=True, deadline=None,

@@ -15,7 +15,7 @@ from ms_rcgrasp import certs
 from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.policy import PolicyConfig
 from ms_rcgrasp.transport import RunSecurity, TLSConfig, ZenohConfig, open_session
-from ms_rcgrasp.teleop.demos import record_demos
+from ms_rcgrasp.teleop.record import record_demos
 from workers.launcher import LocalCluster, train_distributed
 
 from .net import free_endpoint

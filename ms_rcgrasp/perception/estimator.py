@@ -29,7 +29,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from ..objects.cup import load_cup_spec
-from ..pointclouds import CameraCloud
+from .pointclouds import CameraCloud
 from .config import EstimatorConfig
 from .cup_model import CupModel, fpfh, load_cup_model
 

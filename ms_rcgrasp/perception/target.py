@@ -19,7 +19,7 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 from scipy.spatial.transform import Rotation
 
-from ..pointclouds import capture_camera_clouds
+from .pointclouds import capture_camera_clouds
 from .config import PerceptionConfig
 from .estimator import CupPoseEstimator
 

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from ..teleop.demos import TaskSegments
+from ..demos.dataset import TaskSegments
 from .config import BCConfig
 from .policy import RecurrentPolicy
 

@@ -15,12 +15,41 @@ from .. import bounded_json
 from ..config_dicts import strict_from_dict
 from .corrective_demos import CorrectiveConfig
 from .policy import PolicyConfig
-from .reverse_curriculum import ReverseCurriculumConfig
 from .variants import IK_HINT_GOALS, policy_variant
 
 
 MAX_CONFIG_BYTES = 64 * 1024 * 1024
 """a training config inlines initial-state pools and demo frames; far larger is not one of ours"""
+
+
+@dataclass
+class ReverseCurriculumConfig:
+    tasks: tuple[int, ...] = ()
+    """tasks whose per-task stages start episodes along their demo segments (empty: off)"""
+    step_back: int = 8
+    """frames a frontier moves back once the policy succeeds from it"""
+    window: int = 4
+    """episodes started exactly at a frontier that decide whether it moves"""
+    threshold: float = 0.75
+    """share of those episodes that must succeed"""
+    decay: float = 0.5
+    """a start `k` frames behind the frontier has weight decay**k: most starts are at or near it"""
+    ordinary_share: float = 0.25
+    """share of resets from the env's own start distribution while demos remain unsolved"""
+    qpos_noise: float = 0.01
+    """std (rad) of the noise on a demo state's arm joints: recoveries, not one replayed state"""
+    time_limit_base: int = 20
+    time_limit_ratio: float = 1.5
+    """a curriculum episode is truncated after base + ratio x (the demo's frames left) steps"""
+
+    def __post_init__(self):
+        if not set(self.tasks) <= {1, 2, 3}:
+            raise ValueError(f"curriculum.tasks must name tasks 1-3, got {list(self.tasks)}")
+        if self.step_back < 1 or self.window < 1 or not 0 < self.threshold <= 1 or not 0 < self.decay <= 1:
+            raise ValueError(f"curriculum: need step_back >= 1, window >= 1, 0 < threshold <= 1, 0 < decay <= 1, got "
+                             f"{self.step_back}, {self.window}, {self.threshold}, {self.decay}")
+        if not 0 <= self.ordinary_share < 1:
+            raise ValueError(f"curriculum.ordinary_share must be in [0, 1), got {self.ordinary_share}")
 
 
 @dataclass
@@ -198,7 +227,7 @@ class TrainConfig:
             return self
         if not self.demos:
             raise ValueError(f"curriculum.tasks {list(self.curriculum.tasks)} start episodes at demo frames: set `demos`")
-        from ..teleop.demos import DemoSet
+        from ..demos.dataset import DemoSet
 
         demos = DemoSet(self.demos)
         return replace(self, demo_starts={**self.demo_starts,

@@ -28,7 +28,7 @@ from ..paths import ARM_URDF
 from ..tasks.pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, TCP_FRAME_LINK, frame_slice
 
 if TYPE_CHECKING:
-    from ..teleop.demos import DemoSet, TaskSegments
+    from ..demos.dataset import DemoSet, TaskSegments
 
 N_ARM = 6
 LABEL_TOLERANCE = 1e-3
@@ -133,7 +133,7 @@ def corrective_copies(steps: list[dict], config: CorrectiveConfig, rng: np.rando
 def with_corrective_copies(demos: "DemoSet", task_index: int, config: CorrectiveConfig, seed: int = 0) -> "TaskSegments":
     """The task's demo segments followed by `config.copies` corrective copies of each (every copy
     a segment of its own: the LSTM's state resets at its start)."""
-    from ..teleop.demos import TaskSegments
+    from ..demos.dataset import TaskSegments
 
     plain = demos.segments(task_index)
     if config.copies <= 0:

@@ -29,7 +29,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..teleop.demos import TaskSegments
+from ..demos.dataset import TaskSegments
 from .config import GAILConfig
 from .policy import RunningNorm
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..logs import RateLimitedLog
 from ..messages import TrajectoryChunk
-from ..teleop.demos import DemoSet, TaskSegments
+from ..demos.dataset import DemoSet, TaskSegments
 from .chunk_checks import chunk_problem, supported_episodes
 from .corrective_demos import with_corrective_copies
 from .config import TrainConfig

@@ -25,98 +25,16 @@ them once every demo is solved. Curriculum episodes end after `time_limit_base` 
 
 from __future__ import annotations
 
-import base64
-import binascii
 from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..tasks.initial_states import POSE_DIM, QPOS_DIM, InitialStatePool
+from ..demos.starts import DemoStarts
 
 if TYPE_CHECKING:
-    from .config import TrainConfig
-
-ENCODING = "float32-le-base64"
-
-
-@dataclass
-class ReverseCurriculumConfig:
-    tasks: tuple[int, ...] = ()
-    """tasks whose per-task stages start episodes along their demo segments (empty: off)"""
-    step_back: int = 8
-    """frames a frontier moves back once the policy succeeds from it"""
-    window: int = 4
-    """episodes started exactly at a frontier that decide whether it moves"""
-    threshold: float = 0.75
-    """share of those episodes that must succeed"""
-    decay: float = 0.5
-    """a start `k` frames behind the frontier has weight decay**k: most starts are at or near it"""
-    ordinary_share: float = 0.25
-    """share of resets from the env's own start distribution while demos remain unsolved"""
-    qpos_noise: float = 0.01
-    """std (rad) of the noise on a demo state's arm joints: recoveries, not one replayed state"""
-    time_limit_base: int = 20
-    time_limit_ratio: float = 1.5
-    """a curriculum episode is truncated after base + ratio x (the demo's frames left) steps"""
-
-    def __post_init__(self):
-        if not set(self.tasks) <= {1, 2, 3}:
-            raise ValueError(f"curriculum.tasks must name tasks 1-3, got {list(self.tasks)}")
-        if self.step_back < 1 or self.window < 1 or not 0 < self.threshold <= 1 or not 0 < self.decay <= 1:
-            raise ValueError(f"curriculum: need step_back >= 1, window >= 1, 0 < threshold <= 1, 0 < decay <= 1, got "
-                             f"{self.step_back}, {self.window}, {self.threshold}, {self.decay}")
-        if not 0 <= self.ordinary_share < 1:
-            raise ValueError(f"curriculum.ordinary_share must be in [0, 1), got {self.ordinary_share}")
-
-
-@dataclass(frozen=True)
-class DemoStarts:
-    """One task's demo segments as start states: per demo, `qpos` [T_i, 8] and `cup_pose` [T_i, 7]
-    (world frame, as an initial-state pool holds them), in frame order."""
-
-    qpos: tuple[np.ndarray, ...]
-    cup_pose: tuple[np.ndarray, ...]
-
-    def __post_init__(self):
-        if not self.qpos or len(self.qpos) != len(self.cup_pose):
-            raise ValueError(f"demo starts: need as many qpos as cup_pose segments (at least one), got "
-                             f"{len(self.qpos)} and {len(self.cup_pose)}")
-        for i, (q, c) in enumerate(zip(self.qpos, self.cup_pose)):
-            InitialStatePool(q, c)  # shapes, finiteness, unit quaternions: the pool's own checks
-            if q.shape[1] != QPOS_DIM or c.shape[1] != POSE_DIM:
-                raise ValueError(f"demo starts: segment {i} has qpos {q.shape} and cup_pose {c.shape}")
-
-    @property
-    def lengths(self) -> list[int]:
-        return [len(q) for q in self.qpos]
-
-    def to_dict(self) -> dict:
-        """JSON-able, for the run config that carries it to workers: each segment's array as
-        base64 of little-endian float32 rows (`ENCODING`), a few hundred kB for 50 demos."""
-        pack = lambda a: base64.b64encode(np.ascontiguousarray(a, dtype="<f4").tobytes()).decode()  # noqa: E731
-        return {"encoding": ENCODING, "qpos": [pack(q) for q in self.qpos], "cup_pose": [pack(c) for c in self.cup_pose]}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "DemoStarts":
-        """The inverse of `to_dict`; anything else (another encoding, truncated rows, bad states)
-        is a ValueError naming what is wrong."""
-        if not isinstance(data, dict) or data.get("encoding") != ENCODING:
-            raise ValueError(f"demo starts: expected a dict with encoding {ENCODING!r}")
-
-        def unpack(text: str, width: int) -> np.ndarray:
-            raw = base64.b64decode(text, validate=True)
-            if len(raw) % (4 * width):
-                raise ValueError(f"{len(raw)} bytes are not rows of {width} float32")
-            return np.frombuffer(raw, dtype="<f4").reshape(-1, width).astype(np.float32)
-        try:
-            qpos = tuple(unpack(q, QPOS_DIM) for q in data["qpos"])
-            cup = tuple(unpack(c, POSE_DIM) for c in data["cup_pose"])
-        except (KeyError, TypeError, ValueError, binascii.Error) as exc:
-            raise ValueError(f"demo starts: malformed ({exc})") from None
-        return cls(qpos, cup)
-
+    from .config import ReverseCurriculumConfig, TrainConfig
 
 class ReverseCurriculum:
     """Each demo's frontier (the frame its starts concentrate at) and the rule that moves it."""

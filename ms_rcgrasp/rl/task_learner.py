@@ -16,14 +16,15 @@ import numpy as np
 import torch
 
 from ..messages import TrajectoryChunk, WeightsMessage
-from ..teleop.demos import TaskSegments
+from ..demos.dataset import TaskSegments
 from .bc import action_error, behaviour_cloning, demo_loss, demo_windows
 from .config import RewardMix, TrainConfig
 from .gae import compute_gae
 from .gail import GAIL
 from .policy import RecurrentPolicy
 from .ppo_loss import PPOLossConfig, ppo_loss
-from .reverse_curriculum import DemoStarts, ReverseCurriculum
+from ..demos.starts import DemoStarts
+from .reverse_curriculum import ReverseCurriculum
 
 
 @dataclass

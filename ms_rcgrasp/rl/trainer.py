@@ -12,7 +12,7 @@ from typing import Callable
 
 import torch
 
-from ..teleop.demos import TaskSegments
+from ..demos.dataset import TaskSegments
 from .config import TrainConfig
 from .learner import Learner
 from .policy import RecurrentPolicy

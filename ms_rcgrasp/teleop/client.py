@@ -28,13 +28,13 @@ from ..agents.rcgrasp_arm import FINGER_RANGE
 from ..logs import RateLimitedLog
 from ..objects.cup import nearest_equivalent_grasp
 from ..perception.config import PerceptionConfig
-from ..pointclouds import CameraCloud, capture_camera_cloud, downsample
+from ..perception.pointclouds import CameraCloud, capture_camera_cloud, downsample
 from ..scripted import IKExpert
 from ..tasks import CHAINED_ENV_ID
 from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 from .protocol import ProtocolError, StateMessage, TargetMessage, decode_target, encode, state_key, target_key
 from .perception_feed import PerceptionFeed
-from .recording import EpisodeRecorder
+from ..demos.episodes import EpisodeRecorder
 from .safety import TargetFilter, TargetLimits, TargetTooFar
 
 log = logging.getLogger("rcgrasp.teleop")

@@ -15,7 +15,7 @@ import time
 import foxglove
 
 from ..transport import is_loopback_host
-from .recording import SCHEMAS, TOPICS
+from ..demos.episodes import SCHEMAS, TOPICS
 
 
 class LiveView:

@@ -21,7 +21,7 @@ import sapien
 
 from ..perception.config import PerceptionConfig
 from ..perception.estimator import CupPoseEstimator, PoseEstimate
-from ..pointclouds import CameraCloud, downsample
+from ..perception.pointclouds import CameraCloud, downsample
 
 
 @dataclass(frozen=True)

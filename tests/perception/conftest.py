@@ -11,7 +11,7 @@ import pytest
 import sapien
 from transforms3d.euler import euler2quat
 
-from ms_rcgrasp.pointclouds import CameraCloud, capture_camera_cloud
+from ms_rcgrasp.perception.pointclouds import CameraCloud, capture_camera_cloud
 
 
 @dataclass

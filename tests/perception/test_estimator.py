@@ -8,7 +8,7 @@ import pytest
 
 from ms_rcgrasp.perception.config import EstimatorConfig
 from ms_rcgrasp.perception.estimator import CupPoseEstimator, pose_error
-from ms_rcgrasp.pointclouds import CameraCloud
+from ms_rcgrasp.perception.pointclouds import CameraCloud
 
 TRANSLATION, ROTATION = 0.01, np.deg2rad(5)
 

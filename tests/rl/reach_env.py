@@ -6,7 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from ms_rcgrasp.teleop.demos import TaskSegments
+from ms_rcgrasp.demos.dataset import TaskSegments
 
 ENV_ID = "RCGraspTest-PointReach-v0"
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ms_rcgrasp.rl.corrective_demos import CorrectiveConfig, arm_model, corrective_copies, with_corrective_copies
-from ms_rcgrasp.teleop.demos import DemoSet
+from ms_rcgrasp.demos.dataset import DemoSet
 
 
 @pytest.fixture(scope="module")

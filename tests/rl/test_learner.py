@@ -109,7 +109,7 @@ def test_gail_without_demos_is_a_config_error():
 
 def _warm_started(**bc) -> tuple[TaskLearner, RolloutCollector]:
     from ms_rcgrasp.rl.config import BCConfig
-    from ms_rcgrasp.teleop.demos import TaskSegments
+    from ms_rcgrasp.demos.dataset import TaskSegments
 
     rng = np.random.default_rng(0)
     demos = TaskSegments(0, rng.normal(size=(40, 3)).astype(np.float32), rng.uniform(-1, 1, (40, 2)).astype(np.float32),

@@ -15,7 +15,7 @@ from ms_rcgrasp.rl.config import BCConfig, EnvConfig, GAILConfig, PPOConfig, Rew
 from ms_rcgrasp.rl.gail import GAIL
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 from ms_rcgrasp.rl.trainer import SyncTrainer
-from ms_rcgrasp.teleop.demos import DemoSet
+from ms_rcgrasp.demos.dataset import DemoSet
 
 from . import memory_env, reach_env
 

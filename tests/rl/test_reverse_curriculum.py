@@ -7,16 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from ms_rcgrasp.rl.config import TrainConfig
+from ms_rcgrasp.demos.starts import DemoStarts
+from ms_rcgrasp.rl.config import ReverseCurriculumConfig, TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.policy import PolicyConfig
-from ms_rcgrasp.rl.reverse_curriculum import (
-    DemoStarts,
-    ReverseCurriculum,
-    ReverseCurriculumConfig,
-    StartSampler,
-    sampler_for,
-)
+from ms_rcgrasp.rl.reverse_curriculum import ReverseCurriculum, StartSampler, sampler_for
 
 
 def _starts(lengths=(20, 12)) -> DemoStarts:

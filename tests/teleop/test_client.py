@@ -9,8 +9,8 @@ import numpy as np
 from mcap.reader import make_reader
 
 from ms_rcgrasp.agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, RCGraspArm
-from ms_rcgrasp.teleop.demos import DemoSet
-from ms_rcgrasp.teleop.recording import TOPICS, read_episode
+from ms_rcgrasp.demos.dataset import DemoSet
+from ms_rcgrasp.demos.episodes import TOPICS, read_episode
 
 from .conftest import TestOperator
 

@@ -14,7 +14,7 @@ import pytest
 from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
 from ms_rcgrasp.teleop.live_view import LiveView
 from ms_rcgrasp.teleop.operator import OperatorConfig, run_operator
-from ms_rcgrasp.teleop.recording import TOPICS
+from ms_rcgrasp.demos.episodes import TOPICS
 from ms_rcgrasp.transport import ZenohConfig
 
 from ..net import free_endpoint

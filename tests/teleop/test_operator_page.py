@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import sync_playwright
 
-from ms_rcgrasp.teleop.demos import DemoSet
+from ms_rcgrasp.demos.dataset import DemoSet
 
 from ..net import free_endpoint
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ms_rcgrasp.teleop.recording import read_episode
+from ms_rcgrasp.demos.episodes import read_episode
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "teleop-protocol.md"
 

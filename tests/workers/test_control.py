@@ -10,7 +10,9 @@ import numpy as np
 
 from ms_rcgrasp.messages import Control, encode
 from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
-from ms_rcgrasp.rl.reverse_curriculum import DemoStarts, ReverseCurriculumConfig, StartSampler
+from ms_rcgrasp.demos.starts import DemoStarts
+from ms_rcgrasp.rl.config import ReverseCurriculumConfig
+from ms_rcgrasp.rl.reverse_curriculum import StartSampler
 from ms_rcgrasp.rl.rollout import make_env
 from ms_rcgrasp.transport import ZenohConfig
 from workers.learner import LearnerNode, LearnerNodeConfig

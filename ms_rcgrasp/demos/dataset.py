@@ -1,31 +1,22 @@
-"""Demonstration sets: record them, summarise them, cut them into per-task training arrays, export.
+"""Demonstration sets: summarise them and cut them into per-task training arrays.
 
-A set is a folder of `episode_*.mcap` files from the teleop client. Every frame carries the task
-whose reward its action served (the operator saw that task's state), so a set splits into the
-paper's "reward-consistent" segments: frames labelled task k train task k's policy.
+A set is a folder of `episode_*.mcap` recordings (`episodes.py`; the teleop client writes them,
+`teleop/record.py` records a set with the scripted operator). Every frame carries the task whose
+reward its action served (the operator saw that task's state), so a set splits into the paper's
+"reward-consistent" segments: frames labelled task k train task k's policy.
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
-import shutil
-import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
-from tqdm import tqdm
-from tqdm.contrib.logging import logging_redirect_tqdm
 
-from .. import certs
 from ..objects.cup import load_cup_spec
-from ..transport import TLSConfig, ZenohConfig
-from .recording import Episode, RecordingError, read_episode
-
-if TYPE_CHECKING:
-    from ..rl.reverse_curriculum import DemoStarts
+from .episodes import Episode, RecordingError, read_episode
+from .starts import DemoStarts
 
 log = logging.getLogger("rcgrasp.demos")
 TASK_NAMES = {0: "face grasp direction", 1: "approach grasp point", 2: "close hand"}
@@ -110,11 +101,10 @@ class DemoSet:
                 out.append([episode.steps[i] for i in rows])
         return out
 
-    def start_states(self, task_index: int) -> "DemoStarts":
+    def start_states(self, task_index: int) -> DemoStarts:
         """The arm configuration and the cup's world pose at every frame labelled `task_index`, one
         segment per successful episode: the reverse curriculum's start states. The cup's pose is
         the pose state's target frame (robot base frame) moved to the world by the base's pose."""
-        from ..rl.reverse_curriculum import DemoStarts
         from ..tasks.base_env import Workspace
         from ..tasks.pose_state import frame_slice
 
@@ -199,123 +189,3 @@ def format_summary(summary: dict) -> str:
         lines.append(f"  {summary['realigned']} episodes in recording format 1: each action re-paired with the state "
                      "before it, first steps dropped")
     return "\n".join(lines)
-
-
-def _operator_process(session: str, episodes: int, seed: int, endpoint: str, tls: str | None) -> None:
-    from .operator import OperatorConfig, run_operator
-
-    zenoh = ZenohConfig(connect=[endpoint], tls=TLSConfig(tls, "operator") if tls else None)
-    run_operator(OperatorConfig(session=session, episodes=episodes, seed=seed, zenoh=zenoh))
-
-
-def record_demos(out: str | Path, episodes: int = 50, seed: int = 0, endpoint: str = "tcp/127.0.0.1:7447",
-                 session: str = "demos", tls: str | None = None, parallel: int = 1) -> dict:
-    """Run the teleop client (lockstep) and the scripted operator (its own process) over Zenoh;
-    with `tls` (the lab's certificate folder) both join as their roles' certificates. `parallel`
-    client-operator pairs record consecutive seed ranges at once (the client is one busy core:
-    env, IK, point clouds and pose estimates), numbered as one sequential recording would be."""
-    if parallel > 1 and episodes > 1:
-        return _record_in_parallel(Path(out), episodes, seed, endpoint, session, tls, min(parallel, episodes))
-    _record_part(Path(out), episodes, seed, endpoint, session, tls, progress=True)
-    return DemoSet(out).summary()
-
-
-def _record_part(out: Path, episodes: int, seed: int, endpoint: str, session: str, tls: str | None,
-                 progress: bool = False) -> None:
-    """One client-operator pair recording episodes with seeds `seed`.. into `out`."""
-    from .client import TeleopClient, TeleopConfig
-
-    if tls:  # here, not in the operator's process, where a missing certificate would leave the client waiting
-        for role in ("teleop", "operator"):
-            certs.identity(tls, role)
-    zenoh = ZenohConfig(listen=[endpoint], tls=TLSConfig(tls, "teleop") if tls else None)
-    client = TeleopClient(TeleopConfig(session=session, out=out, seed=seed, lockstep=True, max_episodes=episodes,
-                                       zenoh=zenoh, operator_id="scripted"))
-    operator = mp.get_context("spawn").Process(target=_operator_process, args=(session, episodes, seed, endpoint, tls),
-                                               daemon=True)
-    operator.start()
-    t0 = time.monotonic()
-    try:
-        with logging_redirect_tqdm(), tqdm(total=episodes, desc="demos", unit="episode", dynamic_ncols=True,
-                                           disable=not progress) as bar:
-            def on_episode(record: dict) -> None:
-                bar.update(1)
-                bar.set_postfix(successful=sum(f["success"] for f in client.finished))
-            finished = client.run(on_episode=on_episode)
-    finally:
-        operator.join(timeout=10)
-        if operator.is_alive():
-            operator.terminate()
-    successes = sum(f["success"] for f in finished)
-    log.info("recorded %d episodes (%d successful) in %.0f s -> %s", len(finished), successes,
-             time.monotonic() - t0, out)
-
-
-PARTS = ".parts"
-"""where parallel recorders write before their episodes join the set (cleared at each start)"""
-
-
-def _record_in_parallel(out: Path, episodes: int, seed: int, endpoint: str, session: str, tls: str | None,
-                        parallel: int) -> dict:
-    """`parallel` recorders on consecutive seed ranges, each into its own folder under `.parts/`
-    (this process records the first range, with the progress bar); then their files are renamed
-    into `out` in seed order, after any episodes already there (a resumed recording)."""
-    from ..transport import free_loopback_endpoint
-
-    parts = out / PARTS
-    shutil.rmtree(parts, ignore_errors=True)  # a killed parallel recording's leftovers are redone
-    sizes = [episodes // parallel + (i < episodes % parallel) for i in range(parallel)]
-    starts = [seed + sum(sizes[:i]) for i in range(parallel)]
-    context = mp.get_context("spawn")
-    others = [context.Process(target=_record_part, args=(parts / str(i), sizes[i], starts[i], free_loopback_endpoint(),
-                                                          f"{session}-{i}", tls)) for i in range(1, parallel)]
-    for process in others:
-        process.start()
-    try:
-        _record_part(parts / "0", sizes[0], starts[0], endpoint, f"{session}-0", tls, progress=True)
-    finally:
-        for process in others:
-            process.join()
-    failed = [p.exitcode for p in others if p.exitcode != 0]
-    if failed:
-        raise RuntimeError(f"{len(failed)} of {parallel} demo recorders failed (exit codes {failed}); the episodes "
-                           f"recorded so far are in {parts}")
-    number = max((int(p.stem.split("_")[1]) for p in out.glob("episode_*.mcap") if p.stem[8:].isdigit()), default=-1) + 1
-    for i in range(parallel):
-        for path in sorted((parts / str(i)).glob("episode_*.mcap")):
-            path.rename(out / f"episode_{number:04d}.mcap")
-            number += 1
-    shutil.rmtree(parts, ignore_errors=True)
-    return DemoSet(out).summary()
-
-
-def export_maniskill(folder: str | Path, out: str | Path) -> Path:
-    """Write the set in ManiSkill's trajectory format (`.h5` + `.json`) with ManiSkill's own
-    `RecordEpisode`, by replaying each episode's actions from its seed (the envs are deterministic),
-    so ManiSkill's replay tool and baselines read the result. Replays that diverge are reported."""
-    import gymnasium as gym
-    import torch
-    from mani_skill.utils.wrappers.record import RecordEpisode
-
-    demos = DemoSet(folder)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    env_id = demos.episodes[0].start["env"]
-    env = RecordEpisode(gym.make(env_id, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu"),
-                        output_dir=str(out), trajectory_name="rcgrasp_demos", save_video=False,
-                        source_type="teleoperation", source_desc="ms_rcgrasp teleop client")
-    diverged = []
-    try:
-        for episode in demos.episodes:
-            env.reset(seed=int(episode.start["seed"]))
-            info = {}
-            for action in episode.array("action"):
-                _, _, _, _, info = env.step(torch.as_tensor(action, dtype=torch.float32))
-            if bool(info.get("success", [False])[0]) != episode.success:
-                diverged.append(episode.path.name)
-    finally:
-        env.close()
-    if diverged:
-        log.warning("replay did not reproduce the recorded outcome of %s", diverged)
-    return out / "rcgrasp_demos.h5"
-

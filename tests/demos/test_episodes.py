@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from ms_rcgrasp.teleop.recording import (
+from ms_rcgrasp.demos.episodes import (
     TOPICS,
     EpisodeRecorder,
     RecordingError,
@@ -91,7 +91,7 @@ def test_foreign_files_are_named(tmp_path):
 
 def test_a_recording_says_its_format_and_a_format_1_file_is_re_paired(tmp_path, monkeypatch):
     """Format 1 stored each action with the state after it; read, each action gets the state before."""
-    from ms_rcgrasp.teleop import recording
+    from ms_rcgrasp.demos import episodes as recording
 
     _record(tmp_path / "new.mcap", 5)
     new = read_episode(tmp_path / "new.mcap")

@@ -14,7 +14,7 @@ import numpy as np
 import open3d as o3d
 from mani_skill.envs.utils.observations import sensor_data_to_pointcloud
 
-from .perception.config import CAMERA
+from .config import CAMERA
 
 
 @dataclass(frozen=True)
