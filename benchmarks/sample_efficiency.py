@@ -33,7 +33,7 @@ import torch
 from orchestrator.config import EXPERIMENTS, OrchestratorConfig
 from orchestrator.provenance import commits_label, source_commit
 from orchestrator.reporting import first_reaching, learning_curve, read_rows
-from orchestrator.run import Orchestrator, evaluation_env_kwargs
+from orchestrator.run import Orchestrator
 
 from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS, policy_variant, variant_label
@@ -97,28 +97,28 @@ def run_experiment(config: OrchestratorConfig, run_dir: Path, demos: str | None,
 def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
     """A finished run's row: provenance, budget, speed and both evaluations."""
     state, config = orchestrator.state, orchestrator.config
-    if state["evaluation"] is None:
+    if state.evaluation is None:
         raise ValueError(f"{run_dir}: the run has not been evaluated (finish it with rcgrasp train --resume)")
     rows = read_rows(run_dir / "metrics.csv")
     chained = {"whole"} if config.experiment == "fused" else {"baseline"}  # where the chained grasp is trained
     policies = {t: tl.policy for t, tl in orchestrator.task_learners.items()}
     test = evaluate(policies, TEST_EPISODES, single_policy=config.experiment != "fused",
-                    demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=TEST, env_kwargs=evaluation_env_kwargs(state))
+                    demo_mean_steps=state.demo_mean_steps, seeds=TEST, env_kwargs=state.evaluation_env_kwargs())
     variant = config.train.policy_variant
-    wall = state["wall_s"]
-    curve = learning_curve(state.get("progress", []), CHAINED_ENV_ID)
+    wall = state.wall_s
+    curve = learning_curve(state.progress, CHAINED_ENV_ID)
     return dict(
         experiment=config.experiment, policy_variant=variant, variant_label=variant_label(variant),
         learned=policy_variant(variant).learned, seed=config.train.seed, preset=config.preset,
-        demos=dict(folder=state["demos"], mean_episode_steps=state.get("demo_mean_steps")),
-        commit=commits_label(state["commits"]), launches=orchestrator.launch_count(), env_steps=state["total_steps"],
-        wall_s=round(wall), env_steps_per_s=state["total_steps"] / wall if wall > 0 else None,
+        demos=dict(folder=state.demos, mean_episode_steps=state.demo_mean_steps),
+        commit=commits_label(state.commits), launches=orchestrator.launch_count(), env_steps=state.total_steps,
+        wall_s=round(wall), env_steps_per_s=state.total_steps / wall if wall > 0 else None,
         steps_to_80pct=steps_to(rows, chained, 0.8), steps_to_80pct_eval=first_reaching(curve, 0.8),
         steps_to_90pct_eval=first_reaching(curve, 0.9), curve=curve,
-        env_steps_outside_batches=dict(progress_evaluation=state.get("eval_steps", 0), pools=state.get("pool_steps", 0)),
-        curve_only_env_steps=state.get("curve_steps", 0),
-        evaluation=_brief(state["evaluation"]),
-        before_whole=_brief(state.get("evaluation_before_whole")), env_steps_before_whole=state.get("whole_start_steps"),
+        env_steps_outside_batches=dict(progress_evaluation=state.eval_steps, pools=state.pool_steps),
+        curve_only_env_steps=state.curve_steps,
+        evaluation=_brief(state.evaluation),
+        before_whole=_brief(state.evaluation_before_whole), env_steps_before_whole=state.whole_start_steps,
         test=_brief(test), run_dir=str(run_dir))
 
 
@@ -165,7 +165,7 @@ def main() -> None:
         print(f"== {name}: from {folder}", flush=True)
         run = Orchestrator.resume(folder)
         results[name] = check_row(name, figures(run, Path(folder)))
-        demos = demos or run.state["demos"]
+        demos = demos or run.state.demos
     for experiment in args.experiments:
         config = preset_config(args.preset, experiment, args.policy, args.seed, args.config)
         name = f"{experiment}-{config.train.policy_variant}-seed{config.train.seed}{args.tag}"
@@ -173,7 +173,7 @@ def main() -> None:
         run_dir = args.out_dir / name
         orchestrator = run_experiment(config, run_dir, demos, security_from_arguments(args))
         results[name] = check_row(name, figures(orchestrator, run_dir))
-        demos = demos or orchestrator.state["demos"]
+        demos = demos or orchestrator.state.demos
     for name, row in results.items():
         print(f"{name}: test success {row['test']['success_rate']:.0%} in {row['test']['mean_steps']:.1f} steps "
               f"(hold {row['test']['hold_rate']}), {row['env_steps']} env steps, commit {row['commit']}", flush=True)

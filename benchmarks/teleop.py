@@ -100,7 +100,7 @@ def browser_page(endpoint: str, tls: str | None, work: Path):
     from playwright.sync_api import sync_playwright
 
     port = free_loopback_endpoint().rsplit(":", 1)[1]
-    command = [sys.executable, "-m", "ms_rcgrasp.cli", "operator-web", "--session", "bench", "--connect", endpoint,
+    command = [sys.executable, "-m", "orchestrator", "operator-web", "--session", "bench", "--connect", endpoint,
                "--listen", f"127.0.0.1:{port}", "--cert-dir", str(work / "cert"), *(["--tls", tls] if tls else [])]
     bridge = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

@@ -96,10 +96,13 @@ class Stats:
     kind = "stats"
 
 
-TRAJECTORY_ARRAYS = {"obs": 2, "actions": 2, "logprobs": 1, "values": 1, "rewards": 1, "next_task_rewards": 1,
-                     "episode_starts": 1,
-                     "terminated": 1, "truncated": 1, "success": 1, "truncation_values": 1, "h0": 2, "c0": 2,
-                     "last_value": 1}
+TRAJECTORY_STEP_FLOATS = ("obs", "actions", "logprobs", "values", "rewards", "next_task_rewards", "truncation_values")
+TRAJECTORY_STEP_FLAGS = ("episode_starts", "terminated", "truncated", "success")
+"""a chunk's per-step arrays (float32 and bool): the one list the collector, the checks and the batch use"""
+TRAJECTORY_ARRAYS = {**{name: 1 for name in TRAJECTORY_STEP_FLOATS + TRAJECTORY_STEP_FLAGS}, "obs": 2, "actions": 2,
+                     "h0": 2, "c0": 2, "last_value": 1}
+"""every trajectory array and its number of dimensions; h0/c0 (the LSTM state at the chunk's start) and
+last_value (the critic after its last step) are per chunk"""
 REQUIRED = {"weights": {}, "trajectory": TRAJECTORY_ARRAYS, "heartbeat": {}, "control": {}, "stats": {}}
 SCALARS = {"weights": ("policy_version", "task"), "trajectory": ("worker_id", "policy_version", "task", "episode_stats"),
            "heartbeat": ("worker_id", "env_steps", "versions", "timing"), "control": ("command", "args"),

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import random
+from enum import Enum
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,7 @@ BACKUP = "checkpoint.prev.pt"
 
 
 def plain(value):
-    """`value` with numpy scalars and arrays made Python numbers and lists (recursively)."""
+    """`value` with numpy scalars and arrays made Python numbers and lists, enums their values (recursively)."""
     if isinstance(value, dict):
         return {k: plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -31,6 +32,8 @@ def plain(value):
         return value.tolist()
     if isinstance(value, np.generic):
         return value.item()
+    if isinstance(value, Enum):
+        return value.value
     return value
 
 

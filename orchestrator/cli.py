@@ -1,4 +1,6 @@
-"""`rcgrasp train` / `rcgrasp eval` (also `python -m orchestrator train|eval`)."""
+"""The `rcgrasp` command (also `python -m orchestrator`): the curriculum's `train` and `eval` here, the
+other subcommands in `commands.py`. It lives above the plugin: it composes `ms_rcgrasp`, `workers`
+and the orchestrator, and nothing in `ms_rcgrasp` imports it."""
 
 from __future__ import annotations
 
@@ -6,11 +8,13 @@ import argparse
 import json
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from ms_rcgrasp.rl.variants import POLICY_VARIANTS
 from ms_rcgrasp.transport import add_security_arguments, security_from_arguments
 
+from .commands import TOOL_SUBCOMMANDS
 from .config import EXPERIMENTS, OrchestratorConfig
 
 
@@ -74,7 +78,7 @@ def _eval(args: argparse.Namespace) -> int:
     from ms_rcgrasp.rl.evaluation import evaluate
     from ms_rcgrasp.seeds import EVALUATION, SeedRange
 
-    from .run import evaluation_env_kwargs, learned_policies
+    from .run_state import learned_policies
 
     run_dir = Path(args.dir)
     if args.seed_base is not None and args.seed_base < 0:
@@ -86,8 +90,8 @@ def _eval(args: argparse.Namespace) -> int:
     seeds = EVALUATION if args.seed_base is None else SeedRange(f"from {args.seed_base}", args.seed_base, args.episodes)
     out = Path(args.out) if args.out else run_dir / ("eval.json" if args.seed_base is None else f"eval_seed{args.seed_base}.json")
     result = evaluate(policies, args.episodes, single_policy=config.experiment != "fused",
-                      demo_mean_steps=state.get("demo_mean_steps", 0.0), seeds=seeds,
-                      video_dir=run_dir / "videos" if args.video else None, env_kwargs=evaluation_env_kwargs(state))
+                      demo_mean_steps=state.demo_mean_steps, seeds=seeds,
+                      video_dir=run_dir / "videos" if args.video else None, env_kwargs=state.evaluation_env_kwargs())
     print(json.dumps(result, indent=1))
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}", file=sys.stderr)
@@ -107,11 +111,24 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_eval)
 
 
-def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(level=logging.INFO, format="[%(name)s] %(message)s")
-    parser = argparse.ArgumentParser(prog="python -m orchestrator")
-    sub = parser.add_subparsers(dest="command", required=True)
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rcgrasp",
+        description="6-DOF grasping learned from reward-consistent demonstrations (ManiSkill 3 plugin).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_train(sub)
     add_eval(sub)
-    args = parser.parse_args(argv)
+    for add in TOOL_SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="[%(name)s] %(message)s")
+    args = build_parser().parse_args(argv)
     return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

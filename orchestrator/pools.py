@@ -9,6 +9,9 @@ IK starts and says so in the report.
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 
@@ -17,6 +20,9 @@ from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.rollout import make_env
 from ms_rcgrasp.tasks import CHAINED_ENV_ID
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
+
+if TYPE_CHECKING:
+    from .config import OrchestratorConfig
 
 
 def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: int, seed: int,
@@ -61,3 +67,21 @@ def _rollout(env, policies: dict[int, RecurrentPolicy], last_task: int, seed: in
             return None, steps
         start = next_task != task
         task = next_task
+
+
+def next_task_pool(policies: dict[int, RecurrentPolicy], task: int, config: OrchestratorConfig,
+                   thresholds: dict[str, float], folder: Path) -> tuple[Path | None, str, int]:
+    """Task `task + 1`'s pool from the learned policies of tasks 1..`task`, saved in `folder`: its
+    file (None when too few rollouts reached the end of `task`), the note that says so, and the env
+    steps it took."""
+    pool, reached, steps = end_states(policies, task, config.pool_episodes, seed=50_000 + 1000 * task,
+                                      thresholds=thresholds)
+    if pool is None or reached < config.min_pool_states:
+        return None, (f"task {task + 1} initial states: the learned policies reached the end of task {task} in "
+                      f"{reached} of {config.pool_episodes} rollouts (< {config.min_pool_states}); "
+                      f"task {task + 1} starts from the env's scripted IK starts instead"), steps
+    path = folder / f"task{task + 1}.npz"
+    folder.mkdir(exist_ok=True)
+    pool.save(path)
+    return path, (f"task {task + 1} initial states: {reached} of {config.pool_episodes} rollouts of the learned "
+                  f"policies -> {path.name}"), steps

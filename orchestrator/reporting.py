@@ -5,11 +5,19 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+from ms_rcgrasp.rl.variants import variant_label  # noqa: E402
+from ms_rcgrasp.tasks import CHAINED_ENV_ID  # noqa: E402
+
+if TYPE_CHECKING:
+    from .config import OrchestratorConfig
+    from .run_state import RunState
 
 CSV_FIELDS = ("total_steps", "phase", "task", "stage", "task_steps", "episodes", "return", "length", "success_rate",
               "reward_env", "reward_gail", "demo_action_error", "lag_mean", "env_steps_per_s", "curriculum_progress",
@@ -193,3 +201,14 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
     path = run_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def write_run_report(run_dir: Path, config: OrchestratorConfig, state: RunState, provenance: str) -> Path:
+    """A finished run's `report.md`: its plots, its learning curve, switches, evaluations and notes."""
+    plots = plot(run_dir)
+    curve = learning_curve(state.progress, CHAINED_ENV_ID)
+    if curve:
+        plots.append(plot_curves({config.experiment: curve}, run_dir / "curve.png"))
+    title = f"ms_rcgrasp tour: preset {config.preset}, experiment {config.experiment}"
+    return write_report(run_dir, title, state.switches, state.evaluation, [*state.notes, provenance], plots,
+                        before_whole=state.evaluation_before_whole, variant=variant_label(config.train.policy_variant))

@@ -13,10 +13,14 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .config import Schedule, TaskPlan
+
+if TYPE_CHECKING:
+    from ms_rcgrasp.rl.task_learner import TaskLearner
 
 
 class Stage(str, Enum):
@@ -182,3 +186,20 @@ def plateau_change(points: list[tuple[float, float]], window: int) -> float | No
 
 def switch_row(switch: Switch, total_steps: int, phase: str) -> dict:
     return {**asdict(switch), "total_steps": total_steps, "phase": phase}
+
+
+def apply_stage(stage: Stage, plan: TaskPlan, learner: TaskLearner, gail_lr: float) -> dict[str, float]:
+    """What entering `stage` changes in its task's learner (reward mix, discriminator rate, critic,
+    demo term); the env reward weights it sets, which the caller hands to the envs ({} for none)."""
+    if stage is Stage.GAIL:
+        learner.set_mix(env=0.0, gail=1.0)
+    elif stage is Stage.GAIL_RL:
+        learner.set_mix(env=1.0, gail=plan.rl_gail_weight)
+        learner.set_gail_lr(gail_lr * plan.gail_lr_factor)
+    elif stage is Stage.RL_STEP:
+        learner.set_mix(env=1.0, gail=plan.step_gail_weight)
+        learner.restart_critic()
+        if not plan.step_demo_term:
+            learner.end_demo_term()
+        return {"step": plan.step_penalty}
+    return {}

@@ -11,7 +11,7 @@ from PIL import Image
 
 def test_render_cli_writes_a_non_blank_png(tmp_path):
     out = tmp_path / "scene.png"
-    result = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "render", "--out", str(out)],
+    result = subprocess.run([sys.executable, "-m", "orchestrator", "render", "--out", str(out)],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     image = np.asarray(Image.open(out).convert("RGB")).astype(float)

@@ -196,7 +196,7 @@ def test_the_certs_command_makes_a_lab(tmp_path):
     import sys
 
     def certs_cli(*args):
-        return subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "certs", *args], capture_output=True, text=True,
+        return subprocess.run([sys.executable, "-m", "orchestrator", "certs", *args], capture_output=True, text=True,
                               timeout=60)
 
     assert certs_cli("init", str(tmp_path)).returncode == 0

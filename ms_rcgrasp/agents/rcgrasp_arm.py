@@ -32,6 +32,7 @@ from .controllers import PDGripperVelMimicControllerConfig
 ARM_VELOCITY_LIMITS = np.array([3.66, 3.14, 3.66, 5.24, 5.24, 6.98])
 ARM_EFFORT_LIMITS = np.array([150.0, 150.0, 80.0, 30.0, 30.0, 20.0])
 FINGER_RANGE = (0.0, 0.04)
+HAND_AXES = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the TCP's closing (y) and pointing (z) axes
 
 
 @register_agent()

@@ -15,12 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..messages import TrajectoryChunk
+from ..messages import TRAJECTORY_STEP_FLAGS, TRAJECTORY_STEP_FLOATS, TrajectoryChunk
 from .config import TrainConfig
 
-FLOAT_ARRAYS = ("obs", "actions", "logprobs", "values", "rewards", "next_task_rewards", "truncation_values", "h0", "c0",
-                "last_value")
-FLAG_ARRAYS = ("episode_starts", "terminated", "truncated", "success")
+FLOAT_ARRAYS = TRAJECTORY_STEP_FLOATS + ("h0", "c0", "last_value")
+FLAG_ARRAYS = TRAJECTORY_STEP_FLAGS
 
 
 @dataclass(frozen=True)

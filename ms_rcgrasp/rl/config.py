@@ -78,17 +78,13 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     target_kl: float | None = 0.02
     """stop an update's epochs once a minibatch's approximate KL(old || new) exceeds 1.5x this
-    (as SB3 and CleanRL do; None: never). With the std fitted to the demos (about 0.1) the same
-    learning rate moved the policy by several stds per update: KL 0.3-2.3, 50-80% of samples
-    clipped, and the cloned policy fell apart within 20 updates"""
+    (as SB3 and CleanRL do; None: never): a cloned policy's small std makes each step large"""
     critic_warmup_updates: int = 0
-    """after a BC warm start, this many updates train only the value head (on the frozen
-    features): a fresh critic's advantages are noise that drags the BC policy away (0: off)"""
+    """after a BC warm start, this many updates train only the value head (0: off): a fresh
+    critic's advantages are noise that drags the cloned policy away"""
     normalize_values: bool = True
-    """the value head predicts returns standardised by running statistics (kept in the policy's
-    `value_norm`): it shares the LSTM with the action head, and raw targets far from zero
-    (GAIL's positive per-step reward, Task 3's success bonus) would own the clipped gradient and
-    starve the policy (we saw PPO not learn at all at gamma 0.99 with all-positive rewards)"""
+    """the value head predicts returns standardised by running statistics (`value_norm`): it
+    shares the LSTM with the action head, and raw targets far from zero would own the gradient"""
 
 
 @dataclass
@@ -100,23 +96,18 @@ class GAILConfig:
     """policy and demo samples per discriminator step (drawn with replacement)"""
     gradient_penalty: float = 1.0
     """zero-centred penalty on the gradient at interpolated (state, action) pairs: keeps the
-    discriminator smooth so its reward still has a slope where it separates demos and policy well.
-    (The WGAN-GP form (|g| - 1)^2 at weight 10 kept it from separating at all in our tests.)"""
+    discriminator smooth, so its reward has a slope where it separates demos and policy well"""
     reward_clip: float = 10.0
     normalize_reward: bool = False
-    """divide the GAIL reward by its running standard deviation (floored at 0.1; no mean shift,
-    which would change the survival bias). Off by default: -log(1 - D) has a natural scale
-    (0.69 at D = 0.5) and dividing by the small spread of an undecided discriminator blows it up."""
+    """divide the GAIL reward by its running std (floored at 0.1; no mean shift, which would
+    change the survival bias); off by default, as -log(1 - D) has a natural scale"""
     absorbing_steps: float | None = None
     """terminal steps bootstrap from their absorbing state's reward for this many steps; None: the
-    absorbing state's real horizon 1 / (1 - gamma), as in DAC. A shorter cap (20 steps, ours once)
-    made finishing pay less than hovering: at gamma 0.99 a 150-step timeout collects about 78 steps
-    of GAIL reward, the success state 20"""
+    absorbing state's real horizon 1 / (1 - gamma), as in DAC (a shorter cap pays hovering more
+    than finishing)"""
     obs_min_std: float = 0.01
-    """floor of the discriminator's input normaliser's std, as the policy's (`PolicyConfig.obs_min_std`).
-    The demos hold some inputs nearly constant (the cup's height and tilt: std 1e-5 to 5e-5 while it
-    rests); unfloored, a cup nudged by 1 mm or tilted by 0.1 degree is a clipped 10-sigma input, and
-    the discriminator separates the policy from the demos on it alone."""
+    """floor of the discriminator's input normaliser's std, as the policy's: inputs the demos hold
+    nearly constant (the resting cup's height and tilt) must not separate policy from demos alone"""
 
 
 @dataclass
@@ -124,30 +115,21 @@ class BCConfig:
     steps: int = 0
     """gradient steps of the behaviour-cloning warm start from the task's demo segments (0: off)"""
     tasks: tuple[int, ...] = (1, 2, 3)
-    """the tasks whose policies are warm-started (a single policy always is). A residual
-    policy (the `residual` variant) starts as the IK controller; cloned, it learns the
-    operator's detours and pace too: Task 1 reached its goal in 31 of 50 seeded episodes after BC
-    1000 and in 50 of 50 before (docs/learning.md)"""
+    """the tasks whose policies are warm-started (a single policy always is)"""
     lr: float = 1e-3
     sequence_steps: int = 32
     batch_sequences: int = 16
     fit_log_std: bool = True
     """after BC, set the policy's std per action to the RMS residual of the demos' actions about
     the fitted mean (the Gaussian's maximum-likelihood std), within `std_range`: exploration then
-    matches the demos' own spread. Off: the std stays at `PolicyConfig.init_log_std` (std 0.61,
-    several times the residual: PPO's first rollouts after BC then drive the hand into the table
-    near the low pre-grasp pose)"""
+    matches the demos' own spread"""
     std_range: tuple[float, float] = (0.05, 0.5)
     freeze_obs_norm: bool = True
     """keep the observation normaliser BC fitted to the demos fixed afterwards: the cloned policy's
-    input scaling is part of what it learned, and once rollout statistics outweighed the demos'
-    (about 20 updates on Task 1) the policy's inputs drifted and its return fell without any
-    gradient step causing it"""
+    input scaling is part of what it learned"""
     demo_loss_weight: float = 0.0
     """weight of the BC loss on the task's demos added to every PPO minibatch after the warm start,
-    decayed by `demo_loss_decay` per update (DAPG's demo term, Rajeswaran et al. 2018): PPO
-    fine-tuning otherwise forgets what BC learned before its own signal takes over (0: off). The
-    orchestrator's step-penalty stage ends it (`TaskLearner.end_demo_term`)"""
+    decayed by `demo_loss_decay` per update (DAPG's demo term; 0: off); the step-penalty stage ends it"""
     demo_loss_decay: float = 0.97
     torch_threads: int = 0
     """torch threads of the warm start (0: every core): nothing else runs meanwhile, the workers
@@ -199,9 +181,7 @@ class TrainConfig:
     senders' chunks are queued; the rest of its chunks wait (and go stale if it floods)"""
     policy_variant: str = "pose63+rel"
     """what every task's network sees and whether a controller acts beside it (`variants.py`):
-    `pose63` and `pose63+rel` are learned policies (the network's output is the action), `hint`
-    and `residual` are helpers that put the teleop IK law among the inputs or in the action path.
-    Recorded in every run's config, report and results row"""
+    `pose63`, `pose63+rel` learned; `hint`, `residual` helpers with the teleop IK law"""
     single_policy: bool = False
     """one policy for the whole motion of a chained env (the paper's gail-only and rl-only
     baselines): task switches do not end its episodes and its demos are whole episodes"""

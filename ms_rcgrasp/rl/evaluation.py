@@ -4,7 +4,7 @@ Deterministic actions (the Gaussian's mean), each task's policy acting while the
 says so (or the single policy of a baseline), on the seeds of a named range (`seeds.py`): the
 *evaluation* range judges runs while presets are tuned, the *test* range only the final benchmark
 rows, so every run is judged on the same episodes: the chained env for `rcgrasp eval`, a single
-task's env for `rcgrasp learn --eval-episodes` (the 100-episode success window of training is too
+task's env for `rcgrasp learn-task --eval-episodes` (the 100-episode success window of training is too
 noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
 (`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it, and
 `hold_placement` where the held and the dropped grasps closed (mean absolute offsets). The

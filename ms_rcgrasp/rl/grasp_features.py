@@ -17,7 +17,7 @@ from torch import nn
 
 from ..objects.cup import CupSpec, grasp_frame
 from ..rotations import conjugate, rotate, rotate_vectors
-from ..tasks.grasp_env import HAND_AXES
+from ..agents.rcgrasp_arm import HAND_AXES
 from ..tasks.pose_state import POSE_STATE_DIM, frame_slice
 
 GRASP_FEATURE_DIM = 15

@@ -26,7 +26,7 @@ from ..kinematics import UrdfChain
 from ..objects.cup import CupSpec, grasp_frame
 from ..paths import ARM_URDF
 from ..rotations import conjugate, rotate, rotate_vectors
-from ..tasks.grasp_env import HAND_AXES
+from ..agents.rcgrasp_arm import HAND_AXES
 from ..tasks.pose_state import ARM_FRAME_LINKS, FRAME_DIM, POSE_STATE_DIM, canonical_quaternion, frame_slice
 
 IK_HINT_DIM = 6

@@ -1,7 +1,7 @@
 """The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
 
-Observations (the pose state; for Task 1 followed by the grasp-relative features and the IK
-hint computed from it, see `grasp_features.py` and `ik_hint.py`) are normalised by running
+Observations (the pose state, followed by what the policy variant derives from it: the
+grasp-relative features, `grasp_features.py`, or the IK hint, `ik_hint.py`) are normalised by running
 statistics that travel with the weights. Hidden states are reset where an observation starts an
 episode (`episode_starts`), inside a sequence too, so BPTT over stored chunks matches what the
 acting policy saw; CleanRL's `ppo_atari_lstm` does the same.
@@ -45,10 +45,8 @@ class PolicyConfig:
     goal, 'pregrasp' or 'grasp'; None: no hint. Set per task by `TrainConfig.policy_variant`"""
     hint_residual: bool = False
     """add the IK hint to the action mean's arm joints, so the network learns a correction to the
-    IK controller (residual policy learning, Silver et al. 2018) instead of reproducing it: fed the
-    hint as an input, cloned and then PPO-trained Task 1 policies plateaued at 53-60% of seeded
-    episodes, while the hint alone reaches Task 1's goal in all of them (docs/learning.md). Needs
-    `ik_hint`; set per task by `TrainConfig.policy_variant`"""
+    IK controller (residual policy learning, Silver et al. 2018) instead of reproducing it
+    (docs/learning.md). Needs `ik_hint`; set per task by `TrainConfig.policy_variant`"""
 
     def __post_init__(self):
         if self.hint_residual and not self.ik_hint:

@@ -17,14 +17,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..messages import TrajectoryChunk
+from ..messages import TRAJECTORY_STEP_FLAGS, TRAJECTORY_STEP_FLOATS, TrajectoryChunk
 from ..seeds import training_seed
 from .config import EnvConfig
 from .policy import RecurrentPolicy
 from .reverse_curriculum import Start, StartSampler
 
-STEP_ARRAYS = ("obs", "actions", "logprobs", "values", "rewards", "next_task_rewards", "episode_starts", "terminated",
-               "truncated", "success", "truncation_values")
+STEP_ARRAYS = TRAJECTORY_STEP_FLOATS + TRAJECTORY_STEP_FLAGS
 
 
 def make_env(config: EnvConfig) -> gym.Env:

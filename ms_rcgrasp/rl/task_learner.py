@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 import torch
 
-from ..messages import TrajectoryChunk, WeightsMessage
+from ..messages import TRAJECTORY_STEP_FLAGS, TRAJECTORY_STEP_FLOATS, TrajectoryChunk, WeightsMessage
 from ..demos.dataset import TaskSegments
 from .bc import action_error, behaviour_cloning, demo_loss, demo_windows
 from .config import RewardMix, TrainConfig
@@ -51,9 +51,8 @@ class Batch:
         def stack(name: str, axis: int = 1) -> torch.Tensor:
             return torch.as_tensor(np.stack([c.arrays[name] for c in chunks], axis=axis), device=device)
 
-        bools = {name: stack(name).bool() for name in ("episode_starts", "terminated", "truncated", "success")}
-        floats = {name: stack(name).float() for name in ("obs", "actions", "logprobs", "values", "rewards",
-                                                          "next_task_rewards", "truncation_values")}
+        bools = {name: stack(name).bool() for name in TRAJECTORY_STEP_FLAGS}
+        floats = {name: stack(name).float() for name in TRAJECTORY_STEP_FLOATS}
         return cls(**bools, **floats, h0=stack("h0"), c0=stack("c0"), last_value=stack("last_value", 0)[:, 0])
 
     @property

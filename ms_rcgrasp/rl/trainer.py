@@ -2,7 +2,7 @@
 
 Same collector, same learner, same chunks as the distributed pipeline, without transport: the
 reference the pipeline benchmark compares against, and the quickest way to debug an algorithm
-change (`rcgrasp train-sync` is not a thing; call `SyncTrainer(config).run()`).
+change: `SyncTrainer(config).run()`, no command of its own.
 """
 
 from __future__ import annotations

@@ -17,8 +17,9 @@ import torch
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
-from ..ik import ArmKinematics
+from ..agents.rcgrasp_arm import HAND_AXES
 from ..config_dicts import config_argument
+from ..ik import ArmKinematics
 from ..objects.cup import grasp_frame_world
 from ..perception.config import TARGET_SOURCES, perception_config
 from ..rotations import rotate_vectors
@@ -41,7 +42,6 @@ from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
 from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
 from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms, updated_weights, weighted
 
-HAND_AXES = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the TCP's closing (y) and pointing (z) axes
 TASK_FAILURES = {1: ("collided_target", "collided_env", "too_far"),
                  2: ("collided_target", "collided_env", "too_far"),
                  3: ("collided_env", "moved_away", "dropped")}

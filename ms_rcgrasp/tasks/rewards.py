@@ -37,9 +37,8 @@ class FaceGraspDirectionRewards:
     position_progress: float = 50.0
     """per m the TCP came closer to the pre-grasp segment of the grasp axis"""
     roll_progress: float = 0.0
-    """per rad the closing axis's misalignment (`roll_error`) shrank this step. Success needs it
-    within 15 deg, and without this term nothing but the success bonus pays for it: a Task 1 policy
-    learned without it ended its timeouts 30-78 deg rolled, often more than where it started"""
+    """per rad the closing axis's misalignment (`roll_error`) shrank this step: success needs it
+    within 15 deg, and otherwise only the success bonus pays for it"""
     orientation_precision: float = 0.0
     """per unit the potentials 1 - tanh(angle / ANGLE_PRECISION) of the direction and the roll
     errors rose this step (their sum): like `position_precision`, steepest near the tolerances"""
@@ -64,12 +63,9 @@ class ApproachGraspPointRewards:
     approach_progress: float = 50.0
     """per m the TCP came closer to the grasp point"""
     axis_progress: float = 1000.0
-    """per m the TCP came closer to the grasp axis line. Task 1 hands over up to 15 mm off the
-    axis and the grasp point is 12 mm wide, but from 10 cm out closing that gap shortens the
-    distance to the grasp point by about 1 mm: `approach_progress` alone barely pays for it, and
-    the learned approach slid past the point beside it into the handle. Task 2 alone, 70k steps
-    from the learned Task 1's end states, 100 seeded episodes: 24% success at 0, 37% at 200, 47%
-    at 500, 61% at 1000 (docs/learning.md)"""
+    """per m the TCP came closer to the grasp axis line: from 10 cm out, closing Task 1's up to
+    15 mm offset shortens the distance to the grasp point by about 1 mm, which
+    `approach_progress` alone barely pays for (docs/learning.md)"""
     grasp_precision: float = 0.0
     """per unit the potential 1 - tanh(d / PRECISION_LENGTH) of the distance to the grasp point rose"""
     not_facing: float = -0.5
@@ -92,8 +88,7 @@ class CloseHandRewards:
     centered_success: float = 0.0
     """at success, per unit of 1 - tanh(d / CENTER_LENGTH) of the distance d to the grasp point: a
     grasp's quality, paid once, so (unlike a potential) it also raises the value Task 2 hands
-    over into. Success allows 24 mm; learned grasps that dropped the cup in the hold test closed
-    5-9 mm short of the point, those that held 2 mm (docs/learning.md)"""
+    over into (docs/learning.md, *Why learned grasps drop the cup*)"""
     success: float = 100.0
     """hand closed to the grasp at the grasp point, both fingers on the handle (the paper's 100)"""
     timeout: float = -5.0

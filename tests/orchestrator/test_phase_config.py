@@ -7,7 +7,9 @@ import json
 import pytest
 
 from orchestrator.config import OrchestratorConfig, Schedule
-from orchestrator.run import Orchestrator, evaluation_env_kwargs, trained_thresholds
+from orchestrator.phases import phase_config
+from orchestrator.run import Orchestrator
+from orchestrator.run_state import Phase, RunState
 from orchestrator.stages import Metrics
 
 
@@ -17,15 +19,19 @@ def _orchestrator(tmp_path, demos, **train) -> Orchestrator:
     return Orchestrator(OrchestratorConfig.from_dict(data), tmp_path / "run", demos=demos)
 
 
+def _config(orchestrator: Orchestrator, phase: str):
+    return phase_config(orchestrator.config, orchestrator.state, Phase(phase), orchestrator.run_dir)
+
+
 def test_a_schedule_keeps_the_presets_own_reward_weights(tmp_path, recorded_demos):
     orchestrator = _orchestrator(tmp_path, recorded_demos[0], env={"kwargs": {"reward_weights": {"1": {"position_precision": 5.0}}}})
     orchestrator._set_reward_weights(1, {"step": -0.1})
-    weights = orchestrator._phase_config("task1").env.kwargs["reward_weights"]["1"]
+    weights = _config(orchestrator, "task1").env.kwargs["reward_weights"]["1"]
     assert weights == {"position_precision": 5.0, "step": -0.1}
-    whole = orchestrator._phase_config("whole").env.kwargs["reward_weights"]["1"]
+    whole = _config(orchestrator, "whole").env.kwargs["reward_weights"]["1"]
     assert whole == {"position_precision": 5.0, "step": 0.0}  # the whole motion drops the step penalty
     # a task the preset gives no weights gets none of the others' (its one-task env refuses them)
-    assert "reward_weights" not in orchestrator._phase_config("task3").env.kwargs
+    assert "reward_weights" not in _config(orchestrator, "task3").env.kwargs
 
 
 def test_a_precision_schedule_tightens_its_tasks_envs_and_the_whole_motions(tmp_path, recorded_demos):
@@ -35,21 +41,21 @@ def test_a_precision_schedule_tightens_its_tasks_envs_and_the_whole_motions(tmp_
     schedule = Schedule("success_rate", at=0.8, thresholds={"grasp_distance": 0.006})
     orchestrator._apply_schedule(2, schedule, Metrics(task_steps=1000, episodes=100, success_rate=0.9,
                                                       mean_return=0.0, mean_length=20.0))
-    assert orchestrator._phase_config("task2").env.kwargs["thresholds"] == {"grasp_distance": 0.006}
-    assert "thresholds" not in orchestrator._phase_config("task1").env.kwargs
-    whole = orchestrator._phase_config("whole").env
+    assert _config(orchestrator, "task2").env.kwargs["thresholds"] == {"grasp_distance": 0.006}
+    assert "thresholds" not in _config(orchestrator, "task1").env.kwargs
+    whole = _config(orchestrator, "whole").env
     assert whole.kwargs["thresholds"] == {"grasp_distance": 0.006}
     env = make_env(whole)
     try:
         assert env.unwrapped.thresholds.grasp_distance == 0.006
     finally:
         env.close()
-    assert "grasp_distance" in orchestrator.state["notes"][-1]
-    assert trained_thresholds(orchestrator.state, range(1, 3)) == {"grasp_distance": 0.006}, "Task 3's pool"
-    assert trained_thresholds(orchestrator.state, (1,)) == {}
+    assert "grasp_distance" in orchestrator.state.notes[-1]
+    assert orchestrator.state.trained_thresholds(range(1, 3)) == {"grasp_distance": 0.006}, "Task 3's pool"
+    assert orchestrator.state.trained_thresholds((1,)) == {}
     # the run is judged where its Task 2 learned to hand over
-    assert evaluation_env_kwargs(orchestrator.state) == {"thresholds": {"grasp_distance": 0.006}}
-    assert evaluation_env_kwargs({"thresholds": {}}) == {} and evaluation_env_kwargs({}) == {}
+    assert orchestrator.state.evaluation_env_kwargs() == {"thresholds": {"grasp_distance": 0.006}}
+    assert RunState(thresholds={"2": {}}).evaluation_env_kwargs() == {} and RunState().evaluation_env_kwargs() == {}
     assert orchestrator.config.train.env.kwargs.get("thresholds") is None, "the preset itself is unchanged"
 
 
@@ -61,15 +67,15 @@ def test_every_phase_of_the_goal_preset_makes_its_env(tmp_path, recorded_demos):
     data = json.loads(OrchestratorConfig.preset_config("goal").to_json())
     orchestrator = Orchestrator(OrchestratorConfig.from_dict(data), tmp_path / "run", demos=recorded_demos[0])
     for phase in ("task1", "task2", "task3", "whole"):
-        env = make_env(orchestrator._phase_config(phase).env)
+        env = make_env(_config(orchestrator, phase).env)
         env.close()
 
 
 def test_a_curriculum_tasks_phase_carries_its_demo_frames_to_the_workers(tmp_path, recorded_demos):
     orchestrator = _orchestrator(tmp_path, recorded_demos[0])
-    config = orchestrator._phase_config("task1")
+    config = _config(orchestrator, "task1")
     assert set(config.demo_starts) == {"1"}  # the smoke preset's curriculum is Task 1's
-    assert not orchestrator._phase_config("task2").demo_starts
+    assert not _config(orchestrator, "task2").demo_starts
 
 
 def test_the_learner_in_the_orchestrator_runs_on_the_configured_threads(tmp_path, recorded_demos, monkeypatch):

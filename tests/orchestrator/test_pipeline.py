@@ -180,7 +180,7 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
     with open(run_dir / "stats.jsonl", "a") as f:  # as if the killed launch had updated once more
         f.write(json.dumps(_stats(run_dir, 2, saved_steps)[-1]) + "\n")
     resumed = Orchestrator.resume(run_dir)
-    assert resumed.state["phase"] == "task2" and resumed.state["total_steps"] == saved["state"]["total_steps"]
+    assert resumed.state.phase == "task2" and resumed.state.total_steps == saved["state"]["total_steps"]
     assert resumed.machines[2].state() == saved["machines"][2]
     for task, learner_state in saved["task_learners"].items():
         tl = resumed.task_learners[task]
@@ -227,7 +227,7 @@ def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_pa
     orchestrator._demos()
     assert [(c["episodes"], c["seed"]) for c in calls] == [(3, 102)]  # 2 complete of 5: 3 more, seeds from 102 on
     assert (demos / "unreadable" / cut.name).is_file() and not cut.exists()  # kept, out of the numbering
-    assert orchestrator.state["demos"] == "demos"  # stored relative to the run folder, so the folder can move
+    assert orchestrator.state.demos == "demos"  # stored relative to the run folder, so the folder can move
 
 
 def test_an_evaluation_switched_run_counts_its_evaluations_and_keeps_the_whole_stages_best(tmp_path, recorded_demos):

@@ -12,7 +12,7 @@ import pytest
 @pytest.mark.slow
 def test_the_perception_benchmark_writes_its_result(tmp_path):
     out = tmp_path / "perception.json"
-    done = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "bench", "perception", "--scenes", "3", "--out", str(out)],
+    done = subprocess.run([sys.executable, "-m", "orchestrator", "bench", "perception", "--scenes", "3", "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(out.read_text())

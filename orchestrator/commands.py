@@ -1,15 +1,16 @@
-"""The `rcgrasp` command: one subcommand per job, each module owning its own arguments."""
+"""The `rcgrasp` subcommands around the curriculum: the tour, rendering, teleoperation, demo sets, one task's
+learning, benchmarks and certificates (`train` and `eval` are in `cli.py`, which builds the command)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 
 
 def _render(args: argparse.Namespace) -> int:
-    from .render import render_scene
+    from ms_rcgrasp.render import render_scene
 
     path = render_scene(args.out, seed=args.seed, env_id=args.env)
     print(f"wrote {path}")
@@ -24,34 +25,34 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_render)
 
 
-def _run(args: argparse.Namespace) -> int:
-    from .pipeline import run_pipeline
+def _tour(args: argparse.Namespace) -> int:
+    from .tour import run_pipeline
 
     summary = run_pipeline(args.out, episodes=args.episodes, demos=args.demos, seed=args.seed,
                            learn_steps=args.learn_steps if args.demos > 0 else 0)
     return 0 if summary["success_rate"] > 0 else 1
 
 
-def _add_run(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="the main job: render, scripted IK grasps, a recorded demo set, Task 1 "
-                                   "learned from it by the learner and 2 workers over Zenoh")
+def _add_tour(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("tour", help="a short tour of the parts: render, scripted IK grasps, a recorded demo set, "
+                                    "Task 1 learned from it by the learner and 2 workers over Zenoh")
     p.add_argument("--out", default="runs/main", help="output folder (default: runs/main)")
     p.add_argument("--episodes", type=int, default=5, help="seeded expert episodes to run (default: 5)")
     p.add_argument("--demos", type=int, default=10, help="demonstrations to record (default: 10; 0 skips)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
     p.add_argument("--learn-steps", type=int, default=20480, help="env steps of Task 1 learning (default 20480; 0 skips)")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_tour)
 
 
-def _learn(args: argparse.Namespace) -> int:
+def _learn_task(args: argparse.Namespace) -> int:
     import json
     from dataclasses import replace
 
     from workers.launcher import train_distributed
 
-    from .rl.config import TrainConfig
-    from .tasks import TASK_ENV_IDS
-    from .transport import security_from_arguments
+    from ms_rcgrasp.rl.config import TrainConfig
+    from ms_rcgrasp.tasks import TASK_ENV_IDS
+    from ms_rcgrasp.transport import security_from_arguments
 
     config = TrainConfig.load(args.config) if args.config else TrainConfig()
     overrides = {k: v for k, v in dict(total_env_steps=args.steps, demos=args.demos, seed=args.seed).items() if v is not None}
@@ -71,7 +72,7 @@ def _learn(args: argparse.Namespace) -> int:
         summary = train_distributed(config, workers=args.workers, out=args.out, run=args.run, listen=args.listen,
                                     security=security_from_arguments(args))
     except ValueError as exc:  # a refused endpoint, a missing certificate: one line, nothing started
-        raise SystemExit(f"rcgrasp learn: {exc}") from None
+        raise SystemExit(f"rcgrasp learn-task: {exc}") from None
     print(json.dumps({k: v for k, v in summary.items() if not isinstance(v, dict)}, indent=1))
     if args.eval_episodes > 0:
         _evaluate_learned(config, Path(args.out), args.eval_episodes)
@@ -79,13 +80,13 @@ def _learn(args: argparse.Namespace) -> int:
 
 
 def _evaluate_learned(config, out: Path, episodes: int) -> None:
-    """Seeded deterministic episodes of the policies `rcgrasp learn` saved, on its own env."""
+    """Seeded deterministic episodes of the policies `rcgrasp learn-task` saved, on its own env."""
     import json
 
     import torch
 
-    from .rl.evaluation import evaluate
-    from .rl.policy import RecurrentPolicy
+    from ms_rcgrasp.rl.evaluation import evaluate
+    from ms_rcgrasp.rl.policy import RecurrentPolicy
 
     policies = {}
     for task, state in torch.load(out / "learner.pt", weights_only=True).items():
@@ -98,10 +99,10 @@ def _evaluate_learned(config, out: Path, episodes: int) -> None:
     print(json.dumps(result, indent=1))
 
 
-def _add_learn(sub: argparse._SubParsersAction) -> None:
-    from .transport import DEFAULT_ENDPOINT, add_security_arguments
+def _add_learn_task(sub: argparse._SubParsersAction) -> None:
+    from ms_rcgrasp.transport import DEFAULT_ENDPOINT, add_security_arguments
 
-    p = sub.add_parser("learn", help="recurrent PPO (+ GAIL, BC warm start): the learner here, N local rollout "
+    p = sub.add_parser("learn-task", help="one task's recurrent PPO (+ GAIL, BC warm start): the learner here, N local rollout "
                                      "workers over Zenoh (more can join: python -m workers.rollout --connect EP)")
     p.add_argument("--config", help="TrainConfig JSON (default: built-in defaults); the flags below override it")
     p.add_argument("--env", help="env id (default: RCGrasp-FaceGraspDirection-v1)")
@@ -120,7 +121,7 @@ def _add_learn(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run", default="main", help="run name (Zenoh keys rcgrasp/<run>/...)")
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"learner endpoint (default {DEFAULT_ENDPOINT})")
     add_security_arguments(p, local_workers=True)
-    p.set_defaults(func=_learn)
+    p.set_defaults(func=_learn_task)
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -143,7 +144,7 @@ BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sa
 
 def _zenoh_args(p: argparse.ArgumentParser, default_role: str, listen: bool = True) -> None:
     """`listen=False`: the command only connects (its own --listen means something else)."""
-    from .transport import add_security_arguments
+    from ms_rcgrasp.transport import add_security_arguments
 
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
@@ -156,7 +157,7 @@ def _zenoh_args(p: argparse.ArgumentParser, default_role: str, listen: bool = Tr
 
 
 def _zenoh_config(args: argparse.Namespace, role: str):
-    from .transport import DEFAULT_ENDPOINT, ZenohConfig, tls_from_arguments
+    from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, tls_from_arguments
 
     connect, listen = args.connect or [], args.listen or []
     if not connect and not listen:
@@ -168,7 +169,7 @@ def _zenoh_config(args: argparse.Namespace, role: str):
 def _teleop(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .teleop.client import TeleopClient, TeleopConfig
+    from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
 
     config = TeleopConfig(session=args.session, out=Path(args.out), seed=args.seed, lockstep=args.lockstep,
                           max_episodes=args.episodes, zenoh=_zenoh_config(args, "teleop"), operator_id=args.operator_id,
@@ -198,7 +199,7 @@ def _add_teleop(sub: argparse._SubParsersAction) -> None:
 
 
 def _operator(args: argparse.Namespace) -> int:
-    from .teleop.operator import OperatorConfig, run_operator
+    from ms_rcgrasp.teleop.operator import OperatorConfig, run_operator
 
     try:
         ended = run_operator(OperatorConfig(session=args.session, episodes=args.episodes, seed=args.seed,
@@ -219,7 +220,7 @@ def _add_operator(sub: argparse._SubParsersAction) -> None:
 
 
 def _operator_web(args: argparse.Namespace) -> int:
-    from .teleop.web_bridge import WebOperatorConfig, run_operator_web
+    from ms_rcgrasp.teleop.web_bridge import WebOperatorConfig, run_operator_web
 
     host, _, port = args.page.rpartition(":")
     if not port.isdigit():
@@ -252,10 +253,11 @@ def _add_operator_web(sub: argparse._SubParsersAction) -> None:
 def _demos(args: argparse.Namespace) -> int:
     import json
 
-    from .demos import dataset, export
-    from .teleop.record import record_demos
+    from ms_rcgrasp.demos import dataset, export
+    from ms_rcgrasp.teleop.record import record_demos
 
     if args.action == "record":
+        args.dir = args.out or args.dir  # --out is DIR's other spelling when recording
         summary = record_demos(args.dir, episodes=args.episodes, seed=args.seed, endpoint=args.endpoint,
                                      tls=args.tls, parallel=args.parallel)
         print(dataset.format_summary(summary))
@@ -264,7 +266,7 @@ def _demos(args: argparse.Namespace) -> int:
         summary = dataset.DemoSet(args.dir).summary()
         print(json.dumps(summary, indent=2) if args.json else dataset.format_summary(summary))
         return 0
-    path = export.export_maniskill(args.dir, args.out)
+    path = export.export_maniskill(args.dir, args.out or str(Path(args.dir) / "maniskill"))
     print(f"wrote {path} and its .json")
     return 0
 
@@ -296,20 +298,8 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_bench)
 
 
-def _add_train(sub: argparse._SubParsersAction) -> None:
-    from orchestrator.cli import add_train
-
-    add_train(sub)
-
-
-def _add_eval(sub: argparse._SubParsersAction) -> None:
-    from orchestrator.cli import add_eval
-
-    add_eval(sub)
-
-
 def _certs(args: argparse.Namespace) -> int:
-    from . import certs
+    from ms_rcgrasp import certs
 
     try:
         if args.action == "init":
@@ -326,7 +316,7 @@ def _certs(args: argparse.Namespace) -> int:
 
 
 def _add_certs(sub: argparse._SubParsersAction) -> None:
-    from .certs import ROLES
+    from ms_rcgrasp.certs import ROLES
 
     p = sub.add_parser("certs", help="a lab CA and per-process certificates for TLS runs across machines "
                                      "(docs/security.md)")
@@ -339,35 +329,7 @@ def _add_certs(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_certs)
 
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    _add_run, _add_render, _add_teleop, _add_operator, _add_operator_web, _add_demos, _add_learn, _add_train, _add_eval, _add_bench,
+TOOL_SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    _add_tour, _add_render, _add_teleop, _add_operator, _add_operator_web, _add_demos, _add_learn_task, _add_bench,
     _add_certs)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="rcgrasp",
-        description="6-DOF grasping learned from reward-consistent demonstrations (ManiSkill 3 plugin).",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for add in SUBCOMMANDS:
-        add(sub)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    import logging
-
-    logging.basicConfig(level=logging.INFO, format="[%(name)s] %(message)s")
-    args = build_parser().parse_args(argv)
-    if getattr(args, "action", None) == "record" and args.out is not None:
-        args.dir = args.out
-    elif getattr(args, "action", None) == "export" and args.out is None:
-        from pathlib import Path
-
-        args.out = str(Path(args.dir) / "maniskill")
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+"""the subcommands beside the curriculum (`train`, `eval` in orchestrator/cli.py), in --help's order"""

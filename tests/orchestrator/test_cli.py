@@ -8,17 +8,17 @@ import sys
 
 import pytest
 
-from ms_rcgrasp.cli import build_parser
+from orchestrator.cli import build_parser
 
 
 def test_help_lists_every_subcommand_with_help_text():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    assert set(sub.choices) == {"run", "render", "teleop", "operator", "operator-web", "demos", "learn", "train",
+    assert set(sub.choices) == {"tour", "render", "teleop", "operator", "operator-web", "demos", "learn-task", "train",
                                 "eval", "bench", "certs"}
     for action in sub._choices_actions:
         assert action.help, f"subcommand {action.dest} has no help text"
-    out = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "--help"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "orchestrator", "--help"], capture_output=True, text=True)
     assert out.returncode == 0
     for name in sub.choices:
         assert name in out.stdout
@@ -30,8 +30,8 @@ def test_unknown_benchmark_is_rejected():
 
 
 @pytest.mark.slow
-def test_main_job_runs_the_chained_grasp(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "ms_rcgrasp.cli", "run", "--out", str(tmp_path), "--episodes", "2",
+def test_the_tour_runs_the_chained_grasp(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "orchestrator", "tour", "--out", str(tmp_path), "--episodes", "2",
                              "--demos", "1", "--learn-steps", "1024"],
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
