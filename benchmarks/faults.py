@@ -152,6 +152,23 @@ def session_drill() -> dict:
         stop_processes(workers)
 
 
+def _tls_without_certificate(endpoint: str, lab: Path):
+    """A TLS peer that trusts the lab's CA (it can check the learner) but shows no certificate of
+    its own: mutual TLS must refuse it."""
+    import json
+
+    import zenoh
+
+    from ms_rcgrasp import certs
+
+    config = zenoh.Config()
+    for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False), ("connect/endpoints", [endpoint]),
+                       ("listen/endpoints", []), ("transport/link/protocols", ["tls"]),
+                       ("transport/link/tls", {"root_ca_certificate": str(lab / certs.CA_CERT)})):
+        config.insert_json5(key, json.dumps(value))
+    return zenoh.open(config)
+
+
 def rogue_drill(work: Path) -> dict:
     """Each rogue's puts on the run's keys must reach neither the learner nor a worker."""
     from ms_rcgrasp import certs
@@ -172,6 +189,7 @@ def rogue_drill(work: Path) -> dict:
                            (worker, "rcgrasp/run/weights/*"))]
     attempts, refused = [], 0
     rogues = [("no certificate (plain tcp)", lambda: open_session(ZenohConfig(connect=[endpoint.replace("tls/", "tcp/")]))),
+              ("TLS without a client certificate", lambda: _tls_without_certificate(endpoint, lab)),
               ("another CA", lambda: open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(stranger_lab), "worker", "w1")))),
               ("a worker certificate on the learner's keys",
                lambda: open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(str(lab), "worker", "w2")))),

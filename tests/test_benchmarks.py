@@ -54,7 +54,7 @@ def test_perception_benchmark_scores_every_method_over_all_scenes_with_the_uprig
 def test_fault_drills_quick_mode_fuzzes_every_decoder_and_refuses_the_rogues(tmp_path, recorded_demos):
     result = _run("faults.py", tmp_path / "faults.json", "--demos", str(recorded_demos[0]))
     assert result["fuzz_inputs"] == 5 * 200 and result["fuzz_crashes"] == 0, result.get("fuzz_crash_examples")
-    assert result["rogue_attempts"] == 4 and result["rogue_refused"] == 4
+    assert result["rogue_attempts"] == 5 and result["rogue_refused"] == 5
     assert result["learner_inputs"] == 100 and result["learner_update_crashes"] == 0 and result["learner_updates"] > 0
     assert result["forged_stats_accepted"] == 0 and result["forged_ids_accepted"] == 0
     assert result["learner_rejections"] >= 50, "three of every four inputs are hostile"
