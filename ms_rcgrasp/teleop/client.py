@@ -304,8 +304,16 @@ class TeleopClient:
             status=self.status,
             perception=self.perception.state_field() if self.perception is not None else None,
             refusal=self.last_refusal,
+            recording=self._recording_field(),
         )
         self._state_pub.put(encode(message))
+
+    def _recording_field(self) -> dict:
+        with self._lock:
+            target_stamp = self._target.stamp if self._target is not None else None
+        return dict(file=self.recorder.path.name if self.recorder is not None else None, recorded=len(self.finished),
+                    successes=sum(f["success"] for f in self.finished),
+                    elapsed_s=round(self.step * self.raw.control_timestep, 3), target_stamp=target_stamp)
 
     def run(self, on_episode: Callable[[dict], None] | None = None) -> list[dict]:
         """Serve until `max_episodes` episodes have finished (or forever); `on_episode` is called

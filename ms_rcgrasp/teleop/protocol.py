@@ -79,6 +79,10 @@ class StateMessage:
     refusal: dict | None = None
     """the client's latest refused target: `reason`, `step`, `episode`, `stamp`, `distance` (m from
     the hand, for a target too far; else None) and `advice`; None until one is refused"""
+    recording: dict | None = None
+    """the session's recording: `file` being written (None between episodes), `recorded` episodes
+    saved and `successes` among them, the episode's `elapsed_s`, and `target_stamp`, the `stamp`
+    of the last target the client acted on (the operator's round-trip latency)"""
     extra: dict = field(default_factory=dict)
 
 

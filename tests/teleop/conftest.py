@@ -34,6 +34,8 @@ class TestOperator:
         """every distinct `perception` field the states carried"""
         self.refusals: list[dict] = []
         """every distinct `refusal` field the states carried"""
+        self.recordings: list[dict] = []
+        """the `recording` field of every state"""
 
     def _target(self, state) -> TargetMessage:
         self.seq += 1
@@ -60,6 +62,7 @@ class TestOperator:
                 self.perception.append(state.perception)
             if state.refusal is not None and state.refusal not in self.refusals:
                 self.refusals.append(state.refusal)
+            self.recordings.append(state.recording)
             if state.status in ("success", "failed", "timeout") and state.episode != last_episode:
                 last_episode, self.ended = state.episode, self.ended + 1
                 if self.ended >= self.episodes:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import base64
 import json
+import time
+from pathlib import Path
 
 import numpy as np
 from mcap.reader import make_reader
@@ -98,12 +100,17 @@ def test_bad_inputs_are_rejected_and_the_client_keeps_serving(teleop):
     far = [r for r in operator.refusals if r["distance"] is not None]
     assert far and far[0]["distance"] > 0.25 and "bring the target back" in far[0]["advice"]
     assert far[0]["episode"] == 0 and far[0]["stamp"] > 0
+    # ... and what the session is recording: the file, its clock, and the operator's own stamps echoed
+    running = [r for r in operator.recordings if r["file"] is not None]
+    assert running and {r["file"] for r in running} == {Path(finished[0]["path"]).name}
+    assert all(r["recorded"] == 0 for r in running) and running[-1]["elapsed_s"] > running[0]["elapsed_s"]
+    stamps = [r["target_stamp"] for r in running if r["target_stamp"] is not None]
+    assert stamps and 0 < time.time() - max(stamps) < 600  # (the injected targets carry stamp 0)
 
 
 def test_a_lockstep_client_waits_longer_for_an_operator_it_has_not_heard_yet(teleop):
     """A spawned operator imports ManiSkill before its first answer: longer than `operator_timeout`."""
     import threading
-    import time
 
     client, endpoint = teleop(episodes=1, operator_timeout=1.0, first_answer_timeout=60.0)
     late = threading.Thread(target=lambda: (time.sleep(2.5), _drive_one_episode(endpoint)), daemon=True)

@@ -87,6 +87,10 @@ def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
         state = page.evaluate("window.rcgrasp.state")
         assert _text(page, "task").startswith(str(state["task_index"])) and _text(page, "status") == state["status"]
         assert _text(page, "connection") == "connected" and len(state["link_points"]) >= 7
+        # the recording HUD: the file being written, its number as the episode, time, saved set, link delay
+        assert state["recording"]["file"] == "episode_0000.mcap" and "episode_0000.mcap" in _text(page, "recording")
+        assert _text(page, "episode") == "0" and _text(page, "elapsed").endswith(" s")
+        assert _text(page, "saved") == "0 successful of 0" and _text(page, "latency").endswith(" ms")
         if os.environ.get("RCGRASP_SCREENSHOTS"):
             page.screenshot(path=str(Path(os.environ["RCGRASP_SCREENSHOTS"]) / "operator-page.png"))
         assert teleop.wait(timeout=180) == 0, teleop.stdout.read()

@@ -54,8 +54,8 @@ const targetMarker = new THREE.AxesHelper(0.06);
 for (const o of [arm, joints, handLine, targetLine, cloud]) o.frustumCulled = false;  // their points change every state
 robotRoot.add(arm, joints, handLine, targetLine, cup, estimate, cloud, targetMarker);
 
-const hudCanvas = Object.assign(document.createElement("canvas"), { width: 512, height: 128 });
-const hudPanel = new THREE.Mesh(new THREE.PlaneGeometry(0.5, 0.125),
+const hudCanvas = Object.assign(document.createElement("canvas"), { width: 512, height: 192 });
+const hudPanel = new THREE.Mesh(new THREE.PlaneGeometry(0.5, 0.1875),
   new THREE.MeshBasicMaterial({ map: new THREE.CanvasTexture(hudCanvas), transparent: true }));
 hudPanel.position.set(0, 1.35, -0.9);  // in the headset, the HUD floats above the robot
 scene.add(hudPanel);
@@ -234,11 +234,22 @@ function show(s) {
   if (s.collided_env || s.collided_target) flashUntil = performance.now() + 250;
   const lines = s.facing ? (s.on_axis ? "on the line" : "facing") : "not facing";
   ui("episode", String(s.episode)); ui("step", String(s.step));
+  showRecording(s.recording);
   ui("task", `${s.task_index} (${TASKS[s.task_index] ?? "?"})`);
   ui("status", s.status, s.status === "success" ? "good" : ["failed", "timeout"].includes(s.status) ? "bad" : "");
   ui("lines", lines, s.facing ? "good" : "");
   showRefusal(s.refusal);
   drawHud(s, lines);
+}
+
+function showRecording(r) {
+  // what a recording session needs at a glance: the file being written, how many are saved, the link's delay
+  if (!r) return;
+  ui("recording", r.file ? `\u25cf ${r.file}` : "between episodes (Start records the next)", r.file ? "bad" : "");
+  if (r.file) ui("episode", `${Number(r.file.match(/\d+/)?.[0] ?? NaN)}`);  // the number in the file's name
+  ui("elapsed", `${r.elapsed_s.toFixed(1)} s`);
+  ui("saved", `${r.successes} successful of ${r.recorded}`, r.recorded && r.successes === r.recorded ? "good" : "");
+  if (r.target_stamp !== null) ui("latency", `${Math.max(0, (Date.now() / 1000 - r.target_stamp) * 1000).toFixed(0)} ms`);
 }
 
 function showRefusal(r) {
@@ -265,11 +276,15 @@ function showPerception(p) {
 
 function drawHud(s, lines) {
   const g = hudCanvas.getContext("2d");
-  g.clearRect(0, 0, 512, 128);
-  g.fillStyle = "rgba(0,0,0,0.6)"; g.fillRect(0, 0, 512, 128);
+  g.clearRect(0, 0, 512, 192);
+  g.fillStyle = "rgba(0,0,0,0.6)"; g.fillRect(0, 0, 512, 192);
   g.fillStyle = "#fff"; g.font = "28px sans-serif";
   g.fillText(`task ${s.task_index}: ${TASKS[s.task_index] ?? "?"}`, 16, 44);
   g.fillText(`${s.status} - ${lines} - gripper ${target.gripper.toFixed(2)}`, 16, 96);
+  if (s.recording) {  // the headset sees the recording too: a red dot while a file is being written
+    g.fillStyle = s.recording.file ? "#ff6b6b" : "#9aa3b5";
+    g.fillText(`${s.recording.file ? "\u25cf REC" : "idle"} ${s.recording.elapsed_s.toFixed(1)} s - saved ${s.recording.successes}/${s.recording.recorded}`, 16, 148);
+  }
   hudPanel.material.map.needsUpdate = true;
 }
 
