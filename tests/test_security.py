@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from ms_rcgrasp import certs
+from ms_rcgrasp.messages import TrajectoryChunk
 from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.policy import PolicyConfig
 from ms_rcgrasp.transport import RunSecurity, TLSConfig, ZenohConfig, open_session
@@ -147,6 +150,65 @@ def test_a_tls_run_of_a_learner_and_two_workers_learns(lab, tmp_path):
     assert summary["env_steps"] >= 96 and summary["updates"] >= 3
     # every chunk came over TLS from the local workers (the second may join after a tiny budget is spent)
     assert 1 <= len(summary["workers"]) <= 2 and summary["rejected"] == {}
+
+
+def _hostile_chunks(config: TrainConfig, worker_id: str) -> list[tuple[str, TrajectoryChunk]]:
+    """Issue 30's attacks, each a chunk a worker certificate can put on its own key."""
+    t, p = config.chunk_steps, config.policy
+    honest = {name: np.zeros(t, np.float32) for name in ("logprobs", "values", "rewards", "next_task_rewards",
+                                                           "truncation_values")}
+    honest.update({name: np.zeros(t, bool) for name in ("episode_starts", "terminated", "truncated", "success")},
+                  obs=np.zeros((t, p.obs_dim), np.float32), actions=np.zeros((t, p.action_dim), np.float32),
+                  h0=np.zeros((p.layers, p.hidden), np.float32), c0=np.zeros((p.layers, p.hidden), np.float32),
+                  last_value=np.zeros(1, np.float32))
+    honest["episode_starts"][0] = True
+
+    def chunk(stats=(), claimed=worker_id, **arrays):
+        return TrajectoryChunk(claimed, 0, 1, {**honest, **arrays}, episode_stats=list(stats))
+
+    nan_rewards = np.zeros(t, np.float32)
+    nan_rewards[3] = np.nan
+    return [("float64", chunk(obs=np.zeros((t, p.obs_dim), np.float64))),
+            ("shape", chunk(obs=np.zeros((t, p.obs_dim - 1), np.float32))),
+            ("nan rewards", chunk(rewards=nan_rewards)),
+            ("forged stats", chunk([{"return": 9999.5, "length": 100, "success": True}] * 40)),
+            ("forged id", chunk(claimed="worker-0"))]
+
+
+@pytest.mark.slow
+def test_a_worker_certificate_cannot_crash_or_steer_a_tls_run(lab, tmp_path):
+    """A process holding the valid worker certificate `b` sends every attack of issue 30 into a TLS
+    run learning from worker `a`: each is a counted rejection, the run reaches its budget, and none
+    of the forged numbers reaches what the learner booked."""
+    from ms_rcgrasp.messages import encode
+    from workers.topics import trajectory_key
+
+    config = replace(_tiny_config(), total_env_steps=192)
+    folder = _one_of_each(lab, tmp_path / "lab", "learner.main", "worker.a", "worker.b")
+    endpoint = free_endpoint()
+    attacker = open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(folder, "worker", "b")))
+    sent, returns = [], []
+
+    def attack(task, stats):
+        returns.append(stats.get("episode/return", 0.0))
+        if not sent:  # once the run is under way: the honest worker's first batch was learned
+            for name, chunk in _hostile_chunks(config, "rogue"):
+                attacker.put(trajectory_key("attacked", "b", "rogue"), encode(chunk))
+                sent.append(name)
+
+    try:
+        summary = train_distributed(config, workers=1, run="attacked", listen=endpoint, timeout_s=300, on_update=attack,
+                                    security=RunSecurity(tls=folder, worker_name="a"))
+    finally:
+        attacker.close()
+    assert len(sent) == 5 and summary["env_steps"] >= 192 and summary["updates"] >= 3
+    # the decoder refuses what breaks the format (NaN), the learner's checks what breaks the run (dtype, shape)
+    refused = " | ".join(f"{reason} x{n}" for reason, n in {**summary["dropped"], **summary["rejected"]}.items())
+    assert "float64" in refused and "shape (16, 62)" in refused and "'rewards' must be 1-d and finite" in refused, refused
+    assert summary["rejected"].get("worker id not its key's") == 1, summary["rejected"]
+    assert sum(summary["rejected_episodes"].values()) >= 40, "every forged episode statistic refused"
+    assert summary["workers"]["b/rogue"]["chunks"] <= 1, "at most the honest-arrays chunk of the forged stats"
+    assert returns and max(returns) < 100, "no forged return (9999.5) reached the learner's statistics"
 
 
 @pytest.mark.slow
