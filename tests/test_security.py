@@ -21,6 +21,7 @@ from ms_rcgrasp.transport import RunSecurity, TLSConfig, ZenohConfig, open_sessi
 from ms_rcgrasp.teleop.record import record_demos
 from workers.launcher import LocalCluster, train_distributed
 
+from .chunks import zero_arrays
 from .net import free_endpoint
 
 
@@ -155,12 +156,7 @@ def test_a_tls_run_of_a_learner_and_two_workers_learns(lab, tmp_path):
 def _hostile_chunks(config: TrainConfig, worker_id: str) -> list[tuple[str, TrajectoryChunk]]:
     """Issue 30's attacks, each a chunk a worker certificate can put on its own key."""
     t, p = config.chunk_steps, config.policy
-    honest = {name: np.zeros(t, np.float32) for name in ("logprobs", "values", "rewards", "next_task_rewards",
-                                                           "truncation_values")}
-    honest.update({name: np.zeros(t, bool) for name in ("episode_starts", "terminated", "truncated", "success")},
-                  obs=np.zeros((t, p.obs_dim), np.float32), actions=np.zeros((t, p.action_dim), np.float32),
-                  h0=np.zeros((p.layers, p.hidden), np.float32), c0=np.zeros((p.layers, p.hidden), np.float32),
-                  last_value=np.zeros(1, np.float32))
+    honest = zero_arrays(config)
     honest["episode_starts"][0] = True
 
     def chunk(stats=(), claimed=worker_id, **arrays):

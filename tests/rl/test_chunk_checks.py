@@ -14,19 +14,15 @@ from ms_rcgrasp.rl.config import PPOConfig, TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.policy import PolicyConfig
 
+from ..chunks import zero_arrays
+
 SMALL = PolicyConfig(obs_dim=63, action_dim=7, hidden=8, layers=2)
 CONFIG = TrainConfig(policy=SMALL, policy_variant="pose63", chunk_steps=8, batch_chunks=2, ppo=PPOConfig(minibatches=1))
 
 
 def _chunk(stats=(), **changes) -> TrajectoryChunk:
     """An honest chunk of two 3-step episodes that end in success (10 reward each), then 2 steps."""
-    t, p = CONFIG.chunk_steps, CONFIG.policy
-    a = {name: np.zeros(t, np.float32) for name in ("logprobs", "values", "rewards", "next_task_rewards",
-                                                      "truncation_values")}
-    a.update({name: np.zeros(t, bool) for name in ("episode_starts", "terminated", "truncated", "success")},
-             obs=np.zeros((t, p.obs_dim), np.float32), actions=np.zeros((t, p.action_dim), np.float32),
-             h0=np.zeros((p.layers, p.hidden), np.float32), c0=np.zeros((p.layers, p.hidden), np.float32),
-             last_value=np.zeros(1, np.float32))
+    a = zero_arrays(CONFIG)
     a["episode_starts"][[0, 3, 6]] = a["terminated"][[2, 5]] = a["success"][[2, 5]] = True
     a["rewards"][:6] = [3, 3, 4, 3, 3, 4]
     a.update(changes)
