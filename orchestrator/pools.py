@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from ms_rcgrasp.rl.config import EnvConfig
+from ms_rcgrasp.rl.evaluation import policy_actor
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.rollout import make_env
 from ms_rcgrasp.tasks import CHAINED_ENV_ID
@@ -48,16 +48,14 @@ def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: i
     return InitialStatePool(qpos=np.stack(qpos), cup_pose=np.stack(cup)), len(qpos), steps
 
 
-@torch.no_grad()
 def _rollout(env, policies: dict[int, RecurrentPolicy], last_task: int, seed: int):
+    """The evaluation's deterministic actor, stopped where `last_task` completes."""
+    act = policy_actor(policies)
     obs, info = env.reset(seed=seed)
     task = int(info["next_task"])
-    states = {t: p.initial_state(1) for t, p in policies.items()}
     start, steps = True, 0
     while True:
-        action, _, _, states[task] = policies[task].act(torch.as_tensor(obs, dtype=torch.float32)[None],
-                                                        torch.tensor([start]), states[task], deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action[0].clamp(-1, 1).numpy())
+        obs, _, terminated, truncated, info = env.step(act(obs, task, start))
         steps += 1
         next_task = int(info["next_task"])
         if next_task > last_task or (next_task == last_task and bool(info.get("success"))):

@@ -75,7 +75,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
         start, task = next_task != task, next_task
 
 
-def _policy_actor(policies: dict[int, RecurrentPolicy]) -> Actor:
+def policy_actor(policies: dict[int, RecurrentPolicy]) -> Actor:
     """Deterministic actions of each task's policy, its LSTM state fresh for this episode."""
     states = {t: p.initial_state(1) for t, p in policies.items()}
 
@@ -100,7 +100,7 @@ class SeededEvaluation:
                  demo_mean_steps: float = 0.0) -> dict:
         for policy in policies.values():
             policy.eval()
-        results = [_episode(self.env, _policy_actor(policies), seeds.seed(first + i), single_policy, hold)
+        results = [_episode(self.env, policy_actor(policies), seeds.seed(first + i), single_policy, hold)
                    for i in range(episodes)]
         return _summary(results, self.env_id, demo_mean_steps, seeds, first) | {
             "thresholds": self.env_kwargs.get("thresholds", {})}
@@ -126,7 +126,7 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
         video_env = _make(Path(video_dir), env_id, env_kwargs)
         try:
             for i in range(min(video_episodes, episodes)):
-                _episode(video_env, _policy_actor(policies), seeds.seed(first + i), single_policy)
+                _episode(video_env, policy_actor(policies), seeds.seed(first + i), single_policy)
         finally:
             video_env.close()
         videos = sorted(str(p) for p in Path(video_dir).glob("*.mp4"))
