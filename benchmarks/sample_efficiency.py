@@ -145,7 +145,7 @@ def main() -> None:
     parser.add_argument("--experiments", nargs="*", default=[], choices=EXPERIMENTS)
     parser.add_argument("--policy", choices=sorted(POLICY_VARIANTS), help="policy variant (default: the preset's)")
     parser.add_argument("--seed", type=int, help="training seed (default: the preset's)")
-    parser.add_argument("--tag", default="", help="suffix of the rows' names, e.g. '-seedB'")
+    parser.add_argument("--tag", default="", help="suffix of the rows' names, e.g. --tag=-seedB (with '=': the value starts with '-')")
     parser.add_argument("--out-dir", type=Path, default=Path("runs/sample_efficiency"))
     parser.add_argument("--demos", help="an existing demo set (default: recorded by the first experiment)")
     parser.add_argument("--from-run", action="append", default=[], metavar="NAME=DIR",
@@ -174,6 +174,8 @@ def main() -> None:
         orchestrator = run_experiment(config, run_dir, demos, security_from_arguments(args))
         results[name] = check_row(name, figures(orchestrator, run_dir))
         demos = demos or orchestrator.state.demos
+        # each finished row is kept at once: a kill during the next experiment loses no measured row
+        write_results(args.out, {**earlier, "preset": args.preset, "rows": results})
     for name, row in results.items():
         print(f"{name}: test success {row['test']['success_rate']:.0%} in {row['test']['mean_steps']:.1f} steps "
               f"(hold {row['test']['hold_rate']}), {row['env_steps']} env steps, commit {row['commit']}", flush=True)
