@@ -209,6 +209,6 @@ def write_run_report(run_dir: Path, config: OrchestratorConfig, state: RunState,
     curve = learning_curve(state.progress, CHAINED_ENV_ID)
     if curve:
         plots.append(plot_curves({config.experiment: curve}, run_dir / "curve.png"))
-    title = f"ms_rcgrasp tour: preset {config.preset}, experiment {config.experiment}"
+    title = f"ms_rcgrasp run: preset {config.preset}, experiment {config.experiment}"
     return write_report(run_dir, title, state.switches, state.evaluation, [*state.notes, provenance], plots,
                         before_whole=state.evaluation_before_whole, variant=variant_label(config.train.policy_variant))
