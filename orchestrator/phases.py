@@ -19,7 +19,8 @@ RESEED = 7919
 
 def reward_weights(config: OrchestratorConfig, state: RunState, task: int) -> dict[str, float]:
     """`task`'s env reward weights now: the preset's (`train.env.kwargs`), then the run's changes."""
-    return state.reward_weights_for(task, config.train.env.kwargs.get("reward_weights", {}).get(str(task), {}))
+    preset = config.train.env.kwargs.get("reward_weights", {}).get(str(task), {})
+    return {**preset, **state.reward_weights.get(str(task), {})}
 
 
 def demos_path(run_dir: Path, state: RunState) -> str | None:
@@ -61,6 +62,16 @@ def _task_config(config: OrchestratorConfig, state: RunState, task: int, run_dir
     train = replace(base, env=EnvConfig(env_id=TASK_ENV_IDS[task], kwargs=kwargs), demos=demos,
                     total_env_steps=budget, seed=seed)
     return train.with_demo_starts((task,)) if config.experiment == "fused" else train
+
+
+def progress_target(train: TrainConfig, state: RunState, phase: Phase) -> tuple[str, dict]:
+    """The env (id, kwargs) `phase`'s progress is judged on: its training env `train` at the
+    tolerances in force now (a schedule may have tightened them since the phase began), without
+    the reward weights, which change nothing an evaluation reads."""
+    kwargs = {k: v for k, v in train.env.kwargs.items() if k != "reward_weights"}
+    if phase is not Phase.BASELINE:
+        _add_trained_thresholds(kwargs, state, phase.tasks)
+    return train.env.env_id, kwargs
 
 
 def _add_trained_thresholds(kwargs: dict, state: RunState, tasks: tuple[int, ...]) -> None:

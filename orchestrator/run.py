@@ -29,6 +29,7 @@ import torch
 from tqdm import tqdm
 
 from ms_rcgrasp.demos.dataset import DemoSet, set_aside_unreadable
+from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
@@ -39,7 +40,7 @@ from workers.learner import STATS_FILE, LearnerNode, LearnerNodeConfig
 
 from . import checkpoints
 from .config import OrchestratorConfig, Schedule
-from .phases import demos_path, phase_config
+from .phases import demos_path, phase_config, progress_target
 from .pools import next_task_pool
 from .progress import ModelSelection, ProgressEvaluator
 from .provenance import commits_label, source_commit
@@ -65,6 +66,8 @@ class Orchestrator:
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
         self.node: LearnerNode | None = None
+        self.train_config: TrainConfig | None = None
+        """the current phase's training config (`phase_config`, computed once when the phase starts)"""
         self.workers: list[BaseProcess] = []
         """the rollout worker processes this run spawned (`--workers`)"""
         self.progress = ProgressEvaluator(config.progress, self.run_dir)
@@ -236,7 +239,7 @@ class Orchestrator:
         tasks = phase.tasks
         if phase is Phase.WHOLE and self.state.whole_start_steps is None:
             self.state.whole_start_steps = sum(tl.env_steps for tl in self.task_learners.values())
-        config = phase_config(self.config, self.state, phase, self.run_dir)
+        config = self.train_config = phase_config(self.config, self.state, phase, self.run_dir)
         for task in tasks:
             if task not in self.task_learners:
                 self.task_learners[task] = self._new_task_learner(task)
@@ -300,8 +303,7 @@ class Orchestrator:
 
     # ------------------------------------------------------------------ progress evaluation
     def _progress_evaluation(self, phase: Phase, task: int) -> Evaluated:
-        env = phase_config(self.config, self.state, phase, self.run_dir).env  # reward weights change no evaluation
-        target = env.env_id, {k: v for k, v in env.kwargs.items() if k != "reward_weights"}
+        target = progress_target(self.train_config, self.state, phase)  # no pool or demo set read again
         tasks = (task,) if phase.task is not None else tuple(self.task_learners)
         record = self.progress(self.state, phase, task, target, {t: self.task_learners[t].policy for t in tasks},
                                self.task_learners[task].env_steps)

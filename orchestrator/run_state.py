@@ -127,10 +127,6 @@ class RunState:
         thresholds = self.trained_thresholds()
         return {"thresholds": thresholds} if thresholds else {}
 
-    def reward_weights_for(self, task: int, preset: dict[str, float]) -> dict[str, float]:
-        """`task`'s env reward weights now: the preset's, then what the schedules and stages changed."""
-        return {**preset, **self.reward_weights.get(str(task), {})}
-
 
 def migrate(data: dict) -> dict:
     """Any stored version's dict in this version's keys. Version 1 had no `version` key, lacked the

@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
 from ..agents.rcgrasp_arm import FINGER_RANGE
+from ..demos.episodes import EpisodeRecorder
 from ..logs import RateLimitedLog
 from ..objects.cup import nearest_equivalent_grasp
 from ..perception.config import PerceptionConfig
@@ -34,7 +35,6 @@ from ..tasks import CHAINED_ENV_ID
 from ..transport import DEFAULT_ENDPOINT, ZenohConfig, open_session
 from .protocol import ProtocolError, StateMessage, TargetMessage, decode_target, encode, state_key, target_key
 from .perception_feed import PerceptionFeed
-from ..demos.episodes import EpisodeRecorder
 from .safety import TargetFilter, TargetLimits, TargetTooFar
 
 log = logging.getLogger("rcgrasp.teleop")

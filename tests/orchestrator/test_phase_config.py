@@ -7,7 +7,7 @@ import json
 import pytest
 
 from orchestrator.config import OrchestratorConfig, Schedule
-from orchestrator.phases import phase_config
+from orchestrator.phases import phase_config, progress_target
 from orchestrator.run import Orchestrator
 from orchestrator.run_state import Phase, RunState
 from orchestrator.stages import Metrics
@@ -150,3 +150,15 @@ def test_a_pool_is_rolled_out_at_the_tolerances_its_tasks_learned(monkeypatch):
         with pytest.raises(RuntimeError, match="stop here"):
             pools.end_states({}, 2, episodes=1, seed=0, thresholds=thresholds)
         assert made[-1] == expected
+
+
+def test_a_progress_target_is_the_phase_env_at_the_tolerances_in_force_now(tmp_path, recorded_demos):
+    """Computed from the phase's config (no pool or demo set read again), with a schedule's later
+    tightening and without the reward weights."""
+    orchestrator = _orchestrator(tmp_path, recorded_demos[0], env={"kwargs": {"reward_weights": {"2": {"step": -0.1}}}})
+    train = _config(orchestrator, "task2")
+    orchestrator._apply_schedule(2, Schedule("success_rate", at=0.8, thresholds={"grasp_distance": 0.006}),
+                                 Metrics(task_steps=1000, episodes=100, success_rate=0.9, mean_return=0.0, mean_length=20.0))
+    env_id, kwargs = progress_target(train, orchestrator.state, Phase.TASK2)
+    assert env_id == train.env.env_id and "reward_weights" not in kwargs
+    assert kwargs["thresholds"] == {"grasp_distance": 0.006} and "thresholds" not in train.env.kwargs
