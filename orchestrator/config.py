@@ -27,7 +27,9 @@ class Schedule:
     Triggers: `task_steps` (the task has trained `at` env steps), `first_success` (the task's
     recent success rate is above 0), `stage` (the task is in stage `at`), `success_rate` (the
     task's success rate is at least `at` over `min_episodes` episodes since the schedule before
-    it fired, so a tightening waits for the policy to master the tolerance before it). A task's
+    it fired, so a tightening waits for the policy to master the tolerance before it). With the
+    task's `switch_on` "evaluation" the two success triggers read its progress evaluations instead
+    (a success in one; its rate), so that no worker's reported episodes change the rewards. A task's
     schedules fire in the order listed: each waits for the ones before it."""
 
     when: str

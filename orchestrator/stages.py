@@ -142,10 +142,12 @@ class StageMachine:
     def _triggered(self, schedule: Schedule, m: Metrics) -> bool:
         if schedule.when == "task_steps":
             return m.task_steps >= float(schedule.at)
-        if schedule.when == "first_success":
-            return m.successes > self.successes_at_fire
         if schedule.when == "stage":
             return self.stage.value == schedule.at
+        if self.plan.switch_on == "evaluation":  # the success triggers read what switches read, never a worker's word
+            return m.evaluation is not None and _evaluation_triggers(schedule, m.evaluation)
+        if schedule.when == "first_success":
+            return m.successes > self.successes_at_fire
         return m.episodes - self.episodes_at_fire >= self.plan.min_episodes and m.success_rate >= float(schedule.at)
 
     def _follow_counter_restart(self, m: Metrics) -> None:
@@ -169,6 +171,14 @@ class StageMachine:
         return cls(plan, Stage(state["stage"]), state["stage_start_steps"], state["stage_start_episodes"],
                    [tuple(p) for p in state["points"]], list(state["fired"]), state.get("successes_at_fire", 0),
                    state.get("episodes_at_fire", 0))
+
+
+def _evaluation_triggers(schedule: Schedule, evaluation: Evaluated) -> bool:
+    """A success trigger on a progress evaluation (each one is run after the last schedule fired):
+    `first_success` on any success in it, `success_rate` on its rate."""
+    if schedule.when == "first_success":
+        return evaluation.success_rate > 0
+    return evaluation.success_rate >= float(schedule.at)
 
 
 def plateau_change(points: list[tuple[float, float]], window: int) -> float | None:

@@ -4,12 +4,15 @@ loopback where only the lab's peers join and each role may only do its own part.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
@@ -19,6 +22,7 @@ from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.policy import PolicyConfig
 from ms_rcgrasp.transport import RunSecurity, TLSConfig, ZenohConfig, open_session
 from ms_rcgrasp.teleop.record import record_demos
+from orchestrator.reporting import read_rows
 from workers.launcher import LocalCluster, train_distributed
 
 from .chunks import zero_arrays
@@ -273,3 +277,75 @@ def test_a_tls_sessions_endpoints_are_named_as_it_opens_them(lab):
     config = ZenohConfig(listen=["tcp/127.0.0.1:7447"], connect=["tcp/10.0.0.5:7447"], tls=TLSConfig(str(lab), "learner", "main"))
     assert config.endpoints() == (["tls/127.0.0.1:7447"], ["tls/10.0.0.5:7447"])
     assert ZenohConfig(listen=["tcp/127.0.0.1:7447"]).endpoints() == (["tcp/127.0.0.1:7447"], [])
+
+
+def _consistent_success(config: TrainConfig, task: int) -> TrajectoryChunk:
+    """One whole episode that ends in a success, its statistics exactly what its arrays hold: no
+    check the learner can make tells it from a real one, so only where switches look can keep it out."""
+    arrays = zero_arrays(config)
+    t = config.chunk_steps
+    arrays["episode_starts"][0] = arrays["terminated"][-1] = arrays["success"][-1] = True
+    arrays["rewards"][:] = 0.5
+    return TrajectoryChunk("rogue", 0, task, arrays, episode_stats=[{"return": 0.5 * t, "length": t, "success": True}])
+
+
+@pytest.mark.slow
+def test_a_worker_certificate_reporting_successes_does_not_steer_an_orchestrated_tls_run(lab, tmp_path, recorded_demos):
+    """`rcgrasp train --tls` with evaluation-switched stages (the quick preset's rule) on the smoke
+    preset's budgets, while worker certificate `b` floods every task with successful episodes
+    that pass every check: the forged episodes fill the training window, yet every stage switch and
+    every schedule fired on the orchestrator's own evaluations or on budgets, in the stages' order."""
+    import threading
+
+    from ms_rcgrasp.messages import encode
+    from orchestrator.config import OrchestratorConfig
+    from workers.topics import trajectory_key
+
+    data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
+    for plan in data["tasks"]:  # thresholds an honest 1-episode evaluation rarely reaches, a flood always would
+        plan.update(switch_on="evaluation", gail_success=0.99, rl_success=0.99, plateau_tolerance=100.0,
+                    gail_max_env_steps=256, rl_max_env_steps=256)
+    data.update(progress={"every": 256, "episodes": 1}, eval_before_whole_episodes=0)
+    config_path = tmp_path / "config.json"
+    config_path.write_text(json.dumps(data))
+    train = OrchestratorConfig.from_dict(data).train
+    folder = _one_of_each(lab, tmp_path / "lab", "learner.main", "worker.a", "worker.b")
+    endpoint, run_dir = free_endpoint(), tmp_path / "run"
+    stop, sent = threading.Event(), [0]
+
+    def flood():
+        attacker = open_session(ZenohConfig(connect=[endpoint], tls=TLSConfig(folder, "worker", "b")))
+        try:
+            while not stop.wait(0.05):
+                for task in (1, 2, 3):
+                    attacker.put(trajectory_key("orchestrator", "b", "rogue"), encode(_consistent_success(train, task)))
+                    sent[0] += 1
+        finally:
+            attacker.close()
+
+    thread = threading.Thread(target=flood, daemon=True)
+    thread.start()
+    try:
+        proc = subprocess.run([sys.executable, "-m", "orchestrator", "train", "--config", str(config_path), "--run-dir",
+                               str(run_dir), "--demos", str(recorded_demos[0]), "--tls", folder, "--tls-worker", "a",
+                               "--listen", endpoint], capture_output=True, text=True, timeout=900)
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
+    assert sent[0] > 100
+    rows = read_rows(run_dir / "metrics.csv")
+    assert max(float(r["success_rate"] or 0) for r in rows if r["phase"] == "task1") > 0.5, "the flood was booked"
+    switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
+    for task in (1, 2, 3):
+        assert [(s["source"], s["target"]) for s in switches if s["task"] == task] == [
+            ("gail", "gail+rl"), ("gail+rl", "rl+step"), ("rl+step", "done")]
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=True)["state"]
+    evaluated = {(p["task"], p["task_steps"], p["success_rate"]) for p in state["progress"]}
+    for s in switches:
+        assert s["metric"] in ("stage budget", "budget", "plateau", "evaluation"), s
+        if s["metric"] == "evaluation":
+            assert (s["task"], s["task_steps"], s["value"]) in evaluated, s
+    hardened = [n for n in state["notes"] if "first_success schedule" in n]
+    honest_successes = {p["task_steps"] for p in state["progress"] if p["task"] == 2 and p["success_rate"] > 0}
+    assert all(int(n.split(" at ")[1].split(" steps")[0]) in honest_successes for n in hardened), hardened

@@ -29,7 +29,24 @@ CENTER_LENGTH = 0.005
 
 
 @dataclass(frozen=True)
-class FaceGraspDirectionRewards:
+class ReachOutcomes:
+    """The terms that end Tasks 1 and 2 (and the step penalty), which both tasks weigh alike."""
+
+    success: float = 10.0
+    """reached the task's goal: facing the grasp direction at the pre-grasp position (Task 1), at
+    the grasp point still facing it (Task 2)"""
+    timeout: float = -5.0
+    """the step limit was reached"""
+    collision_target: float = -10.0
+    """touched the cup: the term the paper's adaptive schedule softens and hardens again in Task 2"""
+    collision_env: float = -10.0
+    too_far: float = -10.0
+    """the hand moved too far from the cup"""
+    step: float = 0.0
+
+
+@dataclass(frozen=True)
+class FaceGraspDirectionRewards(ReachOutcomes):
     """Task 1: face the hand toward the grasp direction, ending on the axis in front of the handle."""
 
     direction_progress: float = 10.0
@@ -45,19 +62,10 @@ class FaceGraspDirectionRewards:
     position_precision: float = 0.0
     """per unit the potential 1 - tanh(d / PRECISION_LENGTH) of that distance rose this step (a
     telescoping term whose slope is steepest within a few cm of the segment)"""
-    success: float = 10.0
-    """reached the grasp direction (and the pre-grasp position)"""
-    timeout: float = -5.0
-    """the step limit was reached"""
-    collision_target: float = -10.0
-    collision_env: float = -10.0
-    too_far: float = -10.0
-    """the hand moved too far from the cup"""
-    step: float = 0.0
 
 
 @dataclass(frozen=True)
-class ApproachGraspPointRewards:
+class ApproachGraspPointRewards(ReachOutcomes):
     """Task 2: reach the grasp point while still facing the grasp direction."""
 
     approach_progress: float = 50.0
@@ -70,13 +78,6 @@ class ApproachGraspPointRewards:
     """per unit the potential 1 - tanh(d / PRECISION_LENGTH) of the distance to the grasp point rose"""
     not_facing: float = -0.5
     """each step the hand does not face the grasp direction"""
-    success: float = 10.0
-    timeout: float = -5.0
-    collision_target: float = -10.0
-    """the term the paper's adaptive schedule softens and hardens again"""
-    collision_env: float = -10.0
-    too_far: float = -10.0
-    step: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -131,8 +132,7 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
             roll_progress=before.roll_error - now.roll_error,
             orientation_precision=_precision(before.direction_error, now.direction_error, ANGLE_PRECISION)
             + _precision(before.roll_error, now.roll_error, ANGLE_PRECISION),
-            success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
-            collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,
+            **_reach_outcomes(events, step),
         )
     if task == 2:
         return dict(
@@ -140,8 +140,7 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
             axis_progress=before.off_axis - now.off_axis,
             grasp_precision=_precision(before.grasp_distance, now.grasp_distance),
             not_facing=f(~events.facing),
-            success=f(events.success), timeout=f(events.timeout), collision_target=f(events.collided_target),
-            collision_env=f(events.collided_env), too_far=f(events.too_far), step=step,
+            **_reach_outcomes(events, step),
         )
     if task == 3:
         return dict(
@@ -151,6 +150,13 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
             moved_away=f(events.moved_away), dropped=f(events.dropped), step=step,
         )
     raise ValueError(f"unknown task {task}: tasks are 1, 2 and 3")
+
+
+def _reach_outcomes(events: StepEvents, step: torch.Tensor) -> dict[str, torch.Tensor]:
+    """`ReachOutcomes`' terms, in the order Tasks 1 and 2 sum them."""
+    return dict(success=events.success.float(), timeout=events.timeout.float(),
+                collision_target=events.collided_target.float(), collision_env=events.collided_env.float(),
+                too_far=events.too_far.float(), step=step)
 
 
 def _precision(before: torch.Tensor, now: torch.Tensor, scale: float = PRECISION_LENGTH) -> torch.Tensor:

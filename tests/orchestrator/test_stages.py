@@ -96,6 +96,25 @@ def test_schedules_fire_once_in_order_at_their_trigger():
     assert machine.due_schedules(m(900, 0, 0.1)) == []
 
 
+def test_an_evaluation_switched_tasks_success_schedules_read_its_evaluations_not_the_workers_episodes():
+    """A worker certificate can report any episodes it likes: with `switch_on` "evaluation", a
+    window full of successes fires no success trigger, the orchestrator's own evaluation does."""
+    plan = TaskPlan(2, switch_on="evaluation", min_episodes=10, schedules=[
+        Schedule("task_steps", {"collision_target": -2.0}, at=500),
+        Schedule("first_success", {"collision_target": -10.0}),
+        Schedule("success_rate", at=0.8, thresholds={"grasp_distance": 0.009})])
+    machine = StageMachine(plan)
+    assert len(machine.due_schedules(m(500, 20, 0.0))) == 1  # softened
+    assert machine.due_schedules(m(600, 60, 1.0, successes=40)) == []  # reported successes only
+    failed = replace(m(700, 60, 1.0, successes=40), evaluation=Evaluated(0.0, 150.0))
+    assert machine.due_schedules(failed) == []
+    one = replace(m(800, 60, 1.0, successes=40), evaluation=Evaluated(0.05, 140.0))
+    assert [s.weights for s in machine.due_schedules(one)] == [{"collision_target": -10.0}]
+    assert machine.due_schedules(m(900, 200, 1.0, successes=200)) == []
+    good = replace(m(1000, 200, 0.0), evaluation=Evaluated(0.85, 60.0))
+    assert [s.thresholds for s in machine.due_schedules(good)] == [{"grasp_distance": 0.009}]
+
+
 def test_a_precision_schedule_waits_until_the_tolerance_before_it_is_mastered():
     """Each tightening needs `min_episodes` episodes since the one before it, at the success rate:
     the window right after a tightening still holds the looser tolerance's episodes."""
