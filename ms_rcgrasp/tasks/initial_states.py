@@ -63,7 +63,8 @@ class InitialStatePool:
                 return cls(qpos=data["qpos"], cup_pose=data["cup_pose"])
             except KeyError as exc:
                 raise ValueError(f"{path}: not an initial state pool (missing array {exc})") from None
-            except (OSError, EOFError, NotImplementedError, zipfile.BadZipFile) as exc:  # a member cut short or corrupt
+            # a member cut short or corrupt, or flagged encrypted (zipfile: RuntimeError, a password is required)
+            except (OSError, EOFError, NotImplementedError, RuntimeError, zipfile.BadZipFile) as exc:
                 raise ValueError(f"{path}: not an initial state pool ({type(exc).__name__}: {exc})") from None
 
     @classmethod

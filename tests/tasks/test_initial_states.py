@@ -79,3 +79,19 @@ def test_bad_pools_are_rejected_with_the_reason(tmp_path):
     pool = InitialStatePool(qpos=good_q, cup_pose=good_cup)
     pool.save(tmp_path / "p.npz")
     assert len(InitialStatePool.load(tmp_path / "p.npz")) == 2
+
+
+def test_a_pool_whose_member_is_flagged_encrypted_is_not_a_pool(tmp_path):
+    """The fault drill's fuzzing found it: one flipped bit in a member's flags makes zipfile ask for
+    a password (RuntimeError) instead of raising a format error."""
+    pool = InitialStatePool(qpos=np.zeros((2, 8)), cup_pose=np.tile([0, 0, 0, 1, 0, 0, 0.0], (2, 1)))
+    pool.save(tmp_path / "p.npz")
+    data = bytearray((tmp_path / "p.npz").read_bytes())
+    for header in (b"PK\x03\x04", b"PK\x01\x02"):  # every local and central header: set bit 0 (encrypted)
+        at = data.find(header)
+        while at != -1:
+            data[at + (6 if header == b"PK\x03\x04" else 8)] |= 1
+            at = data.find(header, at + 4)
+    (tmp_path / "locked.npz").write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="not an initial state pool.*RuntimeError"):
+        InitialStatePool.load(tmp_path / "locked.npz")
