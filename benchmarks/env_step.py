@@ -6,7 +6,9 @@ their scripted starts, a cost PickCube has no counterpart for), and what trainin
 of a fixed length (`--episode-steps`, 100) with their resets included. Rounds interleave the envs
 so that machine noise hits all of them alike, and each round's ratios are against PickCube in
 the same round; the headline is the median over rounds of the slowest env's ratio, with the
-spread beside it.
+spread beside it. Last, the cost of a set of cups: the chained env on the default cup against the
+same env drawing each episode's mug from the family's training split (`cup="train"`, a scene
+rebuilt at every reset), in alternating fixed-length episodes.
 
     python benchmarks/env_step.py [--steps 1500] [--rounds 5] [--episodes 10]   (or: rcgrasp bench env)
 
@@ -34,8 +36,9 @@ OURS = [*TASK_ENV_IDS.values(), CHAINED_ENV_ID]
 RESULT = Path(__file__).resolve().parent / "results" / "env_step.json"
 
 
-def make(env_id: str, obs_mode: str):
-    return gym.make(env_id, obs_mode=obs_mode, control_mode="pd_joint_vel", render_backend="cpu", reward_mode="dense")
+def make(env_id: str, obs_mode: str, **kwargs):
+    return gym.make(env_id, obs_mode=obs_mode, control_mode="pd_joint_vel", render_backend="cpu", reward_mode="dense",
+                    **kwargs)
 
 
 class PhysicsClock:
@@ -122,6 +125,30 @@ def measure(env_ids: list[str], obs_mode: str, steps: int, rounds: int, episode_
     }
 
 
+def cup_set_cost(episode_steps: int, rounds: int) -> dict:
+    """Reset time and steps/s in `episode_steps`-step episodes, default cup against the training set."""
+    envs = {cup: make(CHAINED_ENV_ID, "state", cup=cup) for cup in ("default", "train")}
+    resets = {cup: [] for cup in envs}
+    rates = {cup: [] for cup in envs}
+    try:
+        for r in range(rounds):
+            for cup, env in envs.items():
+                t0 = time.perf_counter()
+                env.reset(seed=7000 + r)
+                reset_s = time.perf_counter() - t0
+                for _ in range(episode_steps):
+                    env.step(env.action_space.sample())
+                resets[cup].append(1000 * reset_s)
+                rates[cup].append(episode_steps / (time.perf_counter() - t0))
+    finally:
+        for env in envs.values():
+            env.close()
+    figures = {cup: dict(reset_ms=statistics.median(resets[cup]), episode_steps_per_s=statistics.median(rates[cup]))
+               for cup in envs}
+    return dict(figures, episode_steps=episode_steps, rounds=rounds,
+                episode_rate_ratio=figures["train"]["episode_steps_per_s"] / figures["default"]["episode_steps_per_s"])
+
+
 def round_ratios(state: dict, key: str) -> dict[str, list[float]]:
     """Each of our envs' rate over PickCube's in the same round."""
     reference = state[REFERENCE]["rounds"][key]
@@ -151,6 +178,8 @@ def main(argv=None) -> dict:
     state = measure([REFERENCE, *OURS], "state", args.steps, args.rounds, args.episode_steps, args.episodes)
     print(f"pointcloud mode: 1 round x {args.pointcloud_steps} steps")
     cloud = measure([REFERENCE, CHAINED_ENV_ID], "pointcloud", args.pointcloud_steps, 1)
+    print(f"a set of cups: {args.rounds * args.episodes} episodes of {args.episode_steps} steps, default cup and cup=train")
+    cups = cup_set_cost(args.episode_steps, args.rounds * args.episodes)
 
     step_ratios = {env_id: spread(r) for env_id, r in round_ratios(state, "steps_per_s").items()}
     episode_ratios = {env_id: spread(r) for env_id, r in round_ratios(state, "episode_steps_per_s").items()}
@@ -170,6 +199,7 @@ def main(argv=None) -> dict:
         state=state,
         pointcloud=cloud,
         pointcloud_ratio=cloud[CHAINED_ENV_ID]["steps_per_s"] / cloud[REFERENCE]["steps_per_s"],
+        cup_set=cups,
         config=dict(steps=args.steps, rounds=args.rounds, episodes=args.episodes, episode_steps=args.episode_steps,
                     control_mode="pd_joint_vel", sim_backend="physx_cpu", torch_threads=1),
         machine=dict(platform=platform.platform(), processor=platform.processor() or platform.machine()),
@@ -186,6 +216,8 @@ def main(argv=None) -> dict:
               f"{s['reset_ms']:9.2f}")
     print(f"pointcloud: {CHAINED_ENV_ID} {cloud[CHAINED_ENV_ID]['steps_per_s']:.1f} steps/s, "
           f"{REFERENCE} {cloud[REFERENCE]['steps_per_s']:.1f} steps/s")
+    print(f"cup=train: {cups['train']['reset_ms']:.0f} ms a reset (default cup {cups['default']['reset_ms']:.0f} ms), "
+          f"{cups['episode_rate_ratio']:.2f}x the default cup's steps/s in {args.episode_steps}-step episodes")
     print(f"headline ratio (slowest of ours / {REFERENCE}, median of {args.rounds} rounds): {result['ratio']:.2f} "
           f"({slowest}, range {result['ratio_spread']['min']:.2f}-{result['ratio_spread']['max']:.2f}); in "
           f"{args.episode_steps}-step episodes with resets: {result['episode_ratio']:.2f} ({slowest_episodes})")

@@ -8,6 +8,9 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+CUP_HELP = ("the cup: default, train / test (the mug family's splits: each episode's shape drawn from its seed), "
+            "a family mug's name, or a cup folder")
+
 
 def _render(args: argparse.Namespace) -> int:
     from ms_rcgrasp.render import render_scene
@@ -171,7 +174,7 @@ def _teleop(args: argparse.Namespace) -> int:
 
     from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
 
-    config = TeleopConfig(session=args.session, out=Path(args.out), seed=args.seed, lockstep=args.lockstep,
+    config = TeleopConfig(session=args.session, out=Path(args.out), seed=args.seed, cup=args.cup, lockstep=args.lockstep,
                           max_episodes=args.episodes, zenoh=_zenoh_config(args, "teleop"), operator_id=args.operator_id,
                           foxglove_port=args.foxglove)
     try:
@@ -187,6 +190,7 @@ def _add_teleop(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--session", default="default", help="session name in the Zenoh keys rcgrasp/teleop/<session>/...")
     p.add_argument("--out", default="demos", help="folder for episode_*.mcap recordings")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (then +1 per episode)")
+    p.add_argument("--cup", default="default", help=CUP_HELP)
     p.add_argument("--episodes", type=int, default=None, help="stop after this many episodes (default: serve forever)")
     p.add_argument("--lockstep", action="store_true",
                    help="wait for the operator's answer to every state instead of running in real time")
@@ -259,7 +263,7 @@ def _demos(args: argparse.Namespace) -> int:
     if args.action == "record":
         args.dir = args.out or args.dir  # --out is DIR's other spelling when recording
         summary = record_demos(args.dir, episodes=args.episodes, seed=args.seed, endpoint=args.endpoint,
-                                     tls=args.tls, parallel=args.parallel)
+                                     tls=args.tls, parallel=args.parallel, cup=args.cup)
         print(dataset.format_summary(summary))
         return 0 if summary["successful"] > 0 else 1
     if args.action == "info":
@@ -280,6 +284,7 @@ def _add_demos(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="record: the client's Zenoh listen endpoint")
     p.add_argument("--tls", metavar="DIR", help="record: the client and the scripted operator join with TLS as the "
                                                 "teleop and operator certificates of the lab folder DIR")
+    p.add_argument("--cup", default="default", help="record: " + CUP_HELP)
     p.add_argument("--parallel", type=int, default=1,
                    help="record: client-operator pairs recording consecutive seed ranges at once (one core each)")
     p.add_argument("--format", choices=["maniskill"], default="maniskill", help="export: the target format")

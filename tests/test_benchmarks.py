@@ -28,6 +28,10 @@ def test_env_benchmark_reports_episode_rates_and_the_spread_over_rounds(tmp_path
     assert set(result["episode_ratios"]) == set(result["ratios"]) and result["episode_ratio"] > 0
     for env in result["state"].values():
         assert len(env["rounds"]["steps_per_s"]) == 2 and all(v > 0 for v in env["rounds"]["episode_steps_per_s"])
+    cups = result["cup_set"]
+    assert cups["rounds"] == 2 and cups["train"]["reset_ms"] > 0 and cups["default"]["reset_ms"] > 0
+    assert cups["episode_rate_ratio"] == pytest.approx(cups["train"]["episode_steps_per_s"]
+                                                       / cups["default"]["episode_steps_per_s"])
 
 
 @pytest.mark.slow

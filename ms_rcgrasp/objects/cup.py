@@ -1,8 +1,10 @@
 """The cup with a handle and its predetermined grasp, as data in the cup's frame.
 
 The paper grasps from one predetermined direction; that direction, the grasp point on the
-handle and the physical properties come from `assets/objects/cup/cup.json` (written by
-scripts/generate_cup.py), so the task code never hard-codes them.
+handle and the physical properties come from a cup folder's `cup.json` beside its meshes (the
+default cup's `assets/objects/cup/`, written by scripts/generate_cup.py; any mug of the family, or
+a user's own object, has the same layout: `objects/catalog.py`), so the task code never
+hard-codes them.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import sapien
@@ -42,6 +45,10 @@ class CupSpec:
     """unit vector along which the fingers travel at the grasp"""
     pregrasp_distance: float
     grasp_width: float
+    folder: Path = CUP_DIR
+    """where its meshes are (`cup_visual.obj`, `cup_collision.obj`)"""
+    name: str = "default"
+    """the catalog's name of the shape (a family mug's hash name, a folder's name)"""
 
     @property
     def grasp_rotation(self) -> np.ndarray:
@@ -57,37 +64,50 @@ class CupSpec:
                 "closing_axis": self.closing_axis.tolist()}
 
 
-@lru_cache(maxsize=1)
-def load_cup_spec() -> CupSpec:
-    data = json.loads((CUP_DIR / "cup.json").read_text())
-    grasp = data["grasp"]
-    return CupSpec(
-        mass=data["mass"],
-        density=data["density"],
-        static_friction=data["static_friction"],
-        dynamic_friction=data["dynamic_friction"],
-        restitution=data["restitution"],
-        color=tuple(data["color"]),
-        outer_radius=data["outer_radius"],
-        height=data["height"],
-        grasp_point=np.asarray(grasp["point"], dtype=np.float64),
-        approach_direction=np.asarray(grasp["approach_direction"], dtype=np.float64),
-        closing_axis=np.asarray(grasp["closing_axis"], dtype=np.float64),
-        pregrasp_distance=grasp["pregrasp_distance"],
-        grasp_width=grasp["grasp_width"],
-    )
+def load_cup_spec(folder: Path | str = CUP_DIR) -> CupSpec:
+    """The spec of the cup in `folder` (default: the default cup); read once per folder, so every
+    caller holds the same object (specs hash by identity)."""
+    return _load_cup_spec(Path(folder).resolve())
 
 
-def build_cup(scene: ManiSkillScene, name: str = "cup", initial_pose: sapien.Pose | None = None) -> Actor:
+@lru_cache(maxsize=256)
+def _load_cup_spec(folder: Path) -> CupSpec:
+    try:
+        data = json.loads((folder / "cup.json").read_text())
+        grasp = data["grasp"]
+        return CupSpec(
+            mass=data["mass"],
+            density=data["density"],
+            static_friction=data["static_friction"],
+            dynamic_friction=data["dynamic_friction"],
+            restitution=data["restitution"],
+            color=tuple(data["color"]),
+            outer_radius=data["outer_radius"],
+            height=data["height"],
+            grasp_point=np.asarray(grasp["point"], dtype=np.float64),
+            approach_direction=np.asarray(grasp["approach_direction"], dtype=np.float64),
+            closing_axis=np.asarray(grasp["closing_axis"], dtype=np.float64),
+            pregrasp_distance=grasp["pregrasp_distance"],
+            grasp_width=grasp["grasp_width"],
+            folder=folder,
+            name="default" if folder == CUP_DIR.resolve() else data.get("name", folder.name),
+        )
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{folder} is not a cup folder (cup.json with the grasp and physical properties): "
+                         f"{type(exc).__name__}: {exc}") from None
+
+
+def build_cup(scene: ManiSkillScene, spec: CupSpec | None = None, name: str = "cup",
+              initial_pose: sapien.Pose | None = None) -> Actor:
     """A dynamic cup actor: visual mesh plus its exact convex decomposition for collisions."""
-    spec = load_cup_spec()
+    spec = spec or load_cup_spec()
     builder = scene.create_actor_builder()
     material = sapien.pysapien.physx.PhysxMaterial(spec.static_friction, spec.dynamic_friction, spec.restitution)
     builder.add_multiple_convex_collisions_from_file(
-        str(CUP_DIR / "cup_collision.obj"), material=material, density=spec.density
+        str(spec.folder / "cup_collision.obj"), material=material, density=spec.density
     )
     builder.add_visual_from_file(
-        str(CUP_DIR / "cup_visual.obj"), material=sapien.render.RenderMaterial(base_color=list(spec.color))
+        str(spec.folder / "cup_visual.obj"), material=sapien.render.RenderMaterial(base_color=list(spec.color))
     )
     builder.initial_pose = initial_pose or sapien.Pose(p=[0, 0, 0.0])
     cup = builder.build(name=name)

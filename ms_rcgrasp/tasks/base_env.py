@@ -22,6 +22,7 @@ from mani_skill.utils.structs.types import SceneConfig, SimConfig
 from transforms3d.euler import euler2quat
 
 from ..agents import RCGraspArm
+from ..objects.catalog import resolve_cups
 from ..objects.cup import build_cup, grasp_pose_world, load_cup_spec
 
 
@@ -59,7 +60,13 @@ class RCGraspBaseEnv(BaseEnv):
       to the robot base, standing upright on the table;
     - the cup's yaw is uniform in `Workspace.handle_yaw` (handle roughly toward the robot);
     - the arm starts at its `rest` keyframe plus Gaussian noise of `robot_init_qpos_noise` rad on
-      the six arm joints, hand open.
+      the six arm joints, hand open;
+    - with a set of cups (`cup="train"`, `"test"`), each episode's shape is drawn from its seed:
+      ManiSkill's reconfiguration rebuilds the scene on every reset (`reconfiguration_freq=1`, the
+      way its YCB tasks vary objects), and all parallel envs of one reset share the drawn shape.
+
+    `cup`: "default" (today's cup), "train" / "test" (the mug family's splits), a family mug's
+    name, or a folder with a cup.json (`objects/catalog.py`).
 
     Subclasses define goals, success and failure conditions and rewards.
     """
@@ -67,9 +74,13 @@ class RCGraspBaseEnv(BaseEnv):
     SUPPORTED_ROBOTS = ["rcgrasp_arm"]
     agent: RCGraspArm
 
-    def __init__(self, *args, robot_uids="rcgrasp_arm", workspace: Workspace | None = None, **kwargs):
+    def __init__(self, *args, robot_uids="rcgrasp_arm", workspace: Workspace | None = None, cup: str = "default",
+                 **kwargs):
         self.workspace = workspace or Workspace()
-        self.cup_spec = load_cup_spec()
+        self.cups = resolve_cups(cup)
+        self.cup_spec = load_cup_spec(self.cups[0])
+        if len(self.cups) > 1:
+            kwargs.setdefault("reconfiguration_freq", 1)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
     @property
@@ -99,9 +110,18 @@ class RCGraspBaseEnv(BaseEnv):
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=self.workspace.robot_init_qpos_noise)
         self.table_scene.build()
-        self.cup = build_cup(self.scene, initial_pose=sapien.Pose(p=[*self.workspace.cup_center, 0.0]))
+        self.cup_spec = load_cup_spec(self._drawn_cup())
+        self.cup = build_cup(self.scene, self.cup_spec, initial_pose=sapien.Pose(p=[*self.workspace.cup_center, 0.0]))
         self.grasp_marker = self._build_grasp_marker()
         self._hidden_objects.append(self.grasp_marker)
+
+    def _drawn_cup(self):
+        """The cup folder of this reconfiguration: a draw of the episode's seeded RNG (the first
+        sub-scene's) from the set, the one cup otherwise."""
+        rng = getattr(self, "_batched_episode_rng", None)
+        if len(self.cups) == 1 or rng is None:  # the constructor's first build comes before any seed
+            return self.cups[0]
+        return self.cups[int(rng[0].randint(len(self.cups)))]
 
     def _build_grasp_marker(self):
         """A line along the grasp axis from the pre-grasp point to the grasp point, plus a dot at

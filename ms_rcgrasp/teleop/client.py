@@ -47,6 +47,8 @@ class TeleopConfig:
     out: Path = Path("demos")
     seed: int = 0
     """episode k is reset with seed + k"""
+    cup: str = "default"
+    """the env's `cup=`: a set draws each episode's shape from its seed; the file's metadata names it"""
     lockstep: bool = False
     operator_timeout: float = 10.0
     """lockstep: seconds to wait for the operator's answer before giving up on the episode"""
@@ -81,7 +83,8 @@ class TeleopClient:
         self.config = config
         torch.set_num_threads(config.native_threads)
         self._thread_limits = threadpool_limits(limits=config.native_threads)
-        self.env = gym.make(CHAINED_ENV_ID, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu")
+        self.env = gym.make(CHAINED_ENV_ID, obs_mode="state", control_mode="pd_joint_vel", render_backend="cpu",
+                            cup=self.config.cup)
         self.raw = self.env.unwrapped
         self.expert = IKExpert(self.env)
         self.rejections = RateLimitedLog(log)
@@ -189,7 +192,7 @@ class TeleopClient:
         path = Path(self.config.out) / f"episode_{self.first_file + self.episode:04d}.mcap"
         self.recorder = EpisodeRecorder(path, self.raw.control_timestep, dict(
             seed=seed, env=CHAINED_ENV_ID, reward_weights=self.raw.get_reward_weights(),
-            grasp=self.raw.cup_spec.grasp_record(), operator=self.config.operator_id, session=self.config.session,
+            grasp=self.raw.cup_spec.grasp_record(), cup=self.raw.cup_spec.name, operator=self.config.operator_id, session=self.config.session,
             control_mode="pd_joint_vel", control_freq=self.raw.control_freq), live=self.live)
         log.info("episode %d started (seed %d) -> %s", self.episode, seed, path)
 

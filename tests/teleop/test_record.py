@@ -35,3 +35,23 @@ def test_parallel_recorders_make_the_set_one_recorder_would(tmp_path):
     assert [f.name for f in files] == [f"episode_{i:04d}.mcap" for i in range(4)]
     assert [int(e.start["seed"]) for e in DemoSet(folder).episodes] == [30, 31, 32, 33]
     assert not (folder / PARTS).exists()
+
+
+@pytest.mark.slow
+def test_a_recording_over_the_test_mugs_names_each_episodes_shape(tmp_path, monkeypatch):
+    """`record_demos(cup="test")`: each episode's mug is the one its seed draws, named in its file's
+    metadata with that mug's grasp; the scripted operator grasps held-out shapes too."""
+    from ms_rcgrasp.objects.catalog import resolve_cups
+    from ms_rcgrasp.objects.cup import load_cup_spec
+    from ms_rcgrasp.teleop.record import record_demos
+
+    from ..net import free_endpoint
+
+    monkeypatch.setenv("MS_RCGRASP_CACHE", str(tmp_path / "cache"))
+    summary = record_demos(tmp_path / "set", episodes=2, seed=40, endpoint=free_endpoint(), session="mugs", cup="test")
+    specs = {load_cup_spec(folder).name: load_cup_spec(folder) for folder in resolve_cups("test")}
+    episodes = DemoSet(tmp_path / "set").episodes
+    assert summary["episodes"] == 2 and summary["successful"] >= 1
+    for episode in episodes:
+        spec = specs[episode.start["cup"]]
+        assert episode.start["grasp"] == spec.grasp_record()
