@@ -334,7 +334,42 @@ def _add_certs(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_certs)
 
 
+def _object(args: argparse.Namespace) -> int:
+    from ms_rcgrasp.objects.importer import ImportRequest, import_object
+
+    request = ImportRequest(Path(args.mesh), tuple(args.grasp_point), tuple(args.grasp_direction), Path(args.out),
+                            closing_axis=tuple(args.closing_axis) if args.closing_axis else None, scale=args.scale,
+                            mass=args.mass, density=args.density, coacd_threshold=args.coacd_threshold, name=args.name)
+    try:
+        data = import_object(request)
+    except ValueError as exc:
+        raise SystemExit(f"rcgrasp object import: {exc}") from None
+    print(f"wrote {args.out}: {data['collision']['parts']} convex hulls (CoACD), {1000 * data['mass']:.0f} g, "
+          f"grasp width {1000 * data['grasp']['grasp_width']:.1f} mm; use it as cup={args.out}")
+    return 0
+
+
+def _add_object(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("object", help="import your own object from a mesh as a cup folder (cup=DIR in every env)")
+    p.add_argument("action", choices=["import"])
+    p.add_argument("mesh", help="a watertight mesh: .obj, .stl, .glb, .gltf or .ply")
+    p.add_argument("--grasp-point", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"),
+                   help="the point between the finger pads at the grasp, in the mesh's frame and units")
+    p.add_argument("--grasp-direction", type=float, nargs=3, required=True, metavar=("DX", "DY", "DZ"),
+                   help="the direction the hand approaches along (its z axis at the grasp)")
+    p.add_argument("--closing-axis", type=float, nargs=3, metavar=("CX", "CY", "CZ"),
+                   help="the fingers' travel, perpendicular to the approach (default: horizontal)")
+    p.add_argument("--scale", type=float, default=1.0, help="mesh units to metres (0.001 for millimetres)")
+    mass = p.add_mutually_exclusive_group()
+    mass.add_argument("--mass", type=float, help="kg (default: from --density)")
+    mass.add_argument("--density", type=float, help="kg/m^3 (default 1000)")
+    p.add_argument("--coacd-threshold", type=float, default=0.05, help="CoACD's concavity threshold (default 0.05)")
+    p.add_argument("--name", help="the object's name (default: the folder's)")
+    p.add_argument("--out", required=True, help="the cup folder to write")
+    p.set_defaults(func=_object)
+
+
 TOOL_SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_tour, _add_render, _add_teleop, _add_operator, _add_operator_web, _add_demos, _add_learn_task, _add_bench,
-    _add_certs)
+    _add_certs, _add_object)
 """the subcommands beside the curriculum (`train`, `eval` in orchestrator/cli.py), in --help's order"""
