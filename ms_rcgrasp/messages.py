@@ -21,7 +21,8 @@ from safetensors import SafetensorError
 
 from . import bounded_json
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+"""3: one typed kind per control command (2 had `control` with a command string and free args)"""
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
 MAX_HEADER_BYTES = 16 * 1024 * 1024
 """the JSON header (array names, shapes, offsets, our fields): a training config inlines pools and
@@ -75,15 +76,45 @@ class Heartbeat:
 
 
 @dataclass
-class Control:
-    """learner (or orchestrator) -> workers: `command` is 'stop', 'set_reward_weights' (args: task,
-    weights), 'set_thresholds' (args: thresholds) or 'set_start_frontiers' (args: task, frontiers,
-    solved), see docs/protocol.md."""
+class Stop:
+    """learner -> workers: the phase is over; `restart`: fetch the next phase's config and go on."""
 
-    command: str
-    args: dict = field(default_factory=dict)
+    reason: str = ""
+    restart: bool = False
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
-    kind = "control"
+    kind = "stop"
+
+
+@dataclass
+class SetRewardWeights:
+    """learner -> workers: `task`'s env reward weights from the next step on (the orchestrator's
+    adaptive schedules; names are the task's reward terms)."""
+
+    task: int
+    weights: dict[str, float]
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    kind = "set_reward_weights"
+
+
+@dataclass
+class SetThresholds:
+    """learner -> workers: `GraspThresholds` fields to new values (the precision schedules)."""
+
+    thresholds: dict[str, float]
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    kind = "set_thresholds"
+
+
+@dataclass
+class SetStartFrontiers:
+    """learner -> workers: `task`'s reverse curriculum after an update, one demo frame index and one
+    solved flag per demo segment."""
+
+    task: int
+    frontiers: list[int]
+    solved: list[bool]
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    kind = "set_start_frontiers"
 
 
 @dataclass
@@ -103,13 +134,19 @@ TRAJECTORY_ARRAYS = {**{name: 1 for name in TRAJECTORY_STEP_FLOATS + TRAJECTORY_
                      "h0": 2, "c0": 2, "last_value": 1}
 """every trajectory array and its number of dimensions; h0/c0 (the LSTM state at the chunk's start) and
 last_value (the critic after its last step) are per chunk"""
-REQUIRED = {"weights": {}, "trajectory": TRAJECTORY_ARRAYS, "heartbeat": {}, "control": {}, "stats": {}}
 SCALARS = {"weights": ("policy_version", "task"), "trajectory": ("worker_id", "policy_version", "task", "episode_stats"),
-           "heartbeat": ("worker_id", "env_steps", "versions", "timing"), "control": ("command", "args"),
-           "stats": ("source", "values")}
-KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk, "heartbeat": Heartbeat, "control": Control,
+           "heartbeat": ("worker_id", "env_steps", "versions", "timing"), "stop": ("reason", "restart"),
+           "set_reward_weights": ("task", "weights"), "set_thresholds": ("thresholds",),
+           "set_start_frontiers": ("task", "frontiers", "solved"), "stats": ("source", "values")}
+REQUIRED = {kind: TRAJECTORY_ARRAYS if kind == "trajectory" else {} for kind in SCALARS}
+KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk, "heartbeat": Heartbeat, "stop": Stop,
+         "set_reward_weights": SetRewardWeights, "set_thresholds": SetThresholds, "set_start_frontiers": SetStartFrontiers,
          "stats": Stats}
-CONTROL_COMMANDS = ("stop", "set_reward_weights", "set_thresholds", "set_start_frontiers")
+CONTROL_KINDS = ("stop", "set_reward_weights", "set_thresholds", "set_start_frontiers")
+"""what the learner publishes on the control key, one kind per command"""
+Control = Stop | SetRewardWeights | SetThresholds | SetStartFrontiers
+EnvOverride = SetRewardWeights | SetThresholds
+"""the controls that change the workers' envs; the served run config carries them to late joiners"""
 Message = WeightsMessage | TrajectoryChunk | Heartbeat | Control | Stats
 
 
@@ -146,8 +183,8 @@ def _header(payload: bytes) -> dict:
     return header["__metadata__"]
 
 
-def decode(payload: bytes, expect: str | None = None) -> Message:
-    """Validate and decode; `expect` restricts the kind (one of `KINDS`)."""
+def decode(payload: bytes, expect: str | tuple[str, ...] | None = None) -> Message:
+    """Validate and decode; `expect` restricts the kind (one of `KINDS`, or several)."""
     if len(payload) > MAX_MESSAGE_BYTES:
         raise MessageError(f"oversized message: {len(payload)} bytes > {MAX_MESSAGE_BYTES}")
     meta = _header(payload)
@@ -155,7 +192,8 @@ def decode(payload: bytes, expect: str | None = None) -> Message:
     if version != str(FORMAT_VERSION):
         raise MessageError(f"unsupported message format version {version!r} (expected {FORMAT_VERSION})")
     kind = meta.get("kind")
-    if kind not in KINDS or (expect is not None and kind != expect):
+    expected = (expect,) if isinstance(expect, str) else expect
+    if kind not in KINDS or (expected is not None and kind not in expected):
         raise MessageError(f"unexpected message kind {kind!r}" + (f" (expected {expect!r})" if expect else ""))
     try:
         arrays = safetensors.numpy.load(bytes(payload))
@@ -190,5 +228,32 @@ def _check_fields(message: Message) -> None:
             raise MessageError("trajectory message: worker_id must be a string and episode_stats a list")
     if isinstance(message, Heartbeat) and not (isinstance(message.versions, dict) and isinstance(message.timing, dict)):
         raise MessageError("heartbeat message: versions and timing must be maps")
-    if isinstance(message, Control) and (message.command not in CONTROL_COMMANDS or not isinstance(message.args, dict)):
-        raise MessageError(f"control message: unknown command {message.command!r} (known: {CONTROL_COMMANDS})")
+    problem = _control_problem(message)
+    if problem:
+        raise MessageError(f"{message.kind} message: {problem}")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _number_map(values) -> bool:
+    return isinstance(values, dict) and all(isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool)
+                                            for k, v in values.items())
+
+
+def _control_problem(message: Message) -> str | None:
+    """What is wrong with a control's fields, or None (the worker applies them as they are)."""
+    if isinstance(message, Stop) and not (isinstance(message.reason, str) and isinstance(message.restart, bool)):
+        return "reason must be a string and restart a boolean"
+    if isinstance(message, SetRewardWeights) and not (_is_int(message.task) and _number_map(message.weights)):
+        return "task must be an integer and weights a map of term names to numbers"
+    if isinstance(message, SetThresholds) and not _number_map(message.thresholds):
+        return "thresholds must be a map of tolerance names to numbers"
+    if isinstance(message, SetStartFrontiers):
+        if not (_is_int(message.task) and isinstance(message.frontiers, list) and isinstance(message.solved, list)):
+            return "task must be an integer, frontiers and solved lists"
+        if not (all(map(_is_int, message.frontiers)) and all(isinstance(b, bool) for b in message.solved)
+                and len(message.frontiers) == len(message.solved)):
+            return "frontiers must be integers and solved booleans, one each per demo segment"
+    return None

@@ -29,6 +29,7 @@ import torch
 from tqdm import tqdm
 
 from ms_rcgrasp.demos.dataset import DemoSet, set_aside_unreadable
+from ms_rcgrasp.messages import SetRewardWeights, SetThresholds
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
@@ -354,7 +355,7 @@ class Orchestrator:
         if schedule.thresholds:
             self.state.thresholds.setdefault(str(task), {}).update(schedule.thresholds)
             if self.node is not None:
-                self.node.set_thresholds(**schedule.thresholds)
+                self.node.override_env(SetThresholds(dict(schedule.thresholds)))
         changes = {k: v for k, v in dict(weights=schedule.weights, thresholds=schedule.thresholds).items() if v}
         self._note(f"task {task} at {m.task_steps} steps: {schedule.when} schedule {changes} {schedule.note}".rstrip())
 
@@ -368,7 +369,7 @@ class Orchestrator:
     def _set_reward_weights(self, task: int, weights: dict[str, float]) -> None:
         self.state.reward_weights.setdefault(str(task), {}).update(weights)
         if self.node is not None:
-            self.node.set_reward_weights(task, **weights)
+            self.node.override_env(SetRewardWeights(task, dict(weights)))
 
     def _pool(self, task: int) -> None:
         """Roll out the learned policies of tasks 1..`task` for Task `task + 1`'s initial states."""

@@ -10,7 +10,20 @@ import numpy as np
 import pytest
 import zenoh
 
-from ms_rcgrasp.messages import Control, Heartbeat, MessageError, Stats, TrajectoryChunk, WeightsMessage, decode, encode
+from ms_rcgrasp.messages import (
+    CONTROL_KINDS,
+    Heartbeat,
+    MessageError,
+    SetRewardWeights,
+    SetStartFrontiers,
+    SetThresholds,
+    Stats,
+    Stop,
+    TrajectoryChunk,
+    WeightsMessage,
+    decode,
+    encode,
+)
 from ms_rcgrasp.transport import ZenohConfig, open_session
 
 
@@ -45,7 +58,7 @@ def test_round_trips_are_exact():
 
 
 def _tamper_version(payload: bytes) -> bytes:
-    return payload.replace(b'"rcgrasp_format":"2"', b'"rcgrasp_format":"9"')
+    return payload.replace(b'"rcgrasp_format":"3"', b'"rcgrasp_format":"9"')
 
 
 def test_bad_messages_are_rejected_with_the_reason():
@@ -76,13 +89,19 @@ def test_bad_messages_are_rejected_with_the_reason():
         decode(encode(bad))
 
 
-def test_inconsistent_chunks_and_unknown_commands_are_rejected():
+def test_inconsistent_chunks_and_malformed_controls_are_rejected():
     short = _chunk()
     short.arrays["terminated"] = short.arrays["terminated"][:-1]
     with pytest.raises(MessageError, match="chunk length"):
         decode(encode(short))
-    with pytest.raises(MessageError, match="unknown command 'reboot'"):
-        decode(encode(Control("reboot")))
+    for bad, problem in ((Stop(reason=3), "reason must be a string"),
+                         (SetRewardWeights("2", {"step": -0.1}), "task must be an integer"),
+                         (SetRewardWeights(2, {"step": "low"}), "task must be an integer and weights a map"),
+                         (SetThresholds({"grasp_distance": True}), "thresholds must be a map of tolerance names"),
+                         (SetStartFrontiers(1, [4, 5], [False]), "one each per demo segment"),
+                         (SetStartFrontiers(1, [4.5], [False]), "frontiers must be integers and solved")):
+        with pytest.raises(MessageError, match=f"{bad.kind} message: .*{problem}"):
+            decode(encode(bad), expect=CONTROL_KINDS)
     wrong = _weights()
     wrong.policy_version = "3"
     with pytest.raises(MessageError, match="integers"):
@@ -90,10 +109,13 @@ def test_inconsistent_chunks_and_unknown_commands_are_rejected():
 
 
 def test_small_messages_round_trip():
-    for message in (Heartbeat("w2", 640, {"1": 3}, {"encode_publish_s": 0.01}), Control("stop", {"reason": "done"}),
-                    Stats("learner", {"update": 4, "policy_loss": -0.01})):
+    for message in (Heartbeat("w2", 640, {"1": 3}, {"encode_publish_s": 0.01}), Stop("done", restart=True),
+                    SetRewardWeights(2, {"collision_target": -2.0}), SetThresholds({"grasp_distance": 0.006}),
+                    SetStartFrontiers(1, [4, 0], [False, True]), Stats("learner", {"update": 4, "policy_loss": -0.01})):
         back = decode(encode(message), expect=message.kind)
         assert back == message
+    with pytest.raises(MessageError, match="expected one of|expected"):
+        decode(encode(Stop()), expect=("set_thresholds",))
 
 
 def test_oversized_messages_are_rejected(monkeypatch):

@@ -26,7 +26,19 @@ from typing import Callable, Sequence
 import zenoh
 
 from ms_rcgrasp.logs import RateLimitedLog
-from ms_rcgrasp.messages import Control, Heartbeat, MessageError, Stats, TrajectoryChunk, decode, encode
+from ms_rcgrasp.messages import (
+    Control,
+    EnvOverride,
+    Heartbeat,
+    MessageError,
+    SetRewardWeights,
+    SetStartFrontiers,
+    Stats,
+    Stop,
+    TrajectoryChunk,
+    decode,
+    encode,
+)
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
@@ -140,22 +152,19 @@ class LearnerNode:
         self._weights_payload[task] = payload
         self._weights_pubs[task].put(payload)
 
-    def send_control(self, command: str, **args) -> None:
-        self._control_pub.put(encode(Control(command, args)))
+    def send_control(self, message: Control) -> None:
+        self._control_pub.put(encode(message))
 
-    def set_reward_weights(self, task: int, **weights: float) -> None:
-        """Change the env reward weights of `task` on every worker (the orchestrator's adaptive
-        schedules); workers that join later get them with the run config."""
-        current = self.config.env.kwargs.setdefault("reward_weights", {})
-        current[str(task)] = {**current.get(str(task), {}), **weights}
-        self.send_control("set_reward_weights", task=task, weights=weights)
-
-    def set_thresholds(self, **thresholds: float) -> None:
-        """Change the grasp tolerances on every worker (the orchestrator's precision schedules);
-        workers that join later get them with the run config."""
-        kwargs = self.config.env.kwargs  # a new dict, not an update: the preset's may be shared
-        kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **thresholds}
-        self.send_control("set_thresholds", thresholds=thresholds)
+    def override_env(self, message: EnvOverride) -> None:
+        """Change every worker's env now (the orchestrator's schedules) and the run config served to
+        workers that join later, so that a late joiner starts where the others are."""
+        kwargs = self.config.env.kwargs  # new dicts, not updates: the preset's may be shared
+        if isinstance(message, SetRewardWeights):
+            current = kwargs.setdefault("reward_weights", {})
+            current[str(message.task)] = {**current.get(str(message.task), {}), **message.weights}
+        else:
+            kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **message.thresholds}
+        self.send_control(message)
 
     # ------------------------------------------------------------------ main loop
     def run(self, on_update: Callable[[int, dict], None] | None = None, timeout_s: float | None = None,
@@ -187,8 +196,7 @@ class LearnerNode:
                 self._after_update(task, stats, on_update)
             if self.inbox.empty():  # after a long update, read the backlog first: the "silent" worker's messages may be in it
                 self._check_workers()
-        self.send_control("stop", reason="budget learned" if self.learner.done else "learner stopped",
-                          restart=restart_workers)
+        self.send_control(Stop("budget learned" if self.learner.done else "learner stopped", restart_workers))
         return self._summary()
 
     def stop(self) -> None:
@@ -252,7 +260,7 @@ class LearnerNode:
         self.publish_weights(task)
         curriculum = self.learner.task_learners[task].curriculum
         if curriculum is not None:  # every update: a worker that joined late catches up at the next one
-            self.send_control("set_start_frontiers", task=task, frontiers=curriculum.frontiers, solved=curriculum.solved)
+            self.send_control(SetStartFrontiers(task, list(curriculum.frontiers), list(curriculum.solved)))
         stats = {"task": task, "version": self.learner.task_learners[task].version,
                  "workers_alive": sum(r.alive for r in self.workers.values()), **stats,
                  "encode_publish_share": self.encode_publish_share()}

@@ -24,7 +24,18 @@ from dataclasses import dataclass, field
 import torch
 import zenoh
 
-from ms_rcgrasp.messages import Control, Heartbeat, MessageError, WeightsMessage, decode, encode
+from ms_rcgrasp.messages import (
+    CONTROL_KINDS,
+    EnvOverride,
+    Heartbeat,
+    MessageError,
+    SetRewardWeights,
+    SetStartFrontiers,
+    Stop,
+    WeightsMessage,
+    decode,
+    encode,
+)
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.reverse_curriculum import sampler_for
@@ -238,45 +249,39 @@ class RolloutWorker:
             pending, self._controls = self._controls, []
         for payload in pending:
             try:
-                message = decode(payload, expect="control")
+                message = decode(payload, expect=CONTROL_KINDS)
             except MessageError as exc:
                 self.rate_log.warning("control", "ignored a control message: %s", exc)
                 continue
-            if message.command == "stop":
-                log.info("worker %s: the learner says stop (%s)", self.config.worker_id, message.args.get("reason"))
-                if message.args.get("restart"):
+            if isinstance(message, Stop):
+                log.info("worker %s: the learner says stop (%s)", self.config.worker_id, message.reason)
+                if message.restart:
                     self.restart_requested.set()
                 self.stop_requested.set()
-            elif message.command == "set_reward_weights":
-                self._set_reward_weights(env, message)
-            elif message.command == "set_thresholds":
-                self._set_thresholds(env, message)
-            elif message.command == "set_start_frontiers":
+            elif isinstance(message, SetStartFrontiers):
                 self._set_start_frontiers(collector, message)
+            else:
+                self._override_env(env, message)
 
-    def _set_reward_weights(self, env, message: Control) -> None:
+    def _override_env(self, env, message: EnvOverride) -> None:
+        """Apply a reward-weight or tolerance change; a bad name or value changes nothing."""
         try:
-            task, weights = int(message.args["task"]), dict(message.args["weights"])
-            new = env.get_wrapper_attr("set_reward_weights")(task, **weights)
-            log.info("worker %s: task %d reward weights now %s", self.config.worker_id, task, new)
+            if isinstance(message, SetRewardWeights):
+                new = env.get_wrapper_attr("set_reward_weights")(message.task, **message.weights)
+                log.info("worker %s: task %d reward weights now %s", self.config.worker_id, message.task, new)
+            else:
+                new = env.get_wrapper_attr("set_thresholds")(**message.thresholds)
+                log.info("worker %s: grasp thresholds now %s", self.config.worker_id, new)
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            self.rate_log.warning("reward weights", "ignored set_reward_weights %s: %s", message.args, exc)
+            self.rate_log.warning(message.kind, "ignored %s: %s", message, exc)
 
-    def _set_thresholds(self, env, message: Control) -> None:
-        try:
-            new = env.get_wrapper_attr("set_thresholds")(**dict(message.args["thresholds"]))
-            log.info("worker %s: grasp thresholds now %s", self.config.worker_id, new)
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            self.rate_log.warning("thresholds", "ignored set_thresholds %s: %s", message.args, exc)
-
-    def _set_start_frontiers(self, collector: RolloutCollector, message: Control) -> None:
+    def _set_start_frontiers(self, collector: RolloutCollector, message: SetStartFrontiers) -> None:
         sampler = collector.start_sampler
+        if sampler is None or sampler.task != message.task:
+            return  # another phase's task, or this worker's env has no curriculum
         try:
-            task = int(message.args["task"])
-            if sampler is None or sampler.task != task:
-                return  # another phase's task, or this worker's env has no curriculum
-            sampler.update(list(message.args["frontiers"]), list(message.args["solved"]))
-        except (KeyError, TypeError, ValueError) as exc:
+            sampler.update(message.frontiers, message.solved)
+        except (TypeError, ValueError) as exc:
             self.rate_log.warning("start frontiers", "ignored set_start_frontiers: %s", exc)
 
     def close(self) -> None:

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ms_rcgrasp.messages import Control, encode
+from ms_rcgrasp.messages import SetRewardWeights, SetStartFrontiers, SetThresholds, Stop, encode
 from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
 from ms_rcgrasp.demos.starts import DemoStarts
 from ms_rcgrasp.rl.config import ReverseCurriculumConfig
@@ -28,14 +28,14 @@ def test_reward_weight_commands_apply_to_the_workers_env(caplog):
     worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
     env = make_env(EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
     try:
-        worker._controls = [encode(Control("set_reward_weights", {"task": 2, "weights": {"collision_target": -2.0}}))]
+        worker._controls = [encode(SetRewardWeights(2, {"collision_target": -2.0}))]
         worker._apply_controls(env, NO_CURRICULUM)
         assert env.unwrapped.get_reward_weights()[2]["collision_target"] == -2.0
         with caplog.at_level(logging.WARNING):
-            worker._controls = [encode(Control("set_reward_weights", {"task": 2, "weights": {"no_such_term": 1.0}}))]
+            worker._controls = [encode(SetRewardWeights(2, {"no_such_term": 1.0}))]
             worker._apply_controls(env, NO_CURRICULUM)
         assert "no_such_term" in caplog.text and not worker.stop_requested.is_set()
-        worker._controls = [encode(Control("stop", {"reason": "test"}))]
+        worker._controls = [encode(Stop("test"))]
         worker._apply_controls(env, NO_CURRICULUM)
         assert worker.stop_requested.is_set()
     finally:
@@ -47,7 +47,7 @@ def test_late_workers_get_changed_reward_weights_with_the_config():
     config = TrainConfig(env=EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
     node = LearnerNode(config, LearnerNodeConfig(run="ctl", zenoh=ZenohConfig(listen=[free_endpoint()])), tasks=(2,))
     try:
-        node.set_reward_weights(2, step=-0.1)
+        node.override_env(SetRewardWeights(2, {"step": -0.1}))
         served = TrainConfig.from_json(config.to_json())  # what the config queryable answers
     finally:
         node.close()
@@ -62,12 +62,12 @@ def test_threshold_commands_apply_to_the_workers_env_and_bad_ones_change_nothing
     worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
     env = make_env(EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
     try:
-        worker._controls = [encode(Control("set_thresholds", {"thresholds": {"grasp_distance": 0.006}}))]
+        worker._controls = [encode(SetThresholds({"grasp_distance": 0.006}))]
         worker._apply_controls(env, NO_CURRICULUM)
         assert env.unwrapped.thresholds.grasp_distance == 0.006
         with caplog.at_level(logging.WARNING):
-            worker._controls = [encode(Control("set_thresholds", {"thresholds": {"grasp_distance": 0.003, "nope": 1.0}})),
-                                encode(Control("set_thresholds", {"thresholds": {"grasp_distance": -1.0}}))]
+            worker._controls = [encode(SetThresholds({"grasp_distance": 0.003, "nope": 1.0})),
+                                encode(SetThresholds({"grasp_distance": -1.0}))]
             worker._apply_controls(env, NO_CURRICULUM)
         assert "nope" in caplog.text  # (the second warning of a kind within a second is rate-limited)
         assert env.unwrapped.thresholds.grasp_distance == 0.006 and not worker.stop_requested.is_set()
@@ -80,7 +80,7 @@ def test_late_workers_get_changed_thresholds_with_the_config():
     config = TrainConfig(env=EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1", kwargs={"thresholds": {"too_far": 0.5}}))
     node = LearnerNode(config, LearnerNodeConfig(run="ctl", zenoh=ZenohConfig(listen=[free_endpoint()])), tasks=(2,))
     try:
-        node.set_thresholds(grasp_distance=0.006)
+        node.override_env(SetThresholds({"grasp_distance": 0.006}))
         served = TrainConfig.from_json(config.to_json())
     finally:
         node.close()
@@ -97,14 +97,14 @@ def test_start_frontier_commands_reach_the_workers_sampler_and_bad_ones_are_igno
     collector = SimpleNamespace(start_sampler=StartSampler(1, starts, ReverseCurriculumConfig(tasks=(1,)), seed=0))
     worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
     try:
-        worker._controls = [encode(Control("set_start_frontiers", {"task": 1, "frontiers": [4], "solved": [False]}))]
+        worker._controls = [encode(SetStartFrontiers(1, [4], [False]))]
         worker._apply_controls(None, collector)
         assert collector.start_sampler.frontiers == [4]
         with caplog.at_level(logging.WARNING):
-            worker._controls = [encode(Control("set_start_frontiers", {"task": 1, "frontiers": [40], "solved": [False]}))]
+            worker._controls = [encode(SetStartFrontiers(1, [40], [False]))]
             worker._apply_controls(None, collector)
         assert "outside" in caplog.text and collector.start_sampler.frontiers == [4]
-        worker._controls = [encode(Control("set_start_frontiers", {"task": 2, "frontiers": [1], "solved": [True]}))]
+        worker._controls = [encode(SetStartFrontiers(2, [1], [True]))]
         worker._apply_controls(None, collector)  # another task's curriculum: not this worker's
         assert collector.start_sampler.frontiers == [4]
     finally:

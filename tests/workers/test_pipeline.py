@@ -37,7 +37,7 @@ def _bad_payloads() -> list[bytes]:
     good = encode(_chunk())
     tampered = bytearray(good)
     tampered[-3] ^= 0xFF
-    return [b"garbage", good[:50], good.replace(b'"rcgrasp_format":"2"', b'"rcgrasp_format":"7"'), bytes(tampered)]
+    return [b"garbage", good[:50], good.replace(b'"rcgrasp_format":"3"', b'"rcgrasp_format":"7"'), bytes(tampered)]
 
 
 def test_two_workers_and_a_learner_over_zenoh(tmp_path, caplog):

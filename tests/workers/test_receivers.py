@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ms_rcgrasp.messages import Control, TrajectoryChunk, WeightsMessage, encode
+from ms_rcgrasp.messages import Stop, TrajectoryChunk, WeightsMessage, encode
 from ms_rcgrasp.rl.config import EnvConfig, PPOConfig, TrainConfig
 from ms_rcgrasp.rl.learner import Learner, episode_problem
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
@@ -67,7 +67,7 @@ def test_a_version_far_ahead_cannot_pin_the_worker(worker_and_collector, caplog)
 
 def test_a_control_flood_is_bounded(worker_and_collector):
     worker, _ = worker_and_collector
-    sample = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: encode(Control("stop", {}))))
+    sample = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: encode(Stop())))
     for _ in range(MAX_PENDING_CONTROLS + 50):
         worker._on_control(sample)
     assert len(worker._controls) == MAX_PENDING_CONTROLS and worker.dropped_controls == 50
