@@ -94,3 +94,10 @@ def test_module_level_imports_have_no_circle():
             ring = found[found.index(found[-1]):]
             if not all(a.startswith(b + ".") or b.startswith(a + ".") for a, b in zip(ring, ring[1:])):
                 pytest.fail(f"import circle: {' -> '.join(ring)}")
+
+
+def test_the_core_network_knows_no_helper():
+    """The IK law reaches a policy only through `rl/policy_inputs.py` (issue 32): the network itself
+    imports neither the helpers nor the IK."""
+    helpers = {m for m in GRAPH["ms_rcgrasp.rl.policy"] if m.startswith(("ms_rcgrasp.rl.helpers", "ms_rcgrasp.ik"))}
+    assert not helpers, f"rl/policy.py imports {sorted(helpers)}"

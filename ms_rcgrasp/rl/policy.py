@@ -1,8 +1,7 @@
 """The paper's network: observation -> 3 LSTM layers of 256 -> action (Gaussian) and value heads.
 
-Observations (the pose state, followed by what the policy variant derives from it: the
-grasp-relative features, `grasp_features.py`, or the IK hint, `ik_hint.py`) are normalised by running
-statistics that travel with the weights. Hidden states are reset where an observation starts an
+Observations (the pose state, followed by what the policy variant derives from it,
+`policy_inputs.py`) are normalised by running statistics that travel with the weights. Hidden states are reset where an observation starts an
 episode (`episode_starts`), inside a sequence too, so BPTT over stored chunks matches what the
 acting policy saw; CleanRL's `ppo_atari_lstm` does the same.
 """
@@ -16,10 +15,7 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
-from ..objects.cup import load_cup_spec
-from ..tasks.pose_state import POSE_STATE_DIM
-from .grasp_features import GRASP_FEATURE_DIM, GraspFeatures
-from .ik_hint import IK_HINT_DIM, IKHint
+from .policy_inputs import PolicyInputs
 
 
 _HALF_LOG_2PI = 0.5 * float(np.log(2 * np.pi))
@@ -52,12 +48,6 @@ class PolicyConfig:
         if self.hint_residual and not self.ik_hint:
             raise ValueError("hint_residual needs an IK hint (ik_hint 'pregrasp' or 'grasp')")
 
-    @property
-    def input_dim(self) -> int:
-        """Width of the LSTM's input: the observation and the enabled derived inputs."""
-        return (self.obs_dim + (GRASP_FEATURE_DIM if self.grasp_features else 0)
-                + (IK_HINT_DIM if self.ik_hint else 0))
-
 
 class RunningNorm(nn.Module):
     """Running mean / variance (Chan's parallel update), stored as buffers so they checkpoint."""
@@ -89,34 +79,15 @@ class RunningNorm(nn.Module):
         return torch.clamp((x - self.mean) / torch.sqrt(self.var.clamp(min=self.min_var) + 1e-8), -self.clip, self.clip)
 
 
-class PolicyInputs(nn.Module):
-    """The observation followed by the derived inputs its config enables (none: the observation)."""
-
-    def __init__(self, config: PolicyConfig):
-        super().__init__()
-        derived = config.grasp_features or config.ik_hint is not None
-        if derived and config.obs_dim != POSE_STATE_DIM:
-            raise ValueError(f"grasp features and the IK hint need obs_dim {POSE_STATE_DIM} (the pose state), got "
-                             f"{config.obs_dim}; use TrainConfig.policy_variant 'pose63' for other observations")
-        spec = load_cup_spec() if derived else None
-        self.blocks = nn.ModuleList([*([GraspFeatures(spec)] if config.grasp_features else []),
-                                     *([IKHint(spec, config.ik_hint)] if config.ik_hint else [])])
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        if not self.blocks:
-            return obs
-        return torch.cat([obs, *(block(obs) for block in self.blocks)], dim=-1)
-
-
 class RecurrentPolicy(nn.Module):
     def __init__(self, config: PolicyConfig = PolicyConfig()):
         super().__init__()
         self.config = config
         self.inputs = PolicyInputs(config)
-        self.obs_norm = RunningNorm(config.input_dim, config.obs_clip, config.obs_min_std)
+        self.obs_norm = RunningNorm(self.inputs.dim, config.obs_clip, config.obs_min_std)
         self.value_norm = RunningNorm(1, clip=float("inf"))
         """statistics of the returns the value head learns (standardised); see `value_scale`"""
-        self.lstm = nn.LSTM(config.input_dim, config.hidden, num_layers=config.layers)
+        self.lstm = nn.LSTM(self.inputs.dim, config.hidden, num_layers=config.layers)
         self.mean_head = nn.Linear(config.hidden, config.action_dim)
         self.value_head = nn.Linear(config.hidden, 1)
         self.log_std = nn.Parameter(torch.full((config.action_dim,), config.init_log_std))
@@ -134,10 +105,13 @@ class RecurrentPolicy(nn.Module):
         """obs [T, B, D], episode_starts [T, B] -> (action mean [T, B, A], value [T, B], final state)."""
         inputs = self.inputs(obs)
         features, state = self._features(inputs, episode_starts, state)
+        return self._mean(features, inputs), self.value_head(features).squeeze(-1), state
+
+    def _mean(self, features: torch.Tensor, inputs: torch.Tensor) -> torch.Tensor:
+        """The action mean: the head's output, plus the inputs' action prior where a helper has one."""
         mean = self.mean_head(features)
-        if self.config.hint_residual:  # the hint is the last block of the inputs, in action units
-            mean = mean + nn.functional.pad(inputs[..., -IK_HINT_DIM:], (0, self.config.action_dim - IK_HINT_DIM))
-        return mean, self.value_head(features).squeeze(-1), state
+        prior = self.inputs.action_prior(inputs)
+        return mean if prior is None else mean + prior
 
     def features(self, obs: torch.Tensor, episode_starts: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
         """The last LSTM layer's output [T, B, H] and the final state."""
@@ -205,9 +179,7 @@ class RecurrentPolicy(nn.Module):
         inputs = self.inputs(obs)
         keep = (1.0 - episode_start.float()).view(1, -1, 1)
         features, state = self._lstm_step(self.obs_norm(inputs), (state[0] * keep, state[1] * keep))
-        mean = self.mean_head(features)
-        if self.config.hint_residual:
-            mean = mean + nn.functional.pad(inputs[..., -IK_HINT_DIM:], (0, self.config.action_dim - IK_HINT_DIM))
+        mean = self._mean(features, inputs)
         std = self.log_std.exp()
         action = mean if deterministic else mean + std * torch.randn_like(mean)
         logprob = (-0.5 * ((action - mean) / std) ** 2 - self.log_std - _HALF_LOG_2PI).sum(-1)  # Normal's, inlined

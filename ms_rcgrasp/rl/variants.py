@@ -4,7 +4,7 @@ One named choice per run (`TrainConfig.policy_variant`), recorded in its `config
 and every results row, so that a result can never silently mean "with the IK law". A *learned*
 variant's action is the network's output alone and its inputs are the env's 63-dim pose state,
 optionally with geometry computed from those 63 numbers (`grasp_features.py`). A *helper* variant
-puts the teleop client's Jacobian IK law among the inputs (`ik_hint.py`) or adds the network's
+puts the teleop client's Jacobian IK law among the inputs (`helpers/ik_hint.py`) or adds the network's
 output to it (a residual policy): useful, kept, always labelled, never a headline
 (`docs/learning.md`, *Policy variants*).
 """

@@ -13,7 +13,7 @@ def test_a_pose63_policy_sees_the_63_numbers_alone():
     config = TrainConfig(policy_variant="pose63")
     for task in (1, 2, 3):
         policy = RecurrentPolicy(config.policy_for(task))
-        assert policy.config.input_dim == 63 and policy.lstm.input_size == 63
+        assert policy.inputs.dim == 63 and policy.lstm.input_size == 63
         assert not policy.config.hint_residual and policy.config.ik_hint is None
 
 

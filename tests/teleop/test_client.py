@@ -132,7 +132,7 @@ def _teleop_ik_agreement(episode) -> float:
 
     from ms_rcgrasp.ik import IKConfig
     from ms_rcgrasp.objects.cup import load_cup_spec
-    from ms_rcgrasp.rl.ik_hint import IKHint, ik_action, jacobian, pose_error
+    from ms_rcgrasp.rl.helpers.ik_hint import IKHint, ik_action, jacobian, pose_error
 
     as_tensor = lambda name: torch.as_tensor(episode.array(name), dtype=torch.float32)  # noqa: E731
     obs, actions = as_tensor("pose_state"), as_tensor("action")

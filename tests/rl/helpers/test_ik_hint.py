@@ -8,7 +8,7 @@ import torch
 
 from ms_rcgrasp.objects.cup import load_cup_spec
 from ms_rcgrasp.rl.config import TrainConfig
-from ms_rcgrasp.rl.ik_hint import HINT_IK, IK_HINT_DIM, IKHint, jacobian
+from ms_rcgrasp.rl.helpers.ik_hint import HINT_IK, IK_HINT_DIM, IKHint, jacobian
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 from ms_rcgrasp.rl.grasp_features import GRASP_FEATURE_DIM
 from ms_rcgrasp.scripted import ExpertConfig, IKExpert

@@ -20,14 +20,13 @@ import torch
 from mani_skill.utils.geometry.rotation_conversions import matrix_to_quaternion, quaternion_multiply
 from torch import nn
 
-from ..agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, RCGraspArm
-from ..ik import IKConfig
-from ..kinematics import UrdfChain
-from ..objects.cup import CupSpec, grasp_frame
-from ..paths import ARM_URDF
-from ..rotations import conjugate, rotate, rotate_vectors
-from ..agents.rcgrasp_arm import HAND_AXES
-from ..tasks.pose_state import ARM_FRAME_LINKS, FRAME_DIM, POSE_STATE_DIM, canonical_quaternion, frame_slice
+from ...agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, HAND_AXES, RCGraspArm
+from ...ik import IKConfig
+from ...kinematics import UrdfChain
+from ...objects.cup import CupSpec, grasp_frame
+from ...paths import ARM_URDF
+from ...rotations import conjugate, rotate, rotate_vectors
+from ...tasks.pose_state import ARM_FRAME_LINKS, FRAME_DIM, POSE_STATE_DIM, canonical_quaternion, frame_slice
 
 IK_HINT_DIM = 6
 IK_HINT_GOALS = ("pregrasp", "grasp")
