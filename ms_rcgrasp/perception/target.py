@@ -55,6 +55,12 @@ class PerceivedTarget:
                 self.estimated[i] = True
         self._as_pose = None
 
+    def info(self, device) -> dict[str, torch.Tensor]:
+        """The env's info entries: whether each env's target entry is an estimate (not the prior)
+        and the confidence of its latest estimate."""
+        return dict(target_estimated=torch.as_tensor(self.estimated, device=device),
+                    target_confidence=torch.as_tensor(self.confidence, dtype=torch.float32, device=device))
+
     def as_pose(self, device) -> Pose:
         """The target poses as a batched ManiSkill `Pose`: built once per change, read every step."""
         if self._as_pose is None:

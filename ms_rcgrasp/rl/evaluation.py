@@ -25,7 +25,8 @@ from ..hold import PLACEMENT, HoldTest, lift_and_check
 from ..scripted import IKExpert
 from ..seeds import EVALUATION, SeedRange
 from ..tasks import CHAINED_ENV_ID
-from ..tasks.grasp_env import TASK_FAILURES, with_time_limit
+from ..tasks.grasp_env import TASK_FAILURES
+from ..tasks.task_envs import with_time_limit
 from .policy import RecurrentPolicy
 OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away", "dropped", "timeout")
 """how an episode ended: success, the failure that ended the task it was in, or the step limit"""

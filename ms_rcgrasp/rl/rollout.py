@@ -40,7 +40,7 @@ def make_env(config: EnvConfig) -> gym.Env:
         return gym.make(config.env_id, **config.kwargs)
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
-    from ..tasks.grasp_env import with_time_limit
+    from ..tasks.task_envs import with_time_limit
 
     kwargs = dict(obs_mode=config.obs_mode, control_mode=config.control_mode, reward_mode=config.reward_mode,
                   render_backend="cpu", sim_backend="cpu", num_envs=1, **with_time_limit(config.kwargs))

@@ -1,6 +1,7 @@
 """The RCGrasp tasks, registered with ManiSkill on import."""
 
-from .grasp_env import ApproachGraspPointEnv, CloseHandEnv, FaceGraspDirectionEnv, GraspEnv, RCGraspTaskEnv
+from .grasp_env import RCGraspTaskEnv
+from .task_envs import ApproachGraspPointEnv, CloseHandEnv, FaceGraspDirectionEnv, GraspEnv
 
 TASK_ENV_IDS = {
     1: "RCGrasp-FaceGraspDirection-v1",

@@ -1,7 +1,6 @@
-"""The paper's three tasks and the chained grasp as ManiSkill environments.
-
-One class, `RCGraspTaskEnv`, runs a sequence of the paper's tasks in one episode; the four
-registered envs are that class with sequences (1,), (2,), (3,) and (1, 2, 3). Per step,
+"""The machinery of the paper's tasks: one class, `RCGraspTaskEnv`, runs a sequence of them in one
+episode; the four registered envs (`task_envs.py`) are that class with sequences (1,), (2,), (3,)
+and (1, 2, 3). Per step,
 `evaluate` computes the hand's geometry relative to the grasp and the contact flags once; success,
 failure, observations and every reward term read them from `info`. Per-episode bookkeeping (which
 task is active, when each completed, each task's running reward sum U(i) for the next-task reward)
@@ -10,11 +9,10 @@ is committed in `step`, after the reward is known.
 
 from __future__ import annotations
 
-from dataclasses import asdict, fields
+from dataclasses import asdict
 
 import numpy as np
 import torch
-from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from ..agents.rcgrasp_arm import HAND_AXES
@@ -40,26 +38,11 @@ from .geometry import (
 from .hold_check import HoldTest, lift
 from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
 from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
-from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, task_terms, updated_weights, weighted
+from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, sequence_reward, updated_weights
 
 TASK_FAILURES = {1: ("collided_target", "collided_env", "too_far"),
                  2: ("collided_target", "collided_env", "too_far"),
                  3: ("collided_env", "moved_away", "dropped")}
-
-
-def with_time_limit(env_kwargs: dict) -> dict:
-    """`gym.make` kwargs whose `max_episode_steps` follows the env's `step_limit` (an explicit
-    `max_episode_steps` wins). ManiSkill's time-limit wrapper truncates at the registered episode
-    length (150 steps for Tasks 1 and 2), so a longer `step_limit` was otherwise cut there silently."""
-    return {"max_episode_steps": env_kwargs.get("step_limit"), **env_kwargs}
-
-
-def register_task_env(env_id: str):
-    """ManiSkill's `register_env` with the class's own `default_step_limit` as the registered
-    episode length, so the two cannot disagree (they were once written twice per task)."""
-    def register(cls: type["RCGraspTaskEnv"]) -> type["RCGraspTaskEnv"]:
-        return register_env(env_id, max_episode_steps=cls.default_step_limit)(cls)
-    return register
 
 
 class RCGraspTaskEnv(RCGraspBaseEnv):
@@ -246,7 +229,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             grasp_point=point,
             approach_direction=approach,
             **flags,
-            **self._perception_info(),
+            **({} if self.perceived_target is None else self.perceived_target.info(self.device)),
         )
 
     def _held(self, closed: torch.Tensor) -> torch.Tensor:
@@ -268,15 +251,6 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         tasks' conditions are read on."""
         y, z = rotate_vectors(self.agent.tcp_pose.q, self._hand_axes).unbind(1)
         return y, z
-
-    def _perception_info(self) -> dict:
-        """With a perceived target: whether each env's target entry is an estimate (not the prior)
-        and the confidence of its latest estimate."""
-        if self.perceived_target is None:
-            return {}
-        return dict(target_estimated=torch.as_tensor(self.perceived_target.estimated, device=self.device),
-                    target_confidence=torch.as_tensor(self.perceived_target.confidence, dtype=torch.float32,
-                                                      device=self.device))
 
     def current_task(self) -> torch.Tensor:
         """The paper's task number (1, 2 or 3) active in each env."""
@@ -340,19 +314,8 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             dropped=info["dropped"],
             facing=info["keeps_facing"], at_grasp_point=geometry.grasp_distance <= self.thresholds.hold_distance,
         )
-        zeros = torch.zeros(self.num_envs, device=self.device)
-        reward = zeros
-        terms: dict[str, torch.Tensor] = {}
-        running = set(info["task"].unique().tolist())
-        for k in self.task_sequence:
-            if k not in running:  # no env is in task k: its terms are zero, skip computing them
-                terms.update({f"task{k}/{f.name}": zeros for f in fields(self.reward_weights[k])})
-                continue
-            active = (info["task"] == k).float()
-            for name, value in weighted(self.reward_weights[k], task_terms(k, geometry, self._previous_geometry, events)).items():
-                terms[f"task{k}/{name}"] = value * active
-                reward = reward + value * active
-        info["reward_terms"] = terms
+        reward, info["reward_terms"] = sequence_reward(self.reward_weights, info["task"], geometry,
+                                                       self._previous_geometry, events)
         return reward
 
     def compute_normalized_dense_reward(self, obs, action: torch.Tensor, info: dict) -> torch.Tensor:
@@ -380,81 +343,3 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             approach_direction=info["approach_direction"],
             task_index=(info["next_task"] - 1).to(torch.float32)[:, None],
         )
-
-
-@register_task_env("RCGrasp-FaceGraspDirection-v1")
-class FaceGraspDirectionEnv(RCGraspTaskEnv):
-    """**Task Description:** Task 1 of the paper: turn the hand toward the predetermined grasp
-    direction and bring it onto the grasp axis in front of the cup's handle.
-
-    **Randomizations:** those of the shared scene (cup position and yaw, arm noise around `rest`).
-
-    **Success Conditions:** the hand's direction within `GraspThresholds.facing_angle` of the grasp
-    direction, its closing axis within `roll_angle`, and the TCP within `axis_distance` of the grasp
-    axis at `pregrasp_range` in front of the grasp point.
-
-    **Failure Conditions:** collision with the cup or the environment; TCP beyond `too_far`.
-    """
-
-    task_sequence = (1,)
-    default_step_limit = 150
-
-
-@register_task_env("RCGrasp-ApproachGraspPoint-v1")
-class ApproachGraspPointEnv(RCGraspTaskEnv):
-    """**Task Description:** Task 2 of the paper: move the hand to the grasp point on the handle
-    while it keeps facing the grasp direction (Task 1's constraint).
-
-    **Randomizations:** the shared scene's, then the start state comes from an initial-state pool
-    (end states of a learned Task 1 policy) or, without one, from IK to a noisy pre-grasp pose
-    (`ScriptedStartNoise`).
-
-    **Success Conditions:** the TCP within `GraspThresholds.grasp_distance` of the grasp point and
-    the hand's direction within `keep_facing_angle` of the grasp direction.
-
-    **Failure Conditions:** collision with the cup or the environment; TCP beyond `too_far`.
-    """
-
-    task_sequence = (2,)
-    default_step_limit = 150
-
-
-@register_task_env("RCGrasp-CloseHand-v1")
-class CloseHandEnv(RCGraspTaskEnv):
-    """**Task Description:** Task 3 of the paper: close the hand at the grasp point and hold the
-    cup by its handle.
-
-    **Randomizations:** the shared scene's, then the start state comes from an initial-state pool
-    (end states of learned Task 1 + 2 policies) or from IK to a noisy grasp pose, hand open.
-
-    **Success Conditions:** both fingers press on the handle as ManiSkill's `is_grasping` judges
-    it, with the TCP within twice `grasp_distance` of the grasp point and the finger opening at
-    most the handle's width plus `closed_margin`; with `hold_test=`, also the hold test's lift
-    carries the cup (run when the hand closes, the scene then put back).
-
-    **Failure Conditions:** collision with the environment; the TCP farther than `hold_distance`
-    from the grasp point (the hand moved away from the cup); with `hold_test=`, a closed hand whose
-    lift leaves the cup behind (`dropped`).
-    """
-
-    task_sequence = (3,)
-    default_step_limit = 60
-
-
-@register_task_env("RCGrasp-Grasp-v1")
-class GraspEnv(RCGraspTaskEnv):
-    """**Task Description:** the whole grasp: Tasks 1, 2 and 3 in order in one episode. The active
-    task's conditions, rewards and failures apply; when it succeeds the next one becomes active.
-    `info["task"]` is the task rewarded at this step, `info["next_task"]` and the observation's
-    `task_index` the one the next action serves (the operator's task-state indicator); which
-    policy acts is the caller's choice.
-
-    **Randomizations:** the shared scene's; the arm starts near `rest` (Task 1's start).
-
-    **Success Conditions:** Task 3's, reached after Tasks 1 and 2 in order.
-    `info["task_completion_step"]` [B, 3] gives each task's completion step (-1 while pending) and
-    `info["task_return"]` [B, 3] each task's running reward sum U(i).
-    """
-
-    task_sequence = (1, 2, 3)
-    default_step_limit = 400

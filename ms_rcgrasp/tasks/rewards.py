@@ -152,6 +152,24 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
     raise ValueError(f"unknown task {task}: tasks are 1, 2 and 3")
 
 
+def sequence_reward(weights: dict[int, TaskRewards], task: torch.Tensor, now: GraspGeometry, before: GraspGeometry,
+                    events: StepEvents) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """[B] reward of each env's active task (`task`, one of `weights`' keys, in their order) and
+    every weighted term as `task<k>/<name>`, zero where task k is not active."""
+    zeros = torch.zeros_like(now.grasp_distance)
+    reward, terms = zeros, {}
+    running = set(task.unique().tolist())
+    for k, task_weights in weights.items():
+        if k not in running:  # no env is in task k: its terms are zero, skip computing them
+            terms.update({f"task{k}/{f.name}": zeros for f in fields(task_weights)})
+            continue
+        active = (task == k).float()
+        for name, value in weighted(task_weights, task_terms(k, now, before, events)).items():
+            terms[f"task{k}/{name}"] = value * active
+            reward = reward + value * active
+    return reward, terms
+
+
 def _reach_outcomes(events: StepEvents, step: torch.Tensor) -> dict[str, torch.Tensor]:
     """`ReachOutcomes`' terms, in the order Tasks 1 and 2 sum them."""
     return dict(success=events.success.float(), timeout=events.timeout.float(),
