@@ -15,7 +15,7 @@ def test_help_lists_every_subcommand_with_help_text():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     assert set(sub.choices) == {"tour", "render", "teleop", "operator", "operator-web", "demos", "learn-task", "train",
-                                "eval", "bench", "certs"}
+                                "eval", "bench", "certs", "object"}
     for action in sub._choices_actions:
         assert action.help, f"subcommand {action.dest} has no help text"
     out = subprocess.run([sys.executable, "-m", "orchestrator", "--help"], capture_output=True, text=True)
