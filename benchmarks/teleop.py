@@ -41,7 +41,8 @@ import numpy as np
 import ms_rcgrasp  # noqa: F401
 from ms_rcgrasp.scripted import IKExpert
 from ms_rcgrasp.results import write_results
-from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
+from ms_rcgrasp.teleop.client import TeleopClient
+from ms_rcgrasp.teleop.config import TeleopConfig
 from ms_rcgrasp.teleop.record import record_demos
 from ms_rcgrasp.teleop.operator import ScriptedOperator
 from ms_rcgrasp.teleop.protocol import decode_state, encode, state_key, target_key

@@ -38,7 +38,8 @@ def _zenoh_config(args: argparse.Namespace, role: str):
 def _teleop(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
+    from ms_rcgrasp.teleop.client import TeleopClient
+    from ms_rcgrasp.teleop.config import TeleopConfig
 
     config = TeleopConfig(session=args.session, out=Path(args.out), seed=args.seed, cup=args.cup, lockstep=args.lockstep,
                           max_episodes=args.episodes, zenoh=_zenoh_config(args, "teleop"), operator_id=args.operator_id,

@@ -45,7 +45,8 @@ def record_demos(out: str | Path, episodes: int = 50, seed: int = 0, endpoint: s
 def _record_part(out: Path, episodes: int, seed: int, endpoint: str, session: str, tls: str | None,
                  cup: str = "default", progress: bool = False) -> None:
     """One client-operator pair recording episodes with seeds `seed`.. into `out`."""
-    from .client import TeleopClient, TeleopConfig
+    from .client import TeleopClient
+    from .config import TeleopConfig
 
     if tls:  # here, not in the operator's process, where a missing certificate would leave the client waiting
         for role in ("teleop", "operator"):

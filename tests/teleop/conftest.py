@@ -8,7 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
+from ms_rcgrasp.teleop.client import TeleopClient
+from ms_rcgrasp.teleop.config import TeleopConfig
 from ms_rcgrasp.teleop.protocol import TargetMessage, decode_state, encode, state_key, target_key
 from ms_rcgrasp.transport import ZenohConfig, open_session
 

@@ -11,7 +11,8 @@ import threading
 import aiohttp
 import pytest
 
-from ms_rcgrasp.teleop.client import TeleopClient, TeleopConfig
+from ms_rcgrasp.teleop.client import TeleopClient
+from ms_rcgrasp.teleop.config import TeleopConfig
 from ms_rcgrasp.teleop.live_view import LiveView
 from ms_rcgrasp.teleop.operator import OperatorConfig, run_operator
 from ms_rcgrasp.demos.episodes import TOPICS
