@@ -7,6 +7,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
+from ms_rcgrasp.rl.learner import Learner
+from ms_rcgrasp.rl.task_learner import TaskLearner
 from ms_rcgrasp.tasks import CHAINED_ENV_ID, TASK_ENV_IDS
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 
@@ -25,6 +27,19 @@ def reward_weights(config: OrchestratorConfig, state: RunState, task: int) -> di
 
 def demos_path(run_dir: Path, state: RunState) -> str | None:
     return str(resolved_path(run_dir, state.demos)) if state.demos else None
+
+
+def new_task_learner(config: OrchestratorConfig, demos: str | None, task: int) -> TaskLearner:
+    """`task`'s learner as the experiment trains it: the fused run's with its demo starts; the paper's
+    baselines without BC (a single policy would otherwise be cloned on whole episodes, more than the
+    fused run clones), rl-only also without demos."""
+    train = replace(config.train, demos=demos, single_policy=config.experiment != "fused")
+    if config.experiment == "fused":
+        return Learner(train.with_demo_starts((task,)), (task,)).task_learners[task]
+    train = replace(train, bc=replace(train.bc, steps=0))
+    if config.experiment == "rl-only":
+        train = replace(train, demos=None)
+    return Learner(train, (task,)).task_learners[task]
 
 
 def phase_config(config: OrchestratorConfig, state: RunState, phase: Phase, run_dir: Path) -> TrainConfig:

@@ -21,30 +21,28 @@ import json
 import logging
 import os
 import time
-from dataclasses import replace
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 import torch
 from tqdm import tqdm
 
-from ms_rcgrasp.demos.dataset import DemoSet, set_aside_unreadable
 from ms_rcgrasp.messages import SetRewardWeights, SetThresholds
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
-from ms_rcgrasp.teleop.record import record_demos
 from ms_rcgrasp.transport import RunSecurity, free_loopback_endpoint, open_session
 from workers.launcher import start_worker, stop_processes
 from workers.learner import STATS_FILE, LearnerNode, LearnerNodeConfig
 
 from . import checkpoints
 from .config import OrchestratorConfig, Schedule
-from .phases import demos_path, phase_config, progress_target
+from .demo_set import prepare_demo_set
+from .phases import demos_path, new_task_learner, phase_config, progress_target
 from .pools import next_task_pool
 from .progress import ModelSelection, ProgressEvaluator
-from .provenance import commits_label, source_commit
+from .provenance import LaunchLog, commits_label, source_commit
 from .reporting import MetricsLog, write_run_report
 from .run_state import BASELINE_PHASES, FUSED_PHASES, Phase, RunState, read_run, stored_path
 from .stages import Evaluated, Metrics, Stage, StageMachine, apply_stage, switch_row
@@ -75,6 +73,7 @@ class Orchestrator:
         self.selection = ModelSelection(config.whole.patience)
         self._wall_mark = time.monotonic()
         """when the wall time last went into `state.wall_s` (at each checkpoint)"""
+        self.launches = LaunchLog(self.run_dir)
         (self.run_dir / "config.json").write_text(config.to_json())
 
     # ------------------------------------------------------------------ paths
@@ -148,7 +147,7 @@ class Orchestrator:
         torch.set_num_threads(self.config.train.torch_threads)
         self.state.launches += 1
         self.state.commits.append(source_commit())
-        self._log_launch()
+        self.launches.append(self.state.commits[-1], self.state.phase, self.state.total_steps)
         self._wall_mark = time.monotonic()
         self.metrics = MetricsLog(self.run_dir, self.config.metrics_every)
         self.metrics.truncate(self.state.total_steps)  # rows, stats and switches after the checkpoint are redone
@@ -170,21 +169,8 @@ class Orchestrator:
             self.progress.close()
         return self.run_dir / "report.md"
 
-    @property
-    def launches_path(self) -> Path:
-        """one line per launch, written when it starts: a launch killed before its first
-        checkpoint still counts (the checkpoint's counter would forget it)"""
-        return self.run_dir / "launches.jsonl"
-
-    def _log_launch(self) -> None:
-        with open(self.launches_path, "a") as f:
-            f.write(json.dumps({"commit": self.state.commits[-1], "phase": self.state.phase,
-                                "total_steps": self.state.total_steps, "time": time.time()}) + "\n")
-
     def launch_count(self) -> int:
-        if not self.launches_path.exists():
-            return self.state.launches
-        return sum(1 for line in self.launches_path.read_text().splitlines() if line.strip())
+        return self.launches.count(without_log=self.state.launches)
 
     def _dispatch(self, phase: Phase, session) -> None:
         if phase is Phase.DEMOS:
@@ -205,36 +191,10 @@ class Orchestrator:
 
     # ------------------------------------------------------------------ phases
     def _demos(self) -> None:
-        if self.state.demos is None:
-            folder = self.run_dir / "demos"
-            # a run killed while recording resumes after its last complete episode (env seeds go on
-            # from there; the operator's noise stream starts anew, so those episodes differ from an
-            # uninterrupted run's)
-            have = set_aside_unreadable(folder)
-            missing = self.config.demo_episodes - have
-            if missing > 0:
-                log.info("recording %d demonstrations with the scripted operator -> %s%s", missing, folder,
-                         f" ({have} recorded before the restart)" if have else "")
-                record_demos(folder, episodes=missing, seed=self.config.demo_seed + have,
-                             endpoint=free_loopback_endpoint(), parallel=max(1, self.n_workers))
-            self.state.demos = stored_path(self.run_dir, folder)
-        demos = DemoSet(self.demos_path)
-        demos.require_grasp()  # a set given for another grasp fails here, not in phase 1
-        summary = demos.summary()
-        self.state.demo_mean_steps = summary["mean_episode_steps"]
-        self._note(f"demos: {summary['successful']} successful of {summary['episodes']} in {self.state.demos}, "
-                   f"{summary['mean_episode_steps']:.0f} steps per successful episode")
+        self._note(prepare_demo_set(self.run_dir, self.state, self.config, self.n_workers))
 
     def _new_task_learner(self, task: int) -> TaskLearner:
-        config = replace(self.config.train, demos=self.demos_path, single_policy=self.config.experiment != "fused")
-        if self.config.experiment == "fused":
-            return Learner(config.with_demo_starts((task,)), (task,)).task_learners[task]
-        # the paper's baselines: GAIL alone from the demos, RL alone without them; a single policy
-        # would otherwise be cloned on whole episodes, more than the fused run clones (Task 3 only)
-        config = replace(config, bc=replace(config.bc, steps=0))
-        if self.config.experiment == "rl-only":
-            config = replace(config, demos=None)
-        return Learner(config, (task,)).task_learners[task]
+        return new_task_learner(self.config, self.demos_path, task)
 
     def _train(self, phase: Phase, session) -> None:
         tasks = phase.tasks

@@ -130,7 +130,7 @@ def test_every_launch_counts_even_one_killed_before_its_first_checkpoint(tmp_pat
     for _ in range(3):  # three launches that die before any checkpoint
         with pytest.raises(Killed):
             orchestrator.run()
-    assert orchestrator.launch_count() == 3 and len(orchestrator.launches_path.read_text().splitlines()) == 3
+    assert orchestrator.launch_count() == 3 and len(orchestrator.launches.path.read_text().splitlines()) == 3
 
 
 def test_a_pool_is_rolled_out_at_the_tolerances_its_tasks_learned(monkeypatch):

@@ -209,7 +209,7 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
 
 
 def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_path, recorded_demos, monkeypatch):
-    import orchestrator.run as run_module
+    import orchestrator.demo_set as demo_set_module
     from orchestrator.config import OrchestratorConfig
 
     demos = tmp_path / "run" / "demos"
@@ -220,7 +220,7 @@ def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_pa
     cut = demos / files[-1].name  # the episode the kill cut off
     cut.write_bytes(cut.read_bytes()[:1000])
     calls = []
-    monkeypatch.setattr(run_module, "record_demos", lambda folder, **kwargs: calls.append(kwargs))
+    monkeypatch.setattr(demo_set_module, "record_demos", lambda folder, **kwargs: calls.append(kwargs))
     config = OrchestratorConfig.from_dict({**json.loads(OrchestratorConfig.preset_config("smoke").to_json()),
                                            "demo_episodes": 5, "demo_seed": 100})
     orchestrator = Orchestrator(config, tmp_path / "run")
