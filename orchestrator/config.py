@@ -202,6 +202,10 @@ class OrchestratorConfig:
             if isinstance(p.step_min_std, list) and len(p.step_min_std) != actions:
                 raise ValueError(f"task {p.task}: step_min_std lists {len(p.step_min_std)} stds for {actions} actions")
 
+    @property
+    def before_whole_episodes(self) -> int:
+        return self.eval_episodes if self.eval_before_whole_episodes is None else self.eval_before_whole_episodes
+
     def plan(self, task: int) -> TaskPlan:
         return next(p for p in self.tasks if p.task == task)
 

@@ -4,6 +4,7 @@ TensorBoard), the paper's plots and the markdown report."""
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -212,3 +213,11 @@ def write_run_report(run_dir: Path, config: OrchestratorConfig, state: RunState,
     title = f"ms_rcgrasp run: preset {config.preset}, experiment {config.experiment}"
     return write_report(run_dir, title, state.switches, state.evaluation, [*state.notes, provenance], plots,
                         before_whole=state.evaluation_before_whole, variant=variant_label(config.train.policy_variant))
+
+
+def truncate_after(path: Path, keep: int | None) -> None:
+    """Cut `path` back to its first `keep` bytes (what a checkpoint saw): the lines written after it
+    belong to work that is redone, and would otherwise appear twice. None (a checkpoint older
+    than this rule) leaves the file."""
+    if keep is not None and path.exists() and path.stat().st_size > keep:
+        os.truncate(path, keep)

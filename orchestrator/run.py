@@ -7,9 +7,8 @@ and re-read the run config at each phase change (a `stop` with `restart`), so wo
 hand elsewhere (`python -m workers.rollout --connect ... --run NAME`) follow the curriculum too.
 
 Per task the stage machine (`stages.py`) decides when GAIL gets the env reward and a lowered
-discriminator learning rate, when RL alone with the per-step penalty takes over (GAIL and the
-demo term off, as the paper's last stage), and when the task is done; the
-paper's adaptive reward schedules (`config.Schedule`) change reward weights on the running envs.
+discriminator learning rate, when RL alone with the step penalty takes over (the paper's last
+stage), and when the task is done; adaptive schedules (`config.Schedule`) change the running envs.
 A checkpoint (every task learner's full state, the stage machines, counters, RNG states) is
 written atomically every `checkpoint_every` env steps and at every phase end; `--resume`
 continues from it in the same phase and stage.
@@ -19,7 +18,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -43,9 +41,9 @@ from .phases import demos_path, new_task_learner, phase_config, progress_target
 from .pools import next_task_pool
 from .progress import ModelSelection, ProgressEvaluator
 from .provenance import LaunchLog, commits_label, source_commit
-from .reporting import MetricsLog, write_run_report
+from .reporting import MetricsLog, truncate_after, write_run_report
 from .run_state import BASELINE_PHASES, FUSED_PHASES, Phase, RunState, read_run, stored_path
-from .stages import Evaluated, Metrics, Stage, StageMachine, apply_stage, switch_row
+from .stages import Evaluated, Metrics, Stage, StageMachine, apply_phase_mix, apply_stage, switch_row
 
 log = logging.getLogger("rcgrasp.orchestrator")
 RUN_NAME = "orchestrator"
@@ -76,7 +74,6 @@ class Orchestrator:
         self.launches = LaunchLog(self.run_dir)
         (self.run_dir / "config.json").write_text(config.to_json())
 
-    # ------------------------------------------------------------------ paths
     @property
     def demos_path(self) -> str | None:
         return demos_path(self.run_dir, self.state)
@@ -107,13 +104,6 @@ class Orchestrator:
     def stats_path(self) -> Path:
         """the learner's per-update stats (`LearnerNode` appends one line per update)"""
         return self.run_dir / STATS_FILE
-
-    def _truncate_stats(self) -> None:
-        """Drop the stats lines written after the checkpoint: that work is redone, and its lines
-        would otherwise appear twice. A checkpoint older than this rule (None) leaves the file."""
-        keep = self.state.stats_bytes
-        if keep is not None and self.stats_path.exists() and self.stats_path.stat().st_size > keep:
-            os.truncate(self.stats_path, keep)
 
     @classmethod
     def resume(cls, run_dir: str | Path, trust_checkpoint: bool = False, **kwargs) -> "Orchestrator":
@@ -151,7 +141,7 @@ class Orchestrator:
         self._wall_mark = time.monotonic()
         self.metrics = MetricsLog(self.run_dir, self.config.metrics_every)
         self.metrics.truncate(self.state.total_steps)  # rows, stats and switches after the checkpoint are redone
-        self._truncate_stats()
+        truncate_after(self.stats_path, self.state.stats_bytes)  # its lines after the checkpoint are redone
         (self.run_dir / "switches.jsonl").write_text("".join(json.dumps(row) + "\n" for row in self.state.switches))
         session = open_session(self.security.learner([self.listen]))
         self.workers = []
@@ -206,14 +196,7 @@ class Orchestrator:
                 self.task_learners[task] = self._new_task_learner(task)
                 if phase.task is not None:
                     self._apply_stage(task, self.machines[task].stage, node=None)
-        if phase is Phase.WHOLE:
-            for task in tasks:
-                self.task_learners[task].set_mix(env=1.0, gail=self.config.whole.gail_weight,
-                                                 next_task=self.config.whole.next_task_weight)
-                self.task_learners[task].lr_factor = self.config.whole.lr_factor
-        elif phase is Phase.BASELINE:
-            gail = self.config.experiment == "gail-only"
-            self.task_learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)
+        apply_phase_mix(self.config, phase, {t: self.task_learners[t] for t in tasks})
         learner = Learner(config, tasks, task_learners=self.task_learners)
         saved = self.state.learner_episodes
         if saved and saved["phase"] == phase:
@@ -246,10 +229,7 @@ class Orchestrator:
         self.state.progress_clock += self.config.train.batch_steps
         tl = self.task_learners[task]
         evaluated = self._progress_evaluation(phase, task) if self.progress.due(self.state) else None
-        m = Metrics(task_steps=tl.env_steps, episodes=int(stats.get("episodes", 0)),
-                    success_rate=float(stats.get("episode/success_rate", 0.0)),
-                    mean_return=float(stats.get("episode/return", 0.0)), mean_length=float(stats.get("episode/length", 0.0)),
-                    successes=int(stats.get("successes", 0)), evaluation=evaluated)
+        m = Metrics.from_stats(tl.env_steps, stats, evaluated)
         per_task = phase.task is not None
         stage_label = self.machines[task].stage.value if per_task else (
             "whole" if phase is Phase.WHOLE else self.config.experiment)
@@ -344,19 +324,17 @@ class Orchestrator:
     def _evaluate_before_whole(self) -> None:
         """The chained grasp from the per-task stages alone, on the first seeds of the final
         evaluation: the whole-motion stage's effect is measured on paired episodes."""
-        episodes = self.config.eval_before_whole_episodes
-        if episodes is None:
-            episodes = self.config.eval_episodes
-        if episodes > 0:
-            self.state.evaluation_before_whole = self._chained_evaluation(episodes, "before the whole-motion stage")
+        if self.config.before_whole_episodes > 0:
+            label = "before the whole-motion stage"
+            self.state.evaluation_before_whole = self._chained_evaluation(self.config.before_whole_episodes, label)
 
     def _evaluate(self) -> None:
         self.state.evaluation = self._chained_evaluation(self.config.eval_episodes, "evaluation")
 
     def _chained_evaluation(self, episodes: int, label: str) -> dict:
-        policies = {t: tl.policy for t, tl in self.task_learners.items()}
-        e = evaluate(policies, episodes, single_policy=self.config.experiment != "fused",
-                     demo_mean_steps=self.state.demo_mean_steps, env_kwargs=self.state.evaluation_env_kwargs())
+        e = evaluate({t: tl.policy for t, tl in self.task_learners.items()}, episodes,
+                     single_policy=self.config.experiment != "fused", demo_mean_steps=self.state.demo_mean_steps,
+                     env_kwargs=self.state.evaluation_env_kwargs())
         self._note(f"{label}: {e['success_rate']:.1%} success over {e['episodes']} seeded episodes, "
                    f"{e['mean_steps']:.1f} steps per episode (demos: {e['demo_mean_steps']:.1f})")
         return e

@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .config import Schedule, TaskPlan
+from .config import OrchestratorConfig, Schedule, TaskPlan
+from .run_state import Phase
 
 if TYPE_CHECKING:
     from ms_rcgrasp.rl.task_learner import TaskLearner
@@ -44,6 +45,15 @@ class Metrics:
     successes: int = 0
     evaluation: Evaluated | None = None
     """the progress evaluation run after this update, if one was"""
+
+    @classmethod
+    def from_stats(cls, task_steps: int, stats: dict, evaluation: Evaluated | None = None) -> "Metrics":
+        """From one update's learner stats (`LearnerNode`'s keys)."""
+        return cls(task_steps=task_steps, episodes=int(stats.get("episodes", 0)),
+                   success_rate=float(stats.get("episode/success_rate", 0.0)),
+                   mean_return=float(stats.get("episode/return", 0.0)),
+                   mean_length=float(stats.get("episode/length", 0.0)), successes=int(stats.get("successes", 0)),
+                   evaluation=evaluation)
 
 
 @dataclass(frozen=True)
@@ -213,3 +223,15 @@ def apply_stage(stage: Stage, plan: TaskPlan, learner: TaskLearner, gail_lr: flo
             learner.end_demo_term()
         return {"step": plan.step_penalty}
     return {}
+
+
+def apply_phase_mix(config: OrchestratorConfig, phase: Phase, learners: dict[int, TaskLearner]) -> None:
+    """The reward mix of the phases without a stage machine: the whole motion (env reward, the
+    next-task reward, its GAIL weight and learning rate factor) and the paper's baselines."""
+    if phase is Phase.WHOLE:
+        for learner in learners.values():
+            learner.set_mix(env=1.0, gail=config.whole.gail_weight, next_task=config.whole.next_task_weight)
+            learner.lr_factor = config.whole.lr_factor
+    elif phase is Phase.BASELINE:
+        gail = config.experiment == "gail-only"
+        learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)
