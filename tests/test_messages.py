@@ -10,20 +10,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from ms_rcgrasp.messages import (
-    CONTROL_KINDS,
-    Heartbeat,
-    MessageError,
-    SetRewardWeights,
-    SetStartFrontiers,
-    SetThresholds,
-    Stats,
-    Stop,
-    TrajectoryChunk,
-    WeightsMessage,
-    decode,
-    encode,
-)
+from ms_rcgrasp.messages import (CONTROL_KINDS, Heartbeat, MessageError, SetRewardWeights, SetStartFrontiers,
+    SetThresholds, Stats, Stop, TrajectoryChunk, WeightsMessage, decode, encode)
 from ms_rcgrasp.transport import ZenohConfig, open_session
 
 

@@ -26,19 +26,8 @@ from typing import Callable, Sequence
 import zenoh
 
 from ms_rcgrasp.logs import RateLimitedLog
-from ms_rcgrasp.messages import (
-    Control,
-    EnvOverride,
-    Heartbeat,
-    MessageError,
-    SetRewardWeights,
-    SetStartFrontiers,
-    Stats,
-    Stop,
-    TrajectoryChunk,
-    decode,
-    encode,
-)
+from ms_rcgrasp.messages import (Control, EnvOverride, Heartbeat, MessageError, SetRewardWeights, SetStartFrontiers,
+    Stats, Stop, TrajectoryChunk, decode, encode)
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments

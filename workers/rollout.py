@@ -24,18 +24,8 @@ from dataclasses import dataclass, field
 import torch
 import zenoh
 
-from ms_rcgrasp.messages import (
-    CONTROL_KINDS,
-    EnvOverride,
-    Heartbeat,
-    MessageError,
-    SetRewardWeights,
-    SetStartFrontiers,
-    Stop,
-    WeightsMessage,
-    decode,
-    encode,
-)
+from ms_rcgrasp.messages import (CONTROL_KINDS, EnvOverride, Heartbeat, MessageError, SetRewardWeights,
+    SetStartFrontiers, Stop, WeightsMessage, decode, encode)
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.reverse_curriculum import sampler_for
