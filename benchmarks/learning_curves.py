@@ -24,7 +24,10 @@ FIGURE = HERE.parent / "docs" / "images" / "learning_curves.png"
 
 
 def row_label(name: str, row: dict) -> str:
-    return f"{row['experiment']} ({row['policy_variant']}, seed {row['seed']})" if row.get("experiment") else name
+    """e.g. `rl-only (pose63+rel, seed 0, 1500k steps)`: the budget tells a continued baseline apart."""
+    if not row.get("experiment"):
+        return name
+    return f"{row['experiment']} ({row['policy_variant']}, seed {row['seed']}, {row['env_steps'] // 1000}k steps)"
 
 
 def main() -> None:
