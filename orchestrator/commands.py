@@ -141,7 +141,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sample-efficiency": "sample_efficiency",
-              "perception": "perception", "faults": "faults"}
+              "perception": "perception", "faults": "faults", "generalization": "generalization"}
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:

@@ -82,3 +82,13 @@ def test_update_cost_benchmark_times_the_goal_shapes_against_the_pipelines(tmp_p
     for row in rows:  # the ratio is of the measured times, per env step
         assert row["vs_pipeline"] == pytest.approx(row["ms_per_env_step"] / rows[0]["ms_per_env_step"])
         assert row["ms_per_env_step"] == pytest.approx(1000 * row["seconds_per_update"] / row["batch_steps"])
+
+
+@pytest.mark.slow
+def test_generalization_benchmark_measures_the_expert_on_the_default_and_the_held_out_mugs(tmp_path):
+    result = _run("generalization.py", tmp_path / "generalization.json")
+    expert = result["rows"]["expert"]
+    assert set(expert["cups"]) == {"default", "test"} and expert["commit"]
+    for figures in expert["cups"].values():
+        assert figures["episodes"] == 2 and 0.0 <= figures["success_rate"] <= 1.0
+        assert sum(figures["outcomes"].values()) == 2
