@@ -76,14 +76,29 @@ def test_meshes_the_tasks_cannot_use_are_named(tmp_path):
         import_object(ImportRequest(tmp_path / "notes.txt", (0, 0, 0), TILTED, tmp_path / "c"))
 
 
+def _box_handled_mug(path: Path) -> Path:
+    """A cylinder with a box handle (a 12 mm bar on two arms), one closed mesh per part."""
+    body = trimesh.creation.cylinder(radius=0.035, height=0.09, sections=32)
+    body.apply_translation((0, 0, 0.045))
+    bar = trimesh.creation.box((0.012, 0.012, 0.06))
+    bar.apply_translation((0.058, 0, 0.045))
+    arms = [trimesh.creation.box((0.03, 0.012, 0.01)) for _ in range(2)]
+    arms[0].apply_translation((0.045, 0, 0.07))
+    arms[1].apply_translation((0.045, 0, 0.02))
+    trimesh.util.concatenate([body, bar, *arms]).export(path)
+    return path
+
+
 @pytest.mark.slow
 def test_the_command_writes_a_folder_the_env_and_the_expert_grasp(plate, tmp_path):
-    out = tmp_path / "my_plate"
-    done = subprocess.run([sys.executable, "-m", "orchestrator", "object", "import", str(plate), "--grasp-point",
-                           "0.027", "0", "0.01", "--grasp-direction", *map(str, TILTED), "--mass", "0.15",
-                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    mug, out = _box_handled_mug(tmp_path / "mug.obj"), tmp_path / "my_mug"
+    done = subprocess.run([sys.executable, "-m", "orchestrator", "object", "import", str(mug), "--grasp-point",
+                           "0.058", "0", "0.045", "--grasp-direction", *map(str, TILTED), "--mass", "0.3",
+                           "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert f"use it as cup={out}" in done.stdout and json.loads((out / "cup.json").read_text())["mass"] == 0.15
+    data = json.loads((out / "cup.json").read_text())
+    assert f"use it as cup={out}" in done.stdout and data["mass"] == 0.3 and data["collision"]["parts"] > 1
+    assert data["grasp"]["grasp_width"] == pytest.approx(0.012, abs=1e-4)  # the bar, not the body
     env = gym.make("RCGrasp-Grasp-v1", obs_mode="state", control_mode="pd_joint_vel", cup=str(out))
     try:
         _, info = env.reset(seed=5)
