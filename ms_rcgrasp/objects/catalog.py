@@ -7,7 +7,7 @@
 
 The family's folders are generated on first use under the cache (`MS_RCGRASP_CACHE`, default
 ~/.cache/ms_rcgrasp/mugs/<split>/<name>): a mug's name is the hash of its parameters, so a folder
-of that name always holds the same mug, and generation is deterministic (0.15 s a mug).
+of that name always holds the same mug, and generation is deterministic.
 """
 
 from __future__ import annotations

@@ -58,11 +58,12 @@ def import_object(request: ImportRequest) -> dict:
     point = np.asarray(request.grasp_point, float) + shift
     approach = _unit(request.grasp_direction, "--grasp-direction")
     closing = _closing_axis(approach, request.closing_axis)
-    offset = _outside_distance(mesh, point)
+    scene = _raycasting(mesh)
+    offset = _outside_distance(scene, point)
     if offset > MAX_GRASP_OFFSET:
         raise ValueError(f"the grasp point lies {1000 * offset:.1f} mm off the object's surface (at most "
                          f"{1000 * MAX_GRASP_OFFSET:.0f} mm): give it in the mesh's own frame and units (--scale)")
-    width = _width_along(mesh, point, closing)
+    width = _width_along(scene, point, closing)
     opening = 2 * FINGER_RANGE[1]
     if width + 2 * FINGER_MARGIN > opening:
         raise ValueError(f"the object is {1000 * width:.0f} mm wide along the closing axis at the grasp point: "
@@ -136,22 +137,22 @@ def _raycasting(mesh: trimesh.Trimesh):
     return scene
 
 
-def _outside_distance(mesh: trimesh.Trimesh, point: np.ndarray) -> float:
+def _outside_distance(scene, point: np.ndarray) -> float:
     """0 inside the mesh, else the distance to its surface."""
     import open3d as o3d
 
-    signed = _raycasting(mesh).compute_signed_distance(o3d.core.Tensor(point[None].astype(np.float32)))
+    signed = scene.compute_signed_distance(o3d.core.Tensor(point[None].astype(np.float32)))
     return max(float(signed.numpy()[0]), 0.0)
 
 
-def _width_along(mesh: trimesh.Trimesh, point: np.ndarray, axis: np.ndarray, reach: float = 0.1) -> float:
+def _width_along(scene, point: np.ndarray, axis: np.ndarray, reach: float = 0.1) -> float:
     """What the fingers close on: the distance between the first surfaces met coming in along
     `axis` from either side of `point` (`reach` m out), or 0 if nothing is met."""
     import open3d as o3d
 
     starts = np.stack([point + reach * axis, point - reach * axis])
     rays = np.concatenate([starts, np.stack([-axis, axis])], axis=1).astype(np.float32)
-    t_hit = _raycasting(mesh).cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
     if not np.all(np.isfinite(t_hit)):
         return 0.0
     return float(2 * reach - t_hit.sum())
