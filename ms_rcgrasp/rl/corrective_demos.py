@@ -8,8 +8,9 @@ the operator's target pose (the hand the human moved), and the cup's pose. The d
 the teleop client's continuous Jacobian IK following that target, so for an arm moved by a joint
 offset the label is the same IK, from the moved arm toward the same target: the action the
 demonstration system itself would have sent had the arm been there. The moved arm's pose state
-comes from the arm's own kinematic model (SAPIEN's Pinocchio model of the URDF), and the cup stays
-where it was. No simulation step is taken and nothing privileged is read: the target is the
+comes from the arm's own kinematic model (SAPIEN's Pinocchio model of the URDF). A copy may also
+move the cup on the table, the operator's target moved with it (the same rigid motion): the arm
+then stands where the operator had it, off the path toward the moved cup. No simulation step is taken and nothing privileged is read: the target is the
 operator's, not the grasp. The network still acts alone; only its training frames are more.
 """
 
@@ -46,10 +47,17 @@ class CorrectiveConfig:
     tasks: tuple[int, ...] = (1, 2)
     """the cloned tasks that get copies. Not Task 3 by default: its frames close the hand, and a
     copy moved centimetres off the handle would teach closing there"""
+    cup_shift: float = 0.0
+    """std (m) of each copy's shift of the cup on the table (x and y), the operator's target moved
+    with it: 50 demos sample the cup's placement sparsely, and a clone that only saw those 50
+    learns arm poses for them rather than poses relative to the cup"""
+    cup_yaw: float = 0.0
+    """std (rad) of each copy's turn of the cup (and the target with it) about its vertical axis"""
 
     def __post_init__(self):
-        if self.copies < 0 or self.joint_noise < 0 or not set(self.tasks) <= {1, 2, 3}:
-            raise ValueError(f"corrective demos need copies >= 0, joint_noise >= 0 and tasks among 1-3, got {self}")
+        if min(self.copies, self.joint_noise, self.cup_shift, self.cup_yaw) < 0 or not set(self.tasks) <= {1, 2, 3}:
+            raise ValueError(f"corrective demos need copies, joint_noise, cup_shift and cup_yaw >= 0 and tasks "
+                             f"among 1-3, got {self}")
 
 
 class ArmModel:
@@ -103,10 +111,31 @@ def _goal(step: dict) -> np.ndarray:
     return goal
 
 
+def cup_motion(cup: np.ndarray, shift: np.ndarray, yaw: float) -> np.ndarray:
+    """[4, 4] rigid motion of the base frame that turns the cup (pose [7]: position, quaternion
+    wxyz) by `yaw` about the vertical through its origin and then shifts it by `shift` (x, y)."""
+    motion = np.eye(4)
+    motion[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
+    motion[:3, 3] = cup[:3] - motion[:3, :3] @ cup[:3]
+    motion[:2, 3] += shift
+    return motion
+
+
+def moved_pose(pose: np.ndarray, motion: np.ndarray) -> np.ndarray:
+    """A pose [7] (position, quaternion wxyz, canonical w >= 0) carried by `motion` [4, 4]."""
+    w, x, y, z = pose[3:]
+    rotation = Rotation.from_matrix(motion[:3, :3]) * Rotation.from_quat([x, y, z, w])
+    qx, qy, qz, qw = rotation.as_quat()
+    quaternion = np.array([qw, qx, qy, qz]) * (1.0 if qw >= 0 else -1.0)
+    return np.concatenate([motion[:3, :3] @ pose[:3] + motion[:3, 3], quaternion])
+
+
 def corrective_copies(steps: list[dict], config: CorrectiveConfig, rng: np.random.Generator,
                       model: ArmModel | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """`config.copies` perturbed copies of one demo segment (its recorded step frames, in order):
-    each an (obs [T', 63], actions [T', 7]) pair over the frames whose label the IK reproduces."""
+    each an (obs [T', 63], actions [T', 7]) pair over the frames whose label the IK reproduces.
+    A copy moves the arm by one joint offset and (with `cup_shift` / `cup_yaw`) the cup and the
+    operator's target by one rigid motion, both constant along the copy."""
     model = model or arm_model()
     if not steps or any("qpos" not in s for s in steps):
         return []
@@ -120,12 +149,15 @@ def corrective_copies(steps: list[dict], config: CorrectiveConfig, rng: np.rando
     copies = []
     for _ in range(config.copies if usable else 0):
         offset = rng.normal(0.0, config.joint_noise, N_ARM)
+        motion = np.eye(4)
+        if config.cup_shift > 0 or config.cup_yaw > 0:  # drawn only then: copies without it stay as they were
+            motion = cup_motion(usable[0][3], rng.normal(0.0, config.cup_shift, 2), rng.normal(0.0, config.cup_yaw))
         obs, actions = [], []
         for q, goal, action, cup in usable:
             moved = q.copy()
             moved[:N_ARM] = np.clip(q[:N_ARM] + offset, model.lower[:N_ARM], model.upper[:N_ARM])
-            obs.append(np.concatenate([model.frames(moved), cup]))
-            actions.append(np.concatenate([model.action(moved, goal), action[N_ARM:]]))
+            obs.append(np.concatenate([model.frames(moved), moved_pose(cup, motion)]))
+            actions.append(np.concatenate([model.action(moved, motion @ goal), action[N_ARM:]]))
         copies.append((np.asarray(obs, dtype=np.float32), np.asarray(actions, dtype=np.float32)))
     return copies
 

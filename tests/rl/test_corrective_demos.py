@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ms_rcgrasp.rl.corrective_demos import CorrectiveConfig, arm_model, corrective_copies, with_corrective_copies
+from ms_rcgrasp.rl.corrective_demos import (CorrectiveConfig, arm_model, corrective_copies, cup_motion, moved_pose,
+                                            with_corrective_copies)
 from ms_rcgrasp.demos.dataset import DemoSet
 
 
@@ -57,6 +58,35 @@ def test_a_moved_arm_is_labelled_with_the_way_back_to_the_operators_target(demos
     assert np.linalg.norm(pose_error(_tcp(model, moved), goal)[:3]) < before
 
 
+def test_a_moved_cup_carries_the_operators_target_with_it(demos):
+    """With the arm unmoved, a copy whose cup is shifted and turned is labelled as if the operator
+    had aimed at the moved cup: the label equals the IK toward the target carried by the same
+    motion, and the copy's cup is the recorded one moved rigidly (distances to the target kept)."""
+    model = arm_model()
+    steps = demos.task_steps(0)[0]
+    config = CorrectiveConfig(copies=1, joint_noise=0.0, cup_shift=0.04, cup_yaw=0.3)
+    (obs, actions), = corrective_copies(steps, config, np.random.default_rng(5))
+    plain = np.asarray([s["pose_state"] for s in steps])
+    assert np.linalg.norm(obs[0, 56:59] - plain[0, 56:59]) > 0.005, "the copy's cup is elsewhere"
+    arm_error = max(np.abs(plain[:, :56] - row[:56]).max(axis=1).min() for row in obs)
+    assert arm_error < 1e-5, "the arm stands where the operator had it"
+    first = int(np.argmin(np.abs(plain[:, :56] - obs[0, :56]).max(axis=1)))  # frames before the first target have no copy
+    rng = np.random.default_rng(5)
+    rng.normal(0.0, 0.0, 6)
+    motion = cup_motion(plain[first, 56:63], rng.normal(0.0, 0.04, 2), rng.normal(0.0, 0.3))
+    # (1 mm: the cup settles by half a millimetre while the arm waits for the first target)
+    assert np.allclose(obs[0, 56:63], moved_pose(plain[first, 56:63], motion), atol=1e-3)
+    step = next(s for s in steps if np.allclose(np.asarray(s["pose_state"])[:56], obs[10, :56], atol=1e-5))
+    from scipy.spatial.transform import Rotation
+    goal = np.eye(4)
+    w, x, y, z = step["target_orientation"]
+    goal[:3, :3], goal[:3, 3] = Rotation.from_quat([x, y, z, w]).as_matrix(), step["target_position"]
+    assert np.allclose(actions[10, :6], model.action(np.asarray(step["qpos"], float), motion @ goal), atol=1e-5)
+    assert not np.allclose(actions[10, :6], step["action"][:6], atol=1e-3), "the label points at the moved target"
+    moved_up = moved_pose(np.array([0.5, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), cup_motion(np.array([0.5, 0, 0, 1, 0, 0, 0.0]), np.zeros(2), np.pi / 2))
+    assert np.allclose(moved_up[:3], [0.5, 0.0, 0.0]) and np.allclose(moved_up[3:], [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
+
+
 def _tcp(model, q):
     model.model.compute_forward_kinematics(np.asarray(q, float))
     return model.model.get_link_pose(model.tcp).to_transformation_matrix()
@@ -70,3 +100,5 @@ def test_copies_are_segments_of_their_own(demos):
     assert np.array_equal(segments.obs[: len(plain.obs)], plain.obs), "the demos themselves come first, unchanged"
     with pytest.raises(ValueError, match="copies"):
         CorrectiveConfig(copies=-1)
+    with pytest.raises(ValueError, match="cup_shift"):
+        CorrectiveConfig(cup_shift=-0.01)
