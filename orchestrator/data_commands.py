@@ -99,7 +99,8 @@ def _operator_web(args: argparse.Namespace) -> int:
     args.listen = None  # the page's address, not a Zenoh endpoint: the bridge connects to the client
     config = WebOperatorConfig(session=args.session, host=host or "127.0.0.1", port=int(port),
                                zenoh=_zenoh_config(args, "operator"), cert_dir=args.cert_dir,
-                               cert_hosts=tuple(args.cert_host), plain_http=args.plain_http)
+                               cert_hosts=tuple(args.cert_host), plain_http=args.plain_http,
+                               cup_folders=tuple(args.cup_folder))
     try:
         run_operator_web(config)
     except (ValueError, FileNotFoundError, OSError) as exc:
@@ -117,6 +118,8 @@ def _add_operator_web(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cert-dir", default="~/.config/ms_rcgrasp/operator-web",
                    help="where the page's self-signed certificate is kept")
     p.add_argument("--plain-http", action="store_true", help="http:// instead of https:// (loopback only)")
+    p.add_argument("--cup-folder", action="append", default=[], metavar="DIR",
+                   help="an imported cup's folder the client grasps (its --cup DIR), so the page draws its mesh")
     _zenoh_args(p, "connect", listen=False)
     p.set_defaults(func=_operator_web)
 

@@ -114,24 +114,33 @@ check_open3d() {
 }
 
 install_page() {
-  # three.js for the operator page, pinned by ms_rcgrasp/teleop/web/package-lock.json (integrity
+  # three.js and urdf-loader for the operator page, pinned by ms_rcgrasp/teleop/web/package-lock.json (integrity
   # hashes) and copied into web/vendor/, which the bridge serves: no CDN when the page runs.
   local web="$ROOT/ms_rcgrasp/teleop/web" want
   want="$(sha1sum "$web/package-lock.json" | cut -d' ' -f1)"
   if [ -f "$web/vendor/.installed" ] && [ "$(cat "$web/vendor/.installed")" = "$want" ]; then
-    log "operator page's three.js present"
+    log "operator page's three.js and urdf-loader present"
     return
   fi
   if ! command -v npm >/dev/null; then
     log "installing npm (the operator page's three.js comes from the npm registry)"
     DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq npm >/dev/null
   fi
-  log "installing the operator page's three.js (npm ci)"
+  log "installing the operator page's three.js and urdf-loader (npm ci)"
   npm ci --prefix "$web" --no-audit --no-fund --silent
   mkdir -p "$web/vendor"
   cp "$web/node_modules/three/build/three.module.js" "$web/node_modules/three/build/three.core.js" \
      "$web/node_modules/three/LICENSE" "$web/vendor/"
   cp "$web/node_modules/iwer/build/iwer.module.js" "$web/vendor/"
+  # three's loaders that urdf-loader imports (STL, Collada) and the cup's (OBJ), served under the
+  # import map's three/addons/; urdf-loader (Apache-2.0, its package.json says so) builds the robot
+  local jsm="$web/node_modules/three/examples/jsm"
+  mkdir -p "$web/vendor/addons/loaders/collada" "$web/vendor/urdf-loader"
+  cp "$jsm/loaders/STLLoader.js" "$jsm/loaders/ColladaLoader.js" "$jsm/loaders/TGALoader.js" "$jsm/loaders/OBJLoader.js" \
+     "$web/vendor/addons/loaders/"
+  cp "$jsm/loaders/collada/"*.js "$web/vendor/addons/loaders/collada/"
+  cp "$web/node_modules/urdf-loader/src/URDFLoader.js" "$web/node_modules/urdf-loader/src/URDFClasses.js" \
+     "$web/node_modules/urdf-loader/package.json" "$web/vendor/urdf-loader/"
   echo "$want" >"$web/vendor/.installed"
 }
 

@@ -47,6 +47,11 @@ def resolve_cups(cup: str | os.PathLike) -> tuple[Path, ...]:
                      f"(`mug_family.family`) nor a folder with a cup.json")
 
 
+def is_catalog_name(name: str) -> bool:
+    """Whether `name` is one cup of the catalog by name ("default" or a family mug's), not a path."""
+    return name == "default" or _family_member(name) is not None
+
+
 @lru_cache(maxsize=1)
 def _members() -> dict[str, MugParameters]:
     return {params.name: params for split in FAMILY_SIZES for params in family(split)}

@@ -270,6 +270,9 @@ class TeleopClient:
             perception=self.perception.state_field() if self.perception is not None else None,
             refusal=self.last_refusal,
             recording=self._recording_field(),
+            cup=self.raw.cup_spec.name,
+            workspace=dict(low=list(self.filter.limits.workspace_low), high=list(self.filter.limits.workspace_high),
+                           max_jump=self.filter.limits.max_jump),
         )
         self._state_pub.put(encode(message))
 

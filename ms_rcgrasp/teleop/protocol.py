@@ -79,6 +79,11 @@ class StateMessage:
     refusal: dict | None = None
     """the client's latest refused target: `reason`, `step`, `episode`, `stamp`, `distance` (m from
     the hand, for a target too far; else None) and `advice`; None until one is refused"""
+    cup: str = "default"
+    """the catalog name of the cup the episode grasps (`objects/catalog.py`): the page draws its mesh"""
+    workspace: dict | None = None
+    """the box targets are clamped onto (`low`, `high`: base-frame corners, m) and `max_jump`, the
+    farthest a target may be from the hand before it is refused: what the page draws and clamps by"""
     recording: dict | None = None
     """the session's recording: `file` being written (None between episodes), `recorded` episodes
     saved and `successes` among them, the episode's `elapsed_s`, and `target_stamp`, the `stamp`

@@ -5,11 +5,13 @@ same origin and stands in for the device on Zenoh: every message the page sends 
 the protocol's own rules (`decode_target`) and republished as a protocol-v1 `target` through the
 project's Zenoh session (so it has the transport's TLS and access control where those are set up,
 as the `operator` role), and every `state` the client publishes goes to the page, with the arm's
-joint origins added (forward kinematics from the URDF) so the page can draw the robot without one.
+joint origins added (forward kinematics from the URDF) for the page's stick figure; the page builds
+the robot itself from the URDF the bridge serves, and the cup from its mesh.
 
 Access: HTTPS with a self-signed certificate made on first start (WebXR needs a secure context on a
-LAN; plain HTTP is allowed on loopback only, e.g. through `adb reverse`), and a one-time token,
-printed at start inside the page's URL, without which the WebSocket is refused (HTTP 403). One page
+LAN; plain HTTP is allowed on loopback only, e.g. through `adb reverse`), and a token made at
+each start (a reconnecting page reuses it), printed inside the page's URL, without which the
+WebSocket is refused (HTTP 403). One page
 operates a session at a time; a second is told that the session is taken and closed.
 """
 
@@ -30,6 +32,8 @@ from aiohttp import WSMsgType, web
 from .. import certs
 from ..kinematics import UrdfChain
 from ..logs import RateLimitedLog
+from ..objects.catalog import is_catalog_name, resolve_cups
+from ..objects.cup import load_cup_spec
 from ..paths import ARM_URDF
 from ..transport import DEFAULT_ENDPOINT, ZenohConfig, is_loopback_host, open_session
 from .protocol import ProtocolError, decode_state, decode_target, encode, state_key, target_key
@@ -55,6 +59,9 @@ class WebOperatorConfig:
     """names and addresses the headset uses to reach this machine (loopback is always included)"""
     plain_http: bool = False
     """serve http:// (loopback only: browsers treat http://localhost as secure)"""
+    cup_folders: tuple[str, ...] = ()
+    """folders of imported cups (`rcgrasp object import`) the client may grasp: the page gets their
+    meshes by the cup's name like the catalog's (`default` and the mug family are always served)"""
     token: str | None = None
     """the page's access token (None: a fresh one per start)"""
     max_message_bytes: int = 64 * 1024
@@ -126,6 +133,8 @@ class WebBridge:
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._websocket)
         app.router.add_static("/static", PAGE_DIR, follow_symlinks=False)
+        app.router.add_get("/robot.urdf", self._robot)
+        app.router.add_get("/cup/{name}/cup_visual.obj", self._cup_mesh)
         app.on_startup.append(self._started)
         return app
 
@@ -135,6 +144,26 @@ class WebBridge:
 
     async def _index(self, request: web.Request) -> web.FileResponse:
         return web.FileResponse(PAGE_DIR / "index.html", headers={"Cache-Control": "no-store"})
+
+    async def _robot(self, request: web.Request) -> web.FileResponse:
+        """The arm's URDF, which the page builds the robot from (urdf-loader)."""
+        return web.FileResponse(ARM_URDF, headers={"Content-Type": "application/xml"})
+
+    async def _cup_mesh(self, request: web.Request) -> web.StreamResponse:
+        """The visual mesh of the cup a state names; a name that is neither the catalog's nor an
+        imported folder's given at start is a 404 (the page then draws a plain cup)."""
+        folder = await asyncio.get_running_loop().run_in_executor(None, self._cup_folder, request.match_info["name"])
+        if folder is None:
+            raise web.HTTPNotFound(text="no such cup")
+        return web.FileResponse(folder / "cup_visual.obj", headers={"Content-Type": "text/plain"})
+
+    def _cup_folder(self, name: str) -> Path | None:
+        """The folder of the cup called `name`: the catalog's (a family mug is generated on first
+        use, as every env does) or one of `cup_folders`; never a path taken from the request."""
+        for folder in self.config.cup_folders:
+            if load_cup_spec(folder).name == name:
+                return Path(folder)
+        return resolve_cups(name)[0] if is_catalog_name(name) else None
 
     async def _websocket(self, request: web.Request) -> web.StreamResponse:
         if not secrets.compare_digest(request.query.get("token", ""), self.token):

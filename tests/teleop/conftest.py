@@ -37,6 +37,7 @@ class TestOperator:
         """every distinct `refusal` field the states carried"""
         self.recordings: list[dict] = []
         """the `recording` field of every state"""
+        self.last_state = None
 
     def _target(self, state) -> TargetMessage:
         self.seq += 1
@@ -64,6 +65,7 @@ class TestOperator:
             if state.refusal is not None and state.refusal not in self.refusals:
                 self.refusals.append(state.refusal)
             self.recordings.append(state.recording)
+            self.last_state = state
             if state.status in ("success", "failed", "timeout") and state.episode != last_episode:
                 last_episode, self.ended = state.episode, self.ended + 1
                 if self.ended >= self.episodes:

@@ -106,6 +106,10 @@ def test_bad_inputs_are_rejected_and_the_client_keeps_serving(teleop):
     assert all(r["recorded"] == 0 for r in running) and running[-1]["elapsed_s"] > running[0]["elapsed_s"]
     stamps = [r["target_stamp"] for r in running if r["target_stamp"] is not None]
     assert stamps and 0 < time.time() - max(stamps) < 600  # (the injected targets carry stamp 0)
+    # ... and the cup and the box the page draws: the one the clamped target above was clamped onto
+    last = operator.last_state
+    assert last.cup == "default" and last.workspace["max_jump"] == 0.25
+    assert np.allclose(last.workspace["high"], client.filter.limits.workspace_high)
 
 
 def test_a_lockstep_client_waits_longer_for_an_operator_it_has_not_heard_yet(teleop):

@@ -80,9 +80,17 @@ def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
         refused.wait_for_function("document.getElementById('connection').textContent.includes('refused')")
         refused.close()
         page = browser.new_page()
+        failed = []
+        page.on("response", lambda r: failed.append(f"{r.status} {r.url}") if r.status >= 400 else None)
         page.goto(url + "&synthetic=1")
         page.wait_for_function("window.rcgrasp && window.rcgrasp.state && window.rcgrasp.state.status === 'running'"
                                " && window.rcgrasp.state.task_index >= 1", timeout=180_000)
+        # the robot is the URDF's, drawn where the arm is; the cup is its mesh; nothing failed to load
+        page.wait_for_function("window.rcgrasp.robot.model !== null || window.rcgrasp.robot.error !== null")
+        assert page.evaluate("window.rcgrasp.robot.error") is None and _text(page, "robot") == "URDF"
+        assert page.evaluate(ROBOT_PIXELS) > 2000, "the arm's meshes cover the view where it stands"
+        assert failed == [], failed
+        open_gap = page.evaluate(FINGERS)
         # the HUD shows the state the page received
         state = page.evaluate("window.rcgrasp.state")
         assert _text(page, "task").startswith(str(state["task_index"])) and _text(page, "status") == state["status"]
@@ -93,11 +101,36 @@ def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
         assert _text(page, "saved") == "0 successful of 0" and _text(page, "latency").endswith(" ms")
         if os.environ.get("RCGRASP_SCREENSHOTS"):
             page.screenshot(path=str(Path(os.environ["RCGRASP_SCREENSHOTS"]) / "operator-page.png"))
+        # the drawn fingers follow the gripper's joints as the synthetic operator closes the hand
+        page.wait_for_function("window.rcgrasp.state.joint_positions[6] < 0.03", timeout=180_000)
+        closed_gap = page.evaluate(FINGERS)
+        assert abs((open_gap[0] - closed_gap[0]) - (open_gap[1] - closed_gap[1])) < 1e-3, (open_gap, closed_gap)
+        assert open_gap[0] - closed_gap[0] > 0.01
         assert teleop.wait(timeout=180) == 0, teleop.stdout.read()
         page.wait_for_function("window.rcgrasp.state.status === 'success'", timeout=10_000)
         assert page.evaluate("window.rcgrasp.stats.rejected") == []
     summary = DemoSet(tmp_path / "demos").summary()
     assert summary["episodes"] == 1 and summary["successful"] == 1, summary
+
+
+ROBOT_PIXELS = """() => {
+  // pixels that change when the URDF robot is hidden: the arm is drawn, not just loaded
+  const { renderer, scene, camera } = window.rcgrasp.three, model = window.rcgrasp.robot.model;
+  const grab = (visible) => {
+    model.visible = visible;
+    renderer.render(scene, camera);
+    const gl = renderer.getContext(), w = gl.drawingBufferWidth, h = gl.drawingBufferHeight;
+    const pixels = new Uint8Array(w * h * 4);
+    gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
+    return pixels;
+  };
+  const shown = grab(true), hidden = grab(false);
+  model.visible = true;
+  let changed = 0;
+  for (let i = 0; i < shown.length; i += 4) if (Math.abs(shown[i] - hidden[i]) + Math.abs(shown[i + 1] - hidden[i + 1]) > 30) changed++;
+  return changed;
+}"""
+FINGERS = "[window.rcgrasp.fingerGap(), window.rcgrasp.state.joint_positions[6] + window.rcgrasp.state.joint_positions[7]]"
 
 
 CONTROLLER = """([what, a, b, c, d]) => {

@@ -7,13 +7,15 @@ import asyncio
 import json
 import time
 
+import shutil
+
 import numpy as np
 import pytest
 from aiohttp import WSMsgType
 from aiohttp.test_utils import TestClient, TestServer
 
 from ms_rcgrasp.kinematics import UrdfChain
-from ms_rcgrasp.paths import ARM_URDF
+from ms_rcgrasp.paths import ARM_URDF, CUP_DIR
 from ms_rcgrasp.teleop.protocol import StateMessage, decode_target, encode, state_key, target_key
 from ms_rcgrasp.teleop.web_bridge import BUSY_CLOSE_CODE, WebBridge, WebOperatorConfig
 from ms_rcgrasp.transport import ZenohConfig, open_session
@@ -65,9 +67,10 @@ def robot():
     r.close()
 
 
-def _run(robot: Robot, scenario) -> None:
+def _run(robot: Robot, scenario, **config) -> None:
     async def main():
-        bridge = WebBridge(WebOperatorConfig(session="t", zenoh=ZenohConfig(connect=[robot.endpoint]), token="tok"))
+        bridge = WebBridge(WebOperatorConfig(session="t", zenoh=ZenohConfig(connect=[robot.endpoint]), token="tok",
+                                             **config))
         client = TestClient(TestServer(bridge.app()))
         await client.start_server()
         try:
@@ -170,6 +173,24 @@ def test_states_reach_the_page_with_the_arms_joint_origins(robot):
         await ws.close()
 
     _run(robot, scenario)
+
+
+def test_the_page_gets_the_robots_urdf_and_the_named_cups_mesh_and_nothing_else(robot, tmp_path):
+    """The page builds the robot and the cup from files the bridge serves: the URDF, the catalog's
+    cups by name and the imported folders it was given; a name is never read as a path."""
+    imported = tmp_path / "my-cup"
+    shutil.copytree(CUP_DIR, imported)
+
+    async def scenario(bridge, client):
+        urdf = await client.get("/robot.urdf")
+        assert urdf.status == 200 and "<robot" in await urdf.text()
+        for name in ("default", "my-cup"):
+            mesh = await client.get(f"/cup/{name}/cup_visual.obj")
+            assert mesh.status == 200 and (await mesh.text()).lstrip().startswith(("v ", "#", "o ", "mtllib"))
+        for name in ("nonexistent", "..", "%2E%2E%2F%2E%2E", "mug-notamember", str(imported).replace("/", "%2F")):
+            assert (await client.get(f"/cup/{name}/cup_visual.obj")).status == 404, name
+
+    _run(robot, scenario, cup_folders=(str(imported),))
 
 
 def test_plain_http_is_for_loopback_only_and_https_makes_its_certificate(robot, tmp_path):

@@ -7,12 +7,16 @@
 // `?emulate=quest3` installs the iwer WebXR emulator first, so tests can drive an emulated controller.
 // Everything is drawn in the robot base frame (x forward, z up) inside `robotRoot`.
 import * as THREE from "three";
+import { OBJLoader } from "three/addons/loaders/OBJLoader.js";
+import URDFLoader from "urdf-loader";
 
 const params = new URLSearchParams(location.search);
 const MODE = params.get("synthetic") === "1" ? "synthetic" : "desktop";
 const SEND_HZ = Number(params.get("hz") ?? 20);  // a headset's frame loop is 72-90 Hz; ?hz=90 sends like one
 const STEP = { move: 0.004, turn: THREE.MathUtils.degToRad(2.0), grip: 0.05 };
-const COLOURS = { hand: 0xff3b30, handOnLine: 0x34c759, handFacing: 0xffcc00, target: 0x2f7bff };
+// the hand line red / amber / green by the task state, the grasp direction blue, the target a
+// white ghost: no marker reuses a state colour (the old marker's red-green-blue axes did)
+const COLOURS = { hand: 0xff3b30, handOnLine: 0x34c759, handFacing: 0xffb000, target: 0x2f7bff, ghost: 0xf2f2f2 };
 
 const $ = (id) => document.getElementById(id);
 const ui = (id, text, cls = "") => { const el = $(id); el.textContent = text; el.className = cls; };
@@ -33,26 +37,73 @@ const robotRoot = new THREE.Group();
 robotRoot.rotation.x = -Math.PI / 2;
 robotRoot.position.set(0, 0.75, -0.6);
 scene.add(robotRoot);
-robotRoot.add(new THREE.GridHelper(1.5, 15, 0x555a66, 0x33363d).rotateX(Math.PI / 2));
 robotRoot.add(new THREE.AxesHelper(0.1));
+scene.add(new THREE.DirectionalLight(0xffffff, 1.5).translateY(3).translateZ(1));
 
-const line = (colour, width = 1) => new THREE.Line(new THREE.BufferGeometry(),
-  new THREE.LineBasicMaterial({ color: colour, linewidth: width }));
+// what the operator sees: the robot built from its URDF (urdf-loader; until it loads, or if it
+// cannot, the joint origins as a stick figure), the table, the cup from its mesh, the box targets
+// are clamped onto, and the paper's two lines as tubes: the hand's over the grasp direction's, so
+// that green on the line is the colour that shows exactly when it matters
+const line = (colour) => new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: colour }));
 const arm = line(0xc8ccd4);
 const joints = new THREE.Points(new THREE.BufferGeometry(), new THREE.PointsMaterial({ color: 0xffffff, size: 0.03 }));
-const handLine = line(COLOURS.hand), targetLine = line(COLOURS.target);
+const robot = { model: null, error: null };
+new URDFLoader().loadAsync("/robot.urdf").then((model) => {
+  robot.model = model;
+  robotRoot.add(model);
+  arm.visible = joints.visible = false;
+  ui("robot", "URDF", "good");
+  if (state) poseRobot(state);
+}).catch((e) => { robot.error = String(e); ui("robot", `stick figure (URDF: ${e})`, "bad"); });
+
+function tube(colour, radius, order) {  // a unit-length cylinder along +z, placed by `placeTube`
+  const mesh = new THREE.Mesh(new THREE.CylinderGeometry(radius, radius, 1, 12).rotateX(Math.PI / 2).translate(0, 0, 0.5),
+    new THREE.MeshBasicMaterial({ color: colour }));
+  mesh.renderOrder = order;
+  return mesh;
+}
+const handLine = tube(COLOURS.hand, 0.006, 2), targetLine = tube(COLOURS.target, 0.0035, 1);
+function placeTube(mesh, from, to) {
+  const along = to.clone().sub(from);
+  mesh.position.copy(from);
+  mesh.scale.set(1, 1, Math.max(along.length(), 1e-6));
+  mesh.quaternion.setFromUnitVectors(new THREE.Vector3(0, 0, 1), along.normalize());
+}
+
+const table = new THREE.Mesh(new THREE.BoxGeometry(1.2, 1.4, 0.04).translate(0.45, 0, -0.02),
+  new THREE.MeshStandardMaterial({ color: 0x6b5a48, roughness: 0.9 }));
+const cupMaterial = new THREE.MeshStandardMaterial({ color: 0xd9d4c7 });
+const plainCup = new THREE.Group();  // until the cup's mesh loads, or for a cup the bridge was not given
+plainCup.add(new THREE.Mesh(new THREE.CylinderGeometry(0.04, 0.035, 0.1, 24).rotateX(Math.PI / 2).translate(0, 0, 0.05), cupMaterial));
+plainCup.add(new THREE.Mesh(new THREE.BoxGeometry(0.012, 0.05, 0.06).translate(0.052, 0, 0.05), cupMaterial));
 const cup = new THREE.Group();
-cup.add(new THREE.Mesh(new THREE.CylinderGeometry(0.04, 0.035, 0.1, 24).rotateX(Math.PI / 2).translate(0, 0, 0.05),
-  new THREE.MeshStandardMaterial({ color: 0xd9d4c7 })));
-cup.add(new THREE.Mesh(new THREE.BoxGeometry(0.012, 0.05, 0.06).translate(0.052, 0, 0.05),
-  new THREE.MeshStandardMaterial({ color: 0xb7ae99 })));
+cup.add(plainCup);
+let cupName = null;
+function showCup(name) {
+  if (name === cupName) return;
+  cupName = name;
+  new OBJLoader().loadAsync(`/cup/${encodeURIComponent(name)}/cup_visual.obj`).then((mesh) => {
+    if (name !== cupName) return;
+    mesh.traverse((o) => { if (o.isMesh) o.material = cupMaterial; });
+    cup.clear();
+    cup.add(mesh);
+  }).catch(() => { if (name === cupName) { cup.clear(); cup.add(plainCup); } });
+}
 const estimate = new THREE.Mesh(new THREE.CylinderGeometry(0.042, 0.037, 0.1, 16).rotateX(Math.PI / 2).translate(0, 0, 0.05),
   new THREE.MeshBasicMaterial({ color: 0x7ee081, wireframe: true }));
 estimate.visible = false;
 const cloud = new THREE.Points(new THREE.BufferGeometry(), new THREE.PointsMaterial({ color: 0x66d9ef, size: 0.004 }));
-const targetMarker = new THREE.AxesHelper(0.06);
-for (const o of [arm, joints, handLine, targetLine, cloud]) o.frustumCulled = false;  // their points change every state
-robotRoot.add(arm, joints, handLine, targetLine, cup, estimate, cloud, targetMarker);
+const workspace = new THREE.Box3Helper(new THREE.Box3(), 0x8a8f99);
+workspace.visible = false;
+
+// the target marker: a ghost gripper (fingers along its y axis, pointing along z) where the robot
+// is sent, i.e. the page's target clamped onto the workspace box as the client clamps it
+const ghost = new THREE.MeshBasicMaterial({ color: COLOURS.ghost, transparent: true, opacity: 0.55, depthWrite: false });
+const targetMarker = new THREE.Group();
+targetMarker.add(new THREE.Mesh(new THREE.BoxGeometry(0.05, 0.12, 0.02).translate(0, 0, -0.07), ghost));
+for (const side of [-1, 1]) targetMarker.add(new THREE.Mesh(new THREE.BoxGeometry(0.02, 0.01, 0.05).translate(0, side * 0.045, -0.035), ghost));
+for (const o of [arm, joints, cloud]) o.frustumCulled = false;  // their points change every state
+robotRoot.add(table, arm, joints, handLine, targetLine, cup, estimate, cloud, workspace, targetMarker);
 
 const hudCanvas = Object.assign(document.createElement("canvas"), { width: 512, height: 192 });
 const hudPanel = new THREE.Mesh(new THREE.PlaneGeometry(0.5, 0.1875),
@@ -220,16 +271,38 @@ const currentMode = () => (renderer.xr.isPresenting ? "xr" : MODE);
 
 // ---------------------------------------------------------------- state -> scene and HUD
 const TASKS = ["face the grasp direction", "approach the grasp point", "close the hand"];
-function show(s) {
+function poseRobot(s) {
   setPoints(arm, s.link_points);
   setPoints(joints, s.link_points);
+  if (!robot.model) return;
+  // the state's joint_positions are in the robot's active-joint order: the arm's six, then the fingers
+  const names = ["joint1", "joint2", "joint3", "joint4", "joint5", "joint6", "left_finger_joint", "right_finger_joint"];
+  names.forEach((name, i) => { if (s.joint_positions[i] !== undefined) robot.model.setJointValue(name, s.joint_positions[i]); });
+}
+
+function fingerGap() {  // distance of the drawn fingers' origins: the page test reads it against the state
+  const links = robot.model?.links;
+  if (!links?.left_finger) return null;
+  robot.model.updateMatrixWorld(true);
+  const a = new THREE.Vector3().setFromMatrixPosition(links.left_finger.matrixWorld);
+  return a.distanceTo(new THREE.Vector3().setFromMatrixPosition(links.right_finger.matrixWorld));
+}
+Object.assign(window.rcgrasp, { fingerGap, robot, three: { renderer, scene, camera } });
+
+function show(s) {
+  poseRobot(s);
   const tcp = vec(s.tcp_position), handAxis = new THREE.Vector3(0, 0, 1).applyQuaternion(wxyz(s.tcp_orientation));
-  setPoints(handLine, [tcp.toArray(), tcp.clone().addScaledVector(handAxis, 0.3).toArray()]);
+  placeTube(handLine, tcp, tcp.clone().addScaledVector(handAxis, 0.3));
   handLine.material.color.setHex(s.facing && s.on_axis ? COLOURS.handOnLine : s.facing ? COLOURS.handFacing : COLOURS.hand);
   const point = vec(s.grasp_point), direction = vec(s.grasp_direction).normalize();
-  setPoints(targetLine, [point.clone().addScaledVector(direction, -0.35).toArray(), point.clone().addScaledVector(direction, 0.03).toArray()]);
+  placeTube(targetLine, point.clone().addScaledVector(direction, -0.35), point.clone().addScaledVector(direction, 0.03));
+  showCup(s.cup ?? "default");
   cup.position.copy(vec(s.cup_position));
   cup.quaternion.copy(wxyz(s.cup_orientation));
+  if (s.workspace) {
+    workspace.box.set(vec(s.workspace.low), vec(s.workspace.high));
+    workspace.visible = true;
+  }
   showPerception(s.perception);
   if (s.collided_env || s.collided_target) flashUntil = performance.now() + 250;
   const lines = s.facing ? (s.on_axis ? "on the line" : "facing") : "not facing";
@@ -337,7 +410,10 @@ addEventListener("resize", () => {
 renderer.setAnimationLoop(() => {
   if (!renderer.xr.isPresenting) placeCamera();
   hudPanel.visible = renderer.xr.isPresenting;  // on a screen the HTML HUD says the same
-  if (target.position) { targetMarker.position.copy(target.position); targetMarker.quaternion.copy(target.quaternion); }
+  if (target.position) {  // where the robot is sent: the client clamps the target onto the box
+    targetMarker.position.copy(workspace.visible ? target.position.clone().clamp(workspace.box.min, workspace.box.max) : target.position);
+    targetMarker.quaternion.copy(target.quaternion);
+  }
   scene.background.setHex(performance.now() < flashUntil ? 0x5a1f1f : 0x1d2026);
   renderer.render(scene, camera);
 });
