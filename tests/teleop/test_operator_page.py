@@ -133,6 +133,29 @@ ROBOT_PIXELS = """() => {
 FINGERS = "[window.rcgrasp.fingerGap(), window.rcgrasp.state.joint_positions[6] + window.rcgrasp.state.joint_positions[7]]"
 
 
+def test_the_page_shows_a_refusal_and_survives_nested_json(browser, tmp_path):
+    """Desktop mode: a target moved 0.3 m from the hand is refused by the client and the page says
+    so with what to do; 5000-deep JSON sent over the page's socket gets `rejected` and the page
+    stays connected and keeps receiving states."""
+    with _robot_and_bridge(tmp_path) as (url, _):
+        page = browser.new_page()
+        page.goto(url)
+        page.wait_for_function("window.rcgrasp && window.rcgrasp.state && window.rcgrasp.target.position",
+                               timeout=180_000)  # the client imports ManiSkill and builds its scene first
+        page.keyboard.press("Enter")
+        page.wait_for_function("window.rcgrasp.state.status === 'running'", timeout=60_000)
+        page.evaluate("window.rcgrasp.target.position.x += 0.3")
+        page.wait_for_function("document.getElementById('rejected').textContent.includes('m from the hand')",
+                               timeout=10_000)
+        assert "bring" in _text(page, "rejected") and page.locator("#rejected").get_attribute("class") == "bad"
+        states = page.evaluate("window.rcgrasp.stats.states")
+        page.evaluate("window.rcgrasp.sendRaw('['.repeat(5000) + ']'.repeat(5000))")
+        page.wait_for_function("window.rcgrasp.stats.rejected.length === 1")
+        assert "nest" in page.evaluate("window.rcgrasp.stats.rejected[0]")
+        page.wait_for_function(f"window.rcgrasp.stats.states > {states} + 20", timeout=60_000)
+        assert _text(page, "connection") == "connected"
+
+
 CONTROLLER = """([what, a, b, c, d]) => {
   const hand = window.rcgrasp.xrDevice.controllers.right;
   if (what === "move") hand.position.set(a, b, c);

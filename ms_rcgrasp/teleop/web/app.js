@@ -120,7 +120,8 @@ const target = { position: null, quaternion: new THREE.Quaternion(), gripper: 0,
 let state = null, seq = 0, socket = null, flashUntil = 0;
 const stats = { sent: 0, states: 0, rejected: [] };
 window.rcgrasp = { stats, target, mode: MODE, get state() { return state; },
-  get presenting() { return renderer.xr.isPresenting; } };
+  get presenting() { return renderer.xr.isPresenting; },
+  sendRaw: (text) => socket.send(text) };  // tests and debugging: any text, as a hostile page would send it
 
 function grabTcp(s) {  // the target starts where the hand is: nothing jumps when an episode starts
   target.position = vec(s.tcp_position);
