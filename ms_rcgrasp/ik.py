@@ -41,39 +41,37 @@ def pose_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def clamp_error(error: np.ndarray, config: IKConfig) -> np.ndarray:
-    """Scale the translation and rotation parts down to their clamps, keeping their directions."""
-    out = error.copy()
+    """Scale the translation and rotation parts [..., 6] down to their clamps, keeping their directions."""
+    out = np.array(error, dtype=np.float64)
     for part, limit in ((slice(0, 3), config.max_linear_error), (slice(3, 6), config.max_angular_error)):
-        norm = np.linalg.norm(out[part])
-        if norm > limit:
-            out[part] *= limit / norm
+        norm = np.linalg.norm(out[..., part], axis=-1, keepdims=True)
+        out[..., part] *= limit / np.maximum(norm, limit)
     return out
 
 
 def damped_pseudo_inverse(jacobian: np.ndarray, config: IKConfig) -> np.ndarray:
-    """J^T (J J^T + lambda^2 I)^-1 with lambda growing as J approaches a singularity."""
-    sigma_min = np.linalg.svd(jacobian, compute_uv=False)[-1]
-    if sigma_min >= config.singular_threshold:
-        lam2 = 0.0
-    else:
-        lam2 = (1.0 - (sigma_min / config.singular_threshold) ** 2) * config.damping**2
-    jjt = jacobian @ jacobian.T
-    return jacobian.T @ np.linalg.inv(jjt + lam2 * np.eye(jjt.shape[0]))
+    """J^T (J J^T + lambda^2 I)^-1 of J [..., 6, n], with lambda growing as J approaches a singularity."""
+    sigma_min = np.linalg.svd(jacobian, compute_uv=False)[..., -1]
+    lam2 = np.clip(1.0 - (sigma_min / config.singular_threshold) ** 2, 0.0, None) * config.damping**2
+    transposed = np.swapaxes(jacobian, -1, -2)
+    jjt = jacobian @ transposed
+    return transposed @ np.linalg.inv(jjt + lam2[..., None, None] * np.eye(jjt.shape[-1]))
 
 
 def limit_velocity(qdot: np.ndarray, limits: np.ndarray) -> np.ndarray:
     """Scale all joints by one factor so that every |qdot_i| <= limits_i (direction preserved)."""
-    ratio = np.max(np.abs(qdot) / limits)
-    return qdot / ratio if ratio > 1.0 else qdot
+    ratio = np.max(np.abs(qdot) / limits, axis=-1, keepdims=True)
+    return np.where(ratio > 1.0, qdot / np.maximum(ratio, 1.0), qdot)
 
 
 def ik_velocity(jacobian: np.ndarray, error: np.ndarray, limits: np.ndarray, config: IKConfig) -> np.ndarray:
-    """Joint velocities (rad/s) that move the TCP along the clamped pose error."""
+    """Joint velocities (rad/s) that move the TCP along the clamped pose error: the one
+    damped-least-squares step of the project, for one arm state (J [6, n], error [6]) or a batch
+    ([..., 6, n], [..., 6]: the policy's IK hint). A step that is not finite is zero."""
     twist = config.gain * clamp_error(error, config)
-    qdot = damped_pseudo_inverse(jacobian, config) @ twist
-    if not np.all(np.isfinite(qdot)):
-        return np.zeros_like(qdot)
-    return limit_velocity(qdot, limits)
+    qdot = (damped_pseudo_inverse(jacobian, config) @ twist[..., None])[..., 0]
+    finite = np.all(np.isfinite(qdot), axis=-1, keepdims=True)
+    return limit_velocity(np.where(finite, qdot, 0.0), limits)
 
 
 class ArmKinematics:

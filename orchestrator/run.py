@@ -9,9 +9,8 @@ hand elsewhere (`python -m workers.rollout --connect ... --run NAME`) follow the
 Per task the stage machine (`stages.py`) decides when GAIL gets the env reward and a lowered
 discriminator learning rate, when RL alone with the step penalty takes over (the paper's last
 stage), and when the task is done; adaptive schedules (`config.Schedule`) change the running envs.
-A checkpoint (every task learner's full state, the stage machines, counters, RNG states) is
-written atomically every `checkpoint_every` env steps and at every phase end; `--resume`
-continues from it in the same phase and stage.
+A checkpoint (every task learner's full state, the stage machines, counters, RNG states) every
+`checkpoint_every` env steps and at each phase end lets `--resume` go on in the same phase and stage.
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from ms_rcgrasp.messages import SetRewardWeights, SetThresholds
+from ms_rcgrasp.messages import EnvOverride, SetRewardWeights, SetThresholds
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.evaluation import evaluate
 from ms_rcgrasp.rl.learner import Learner
@@ -84,9 +83,8 @@ class Orchestrator:
         return self.run_dir / checkpoints.CHECKPOINT
 
     def save_checkpoint(self) -> None:
-        """Atomic (`checkpoints.save`): a kill mid-write leaves the previous one intact.
-        The run's wall time counts up to here: after a kill, the time since the last checkpoint
-        is lost with its work, and the redone work counts once."""
+        """Atomic (`checkpoints.save`). Wall time counts up to here: after a kill, the time since
+        the last checkpoint is lost with its work, and the redone work counts once."""
         now = time.monotonic()
         self.state.wall_s += now - self._wall_mark
         self._wall_mark = now
@@ -164,7 +162,7 @@ class Orchestrator:
 
     def _dispatch(self, phase: Phase, session) -> None:
         if phase is Phase.DEMOS:
-            self._demos()
+            self._note(prepare_demo_set(self.run_dir, self.state, self.config, self.n_workers))
         elif phase.trains:
             self._train(phase, session)
             if phase.task in (1, 2):
@@ -180,9 +178,6 @@ class Orchestrator:
         self.save_checkpoint()
 
     # ------------------------------------------------------------------ phases
-    def _demos(self) -> None:
-        self._note(prepare_demo_set(self.run_dir, self.state, self.config, self.n_workers))
-
     def _new_task_learner(self, task: int) -> TaskLearner:
         return new_task_learner(self.config, self.demos_path, task)
 
@@ -294,8 +289,7 @@ class Orchestrator:
             self._set_reward_weights(task, schedule.weights)
         if schedule.thresholds:
             self.state.thresholds.setdefault(str(task), {}).update(schedule.thresholds)
-            if self.node is not None:
-                self.node.override_env(SetThresholds(dict(schedule.thresholds)))
+            self._override_env(SetThresholds(dict(schedule.thresholds)))
         changes = {k: v for k, v in dict(weights=schedule.weights, thresholds=schedule.thresholds).items() if v}
         self._note(f"task {task} at {m.task_steps} steps: {schedule.when} schedule {changes} {schedule.note}".rstrip())
 
@@ -308,8 +302,12 @@ class Orchestrator:
 
     def _set_reward_weights(self, task: int, weights: dict[str, float]) -> None:
         self.state.reward_weights.setdefault(str(task), {}).update(weights)
+        self._override_env(SetRewardWeights(task, dict(weights)))
+
+    def _override_env(self, message: EnvOverride) -> None:
+        """Tell the workers of a change the run state (the owner) holds; late joiners get its config."""
         if self.node is not None:
-            self.node.override_env(SetRewardWeights(task, dict(weights)))
+            self.node.override_env(message, phase_config(self.config, self.state, self.state.phase, self.run_dir))
 
     def _pool(self, task: int) -> None:
         """Roll out the learned policies of tasks 1..`task` for Task `task + 1`'s initial states."""

@@ -72,6 +72,8 @@ class LearnerNode:
         """`session`: an open session to declare on (the orchestrator keeps one across its phases,
         so the endpoint workers connect to stays up); by default the node opens its own."""
         self.config, self.node = config, node
+        self.served_config = config
+        """what a joining worker fetches: `config`, then what `override_env` hands over"""
         if learner is None:
             from ms_rcgrasp.rl.rollout import env_tasks, make_env
 
@@ -127,7 +129,7 @@ class LearnerNode:
         return kind, key, payload
 
     def _answer_config(self, query: zenoh.Query) -> None:
-        query.reply(config_key(self.node.run), self.config.to_json().encode())
+        query.reply(config_key(self.node.run), self.served_config.to_json().encode())
 
     def _weights_answer(self, task: int) -> Callable[[zenoh.Query], None]:
         def answer(query: zenoh.Query) -> None:
@@ -144,15 +146,11 @@ class LearnerNode:
     def send_control(self, message: Control) -> None:
         self._control_pub.put(encode(message))
 
-    def override_env(self, message: EnvOverride) -> None:
-        """Change every worker's env now (the orchestrator's schedules) and the run config served to
-        workers that join later, so that a late joiner starts where the others are."""
-        kwargs = self.config.env.kwargs  # new dicts, not updates: the preset's may be shared
-        if isinstance(message, SetRewardWeights):
-            current = kwargs.setdefault("reward_weights", {})
-            current[str(message.task)] = {**current.get(str(message.task), {}), **message.weights}
-        else:
-            kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **message.thresholds}
+    def override_env(self, message: EnvOverride, served: TrainConfig) -> None:
+        """Change every worker's env now (`message`: the orchestrator's schedules) and serve
+        `served`, the run config with the change already in it, to workers that join later. The
+        node computes neither: the change's owner (the orchestrator's run state) made both."""
+        self.served_config = served
         self.send_control(message)
 
     # ------------------------------------------------------------------ main loop

@@ -252,8 +252,7 @@ class TeleopClient:
         robot = self.raw.agent.robot
         base_inv = robot.pose.inv()
         tcp, cup = base_inv * self.raw.agent.tcp_pose, base_inv * self.raw.cup.pose
-        grasp = base_inv * self.raw.grasp_pose()
-        grasp_matrix = grasp.to_transformation_matrix()[0].numpy()
+        grasp_matrix = (base_inv * self.raw.grasp_pose()).to_transformation_matrix()[0].numpy()
         grasp_matrix = nearest_equivalent_grasp(grasp_matrix, self.expert.kinematics.tcp_pose(self.expert.qpos()))
         message = StateMessage(
             step=self.step, episode=self.episode, stamp=time.time(),
@@ -270,9 +269,7 @@ class TeleopClient:
             perception=self.perception.state_field() if self.perception is not None else None,
             refusal=self.last_refusal,
             recording=self._recording_field(),
-            cup=self.raw.cup_spec.name,
-            workspace=dict(low=list(self.filter.limits.workspace_low), high=list(self.filter.limits.workspace_high),
-                           max_jump=self.filter.limits.max_jump),
+            cup=self.raw.cup_spec.name, workspace=self.filter.limits.state_field(),
         )
         self._state_pub.put(encode(message))
 

@@ -33,6 +33,10 @@ class TargetLimits:
     max_jump: float = 0.25
     """largest accepted distance between a target and the current TCP position, m"""
 
+    def state_field(self) -> dict:
+        """The state's `workspace` field: what the operator page draws and clamps its marker by."""
+        return dict(low=list(self.workspace_low), high=list(self.workspace_high), max_jump=self.max_jump)
+
 
 class TargetFilter:
     def __init__(self, limits: TargetLimits = TargetLimits(), log: "RateLimitedLog | None" = None):

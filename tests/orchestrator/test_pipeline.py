@@ -224,7 +224,7 @@ def test_a_run_killed_while_recording_demos_records_only_the_missing_ones(tmp_pa
     config = OrchestratorConfig.from_dict({**json.loads(OrchestratorConfig.preset_config("smoke").to_json()),
                                            "demo_episodes": 5, "demo_seed": 100})
     orchestrator = Orchestrator(config, tmp_path / "run")
-    orchestrator._demos()
+    demo_set_module.prepare_demo_set(orchestrator.run_dir, orchestrator.state, config, orchestrator.n_workers)
     assert [(c["episodes"], c["seed"]) for c in calls] == [(3, 102)]  # 2 complete of 5: 3 more, seeds from 102 on
     assert (demos / "unreadable" / cut.name).is_file() and not cut.exists()  # kept, out of the numbering
     assert orchestrator.state.demos == "demos"  # stored relative to the run folder, so the folder can move

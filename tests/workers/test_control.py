@@ -4,6 +4,7 @@ bad ones are ignored with a log line, and late joiners get the changes with the 
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -43,14 +44,29 @@ def test_reward_weight_commands_apply_to_the_workers_env(caplog):
         worker.close()
 
 
-def test_late_workers_get_changed_reward_weights_with_the_config():
-    config = TrainConfig(env=EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
-    node = LearnerNode(config, LearnerNodeConfig(run="ctl", zenoh=ZenohConfig(listen=[free_endpoint()])), tasks=(2,))
+def _served_after(config: TrainConfig, message, changed: TrainConfig) -> TrainConfig:
+    """What a worker joining after `node.override_env(message, changed)` fetches from the node."""
+    endpoint = free_endpoint()
+    node = LearnerNode(config, LearnerNodeConfig(run="ctl", zenoh=ZenohConfig(listen=[endpoint])), tasks=(2,))
+    worker = RolloutWorker(WorkerConfig(worker_id="late", run="ctl", zenoh=ZenohConfig(connect=[endpoint])))
     try:
-        node.override_env(SetRewardWeights(2, {"step": -0.1}))
-        served = TrainConfig.from_json(config.to_json())  # what the config queryable answers
+        node.override_env(message, changed)
+        return worker.fetch_config()
     finally:
+        worker.close()
         node.close()
+
+
+def _with_env_kwargs(config: TrainConfig, **kwargs) -> TrainConfig:
+    return replace(config, env=EnvConfig(env_id=config.env.env_id, kwargs={**config.env.kwargs, **kwargs}))
+
+
+def test_late_workers_get_changed_reward_weights_with_the_config():
+    """The node serves the config its owner computed with the change (it edits none itself)."""
+    config = TrainConfig(env=EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
+    served = _served_after(config, SetRewardWeights(2, {"step": -0.1}),
+                           _with_env_kwargs(config, reward_weights={"2": {"step": -0.1}}))
+    assert config.env.kwargs == {}, "the caller's config is not edited"
     env = make_env(served.env)
     try:
         assert env.unwrapped.get_reward_weights()[2]["step"] == -0.1
@@ -78,12 +94,8 @@ def test_threshold_commands_apply_to_the_workers_env_and_bad_ones_change_nothing
 
 def test_late_workers_get_changed_thresholds_with_the_config():
     config = TrainConfig(env=EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1", kwargs={"thresholds": {"too_far": 0.5}}))
-    node = LearnerNode(config, LearnerNodeConfig(run="ctl", zenoh=ZenohConfig(listen=[free_endpoint()])), tasks=(2,))
-    try:
-        node.override_env(SetThresholds({"grasp_distance": 0.006}))
-        served = TrainConfig.from_json(config.to_json())
-    finally:
-        node.close()
+    served = _served_after(config, SetThresholds({"grasp_distance": 0.006}),
+                           _with_env_kwargs(config, thresholds={"too_far": 0.5, "grasp_distance": 0.006}))
     env = make_env(served.env)
     try:
         assert env.unwrapped.thresholds.grasp_distance == 0.006 and env.unwrapped.thresholds.too_far == 0.5

@@ -21,7 +21,7 @@ from mani_skill.utils.geometry.rotation_conversions import matrix_to_quaternion,
 from torch import nn
 
 from ...agents.rcgrasp_arm import ARM_VELOCITY_LIMITS, HAND_AXES, RCGraspArm
-from ...ik import IKConfig
+from ...ik import IKConfig, ik_velocity
 from ...kinematics import UrdfChain
 from ...objects.cup import CupSpec, grasp_frame
 from ...paths import ARM_URDF
@@ -91,18 +91,11 @@ def pose_error(tcp: torch.Tensor, goal_p: torch.Tensor, goal_q: torch.Tensor) ->
 
 
 def ik_action(jac: torch.Tensor, error: torch.Tensor, ik: IKConfig, action_scale: torch.Tensor) -> torch.Tensor:
-    """`ms_rcgrasp.ik.ik_velocity` batched, divided by the velocity controller's scale."""
-    twist = ik.gain * torch.cat([clamp_norm(error[..., :3], ik.max_linear_error),
-                                 clamp_norm(error[..., 3:], ik.max_angular_error)], dim=-1)
-    sigma_min = torch.linalg.svdvals(jac)[..., -1]
-    fade = (1.0 - (sigma_min / ik.singular_threshold) ** 2).clamp(min=0.0)
-    lam2 = (fade * ik.damping**2)[..., None, None]
-    jjt = jac @ jac.transpose(-1, -2)
-    eye = torch.eye(6, dtype=jac.dtype, device=jac.device)
-    qdot = (jac.transpose(-1, -2) @ torch.linalg.solve(jjt + lam2 * eye, twist[..., None]))[..., 0]
-    action = qdot / action_scale
-    ratio = action.abs().amax(dim=-1, keepdim=True).clamp(min=1.0)
-    return torch.nan_to_num(action / ratio, nan=0.0, posinf=0.0, neginf=0.0)
+    """`ms_rcgrasp.ik.ik_velocity` on the batch (in float64, as the teleop client computes it),
+    divided by the velocity controller's scale: the demos' own action at these states."""
+    scale = action_scale.detach().cpu().double().numpy()
+    qdot = ik_velocity(jac.detach().cpu().double().numpy(), error.detach().cpu().double().numpy(), scale, ik)
+    return torch.as_tensor(qdot / scale, dtype=jac.dtype, device=jac.device)
 
 
 def jacobian(obs: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
@@ -113,8 +106,3 @@ def jacobian(obs: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
     tcp_p = obs[..., _TCP][..., None, :3]
     linear = torch.linalg.cross(axis, tcp_p - links[..., :3], dim=-1)
     return torch.cat([linear, axis], dim=-1).transpose(-1, -2)
-
-
-def clamp_norm(v: torch.Tensor, limit: float) -> torch.Tensor:
-    norm = v.norm(dim=-1, keepdim=True)
-    return v * (limit / norm.clamp(min=limit))
