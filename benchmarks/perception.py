@@ -1,11 +1,17 @@
 """Cup pose estimates against the simulator's truth, ours beside open3d's textbook pipeline.
 
-Seeded Task 1 scenes put the cup where the workspace does (position and handle yaw random), the
-default depth camera (128 x 96) captures each once, and every method estimates from the same
-clouds, one core, in one process:
+Seeded Task 1 scenes put the cup where the workspace does (position and handle yaw random), two
+depth cameras (128 x 96: the default one and its mirror across the workspace, `depth_cameras=2`)
+capture each once, and every method estimates from the same clouds, one core, in one process:
 
-- `ours`: `CupPoseEstimator` on the cup's segmented points (the simulator's ids), the default;
-- `ours_no_segmentation`: the same from the whole cloud (table-plane removal and clustering);
+- `ours`: `CupPoseEstimator` on the cup's segmented points (the simulator's ids), the default
+  camera alone (the paper's one sensor);
+- `ours_two_cameras`: the same on both cameras' clouds fused (the chosen set-up);
+- `ours_two_cameras_tracked`: the cup then moved by 1 cm and captured again, estimated by a
+  `CupTracker` that found it in the first capture (ICP from there; a global registration only
+  if that fit is lost): the estimate in the loop;
+- `ours_no_segmentation`, `ours_two_cameras_no_segmentation`: from the whole clouds (table-plane
+  removal and clustering);
 - `open3d_reference`: open3d's documented global registration (FPFH + RANSAC, then point-to-plane
   ICP, voxel 5 mm, as in its "Global registration" tutorial) on the segmented points. It always
   returns a pose; counting it as an estimate every time shows what our "no estimate" saves;
@@ -34,16 +40,19 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # "one core": before open3d start
 import argparse  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import open3d as o3d  # noqa: E402
+import sapien  # noqa: E402
 
 import ms_rcgrasp  # noqa: E402, F401
 from ms_rcgrasp.perception.cup_model import fpfh, load_cup_model  # noqa: E402
 from ms_rcgrasp.perception.estimator import CupPoseEstimator, pose_error  # noqa: E402
-from ms_rcgrasp.perception.pointclouds import CameraCloud, capture_camera_cloud  # noqa: E402
+from ms_rcgrasp.perception.pointclouds import CameraCloud, capture_views  # noqa: E402
+from ms_rcgrasp.perception.tracker import CupTracker  # noqa: E402
 from ms_rcgrasp.results import write_results  # noqa: E402
 
 RESULT = Path(__file__).resolve().parent / "results" / "perception.json"
@@ -51,14 +60,39 @@ WRONG_M, WRONG_DEG = 0.01, 5.0
 reg = o3d.pipelines.registration
 
 
-def capture_scenes(n: int) -> list[tuple[CameraCloud, np.ndarray, int]]:
-    env = gym.make("RCGrasp-FaceGraspDirection-v1", obs_mode="state", render_backend="cpu")
-    scenes = []
+CAMERAS = ("depth_camera", "depth_camera_2")
+MOVE_M = 0.01
+
+
+@dataclass(frozen=True)
+class Scene:
+    views: list[CameraCloud]
+    """one cloud per camera of `CAMERAS`"""
+    truth: np.ndarray
+    cup_id: int
+    moved_views: list[CameraCloud]
+    """the same scene with the cup moved by `MOVE_M` on the table"""
+    moved_truth: np.ndarray
+
+    @property
+    def cloud(self) -> CameraCloud:
+        """the default camera's: what the one-camera methods see"""
+        return self.views[0]
+
+
+def capture_scenes(n: int) -> list[Scene]:
+    env = gym.make("RCGrasp-FaceGraspDirection-v1", obs_mode="state", render_backend="cpu", depth_cameras=2)
+    rng, scenes = np.random.default_rng(0), []
     for seed in range(n):
         env.reset(seed=seed)
         raw = env.unwrapped
         truth = raw.cup.pose.to_transformation_matrix()[0].numpy().astype(np.float64)
-        scenes.append((capture_camera_cloud(env), truth, raw.cup._objs[0].per_scene_id))
+        views = capture_views(env, CAMERAS)[0]
+        heading = rng.uniform(0, 2 * np.pi)
+        raw.cup.set_pose(sapien.Pose(p=truth[:3, 3] + MOVE_M * np.array([np.cos(heading), np.sin(heading), 0.0]),
+                                     q=raw.cup.pose.q[0].numpy()))
+        moved = raw.cup.pose.to_transformation_matrix()[0].numpy().astype(np.float64)
+        scenes.append(Scene(views, truth, raw.cup._objs[0].per_scene_id, capture_views(env, CAMERAS)[0], moved))
     env.close()
     return scenes
 
@@ -101,13 +135,15 @@ def open3d_upright(cloud: CameraCloud, cup_id: int, starts: int = 12, voxel: flo
     return best
 
 
-def measure(name: str, estimate, scenes) -> dict:
-    """Run `estimate(cloud, cup_id) -> (pose | None, reason)` on every scene and summarise."""
+def measure(name: str, estimate, scenes: list[Scene], moved: bool = False) -> dict:
+    """Run `estimate(scene) -> (pose | None, reason)` on every scene, timed, and summarise against
+    the scene's truth (`moved`: the moved cup's; the estimate times itself then, see `tracked`)."""
     errors, seconds, reasons = [], [], {}
-    for cloud, truth, cup_id in scenes:
+    for scene in scenes:
         t0 = time.perf_counter()
-        pose, reason = estimate(cloud, cup_id)
-        seconds.append(time.perf_counter() - t0)
+        pose, reason, *timed = estimate(scene)
+        seconds.append(timed[0] if timed else time.perf_counter() - t0)
+        truth = scene.moved_truth if moved else scene.truth
         if pose is None:
             key = reason.split(":")[0]
             reasons[key] = reasons.get(key, 0) + 1
@@ -150,22 +186,30 @@ def main() -> None:
     scenes = capture_scenes(args.scenes)
     capture_ms = 1000 * (time.perf_counter() - t0) / args.scenes
     print(f"{args.scenes} scenes captured ({capture_ms:.0f} ms each incl. reset), "
-          f"{np.mean([(c.segmentation == i).sum() for c, _, i in scenes]):.0f} cup points on average")
+          f"{np.mean([(s.cloud.segmentation == s.cup_id).sum() for s in scenes]):.0f} cup points on average "
+          f"from the default camera, {np.mean([sum((v.segmentation == s.cup_id).sum() for v in s.views) for s in scenes]):.0f} from both")
     ours = CupPoseEstimator()
 
-    def with_ids(cloud, cup_id):
-        e = ours.estimate(cloud, cup_id)
+    def estimated(views, cup_id=None):
+        e = ours.estimate(views, cup_id)
         return e.pose, e.reason
 
-    def without_ids(cloud, cup_id):
-        e = ours.estimate(cloud)
-        return e.pose, e.reason
+    def tracked(scene: Scene):
+        """The moved cup's estimate by a tracker that found it before the move (timed alone)."""
+        tracker = CupTracker(ours)
+        tracker.estimate(scene.views, scene.cup_id)
+        t0 = time.perf_counter()
+        e = tracker.estimate(scene.moved_views, scene.cup_id)
+        return e.pose, e.reason, time.perf_counter() - t0
 
     results = {
-        "ours": measure("ours", with_ids, scenes),
-        "ours_no_segmentation": measure("ours, no segmentation", without_ids, scenes),
-        "open3d_reference": measure("open3d reference", lambda c, i: (open3d_reference(c, i), None), scenes),
-        "open3d_upright": measure("open3d upright + ICP", lambda c, i: (open3d_upright(c, i), None), scenes),
+        "ours": measure("ours, one camera", lambda s: estimated(s.cloud, s.cup_id), scenes),
+        "ours_two_cameras": measure("ours, two cameras", lambda s: estimated(s.views, s.cup_id), scenes),
+        "ours_two_cameras_tracked": measure("ours, two, tracked", tracked, scenes, moved=True),
+        "ours_no_segmentation": measure("ours, one, no segm.", lambda s: estimated(s.cloud), scenes),
+        "ours_two_cameras_no_segmentation": measure("ours, two, no segm.", lambda s: estimated(s.views), scenes),
+        "open3d_reference": measure("open3d reference", lambda s: (open3d_reference(s.cloud, s.cup_id), None), scenes),
+        "open3d_upright": measure("open3d upright + ICP", lambda s: (open3d_upright(s.cloud, s.cup_id), None), scenes),
     }
     head, reference = results["ours"], results["open3d_reference"]
     upright = results["open3d_upright"]
@@ -183,11 +227,15 @@ def main() -> None:
     print(f"over all {args.scenes} scenes: success ours {head['success_rate']:.0%}, upright ICP {upright['success_rate']:.0%}, "
           f"tutorial {reference['success_rate']:.0%}; confident wrong answers ours {head['wrong_rate']:.0%}, upright ICP "
           f"{upright['wrong_rate']:.0%}, tutorial {reference['wrong_rate']:.0%}")
+    two, loop = results["ours_two_cameras"], results["ours_two_cameras_tracked"]
+    print(f"two cameras: success {two['success_rate']:.0%} ({two['ms_per_estimate']:.0f} ms a global registration), "
+          f"tracked after a 1 cm move {loop['success_rate']:.0%} in {loop['ms_per_estimate']:.0f} ms")
     summary = {key: head[key] for key in ("median_trans_mm", "median_rot_deg", "success_rate", "failure_rate",
                                           "ms_per_estimate")}
     write_results(args.out, dict(
         **summary, wrong_rate=head["wrong_rate"], ratios=ratios, methods=results, capture_ms=capture_ms,
-        camera="depth_camera 128 x 96, fov 54 deg, fixed beside the workspace",
+        camera_setups=dict(one="depth_camera", two=" + ".join(CAMERAS)), move_m=MOVE_M,
+        camera="depth_camera 128 x 96, fov 54 deg, fixed beside the workspace; depth_camera_2 its mirror across it",
         threads="one core (sched_setaffinity) and OMP_NUM_THREADS=" + os.environ["OMP_NUM_THREADS"],
         machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
     ))

@@ -26,6 +26,9 @@ class EstimatorConfig:
     """correspondence distance of each ICP round of every start (on the coarse model), m"""
     fine_icp_distances: tuple[float, ...] = (0.006, 0.003)
     """... and of the rounds that refine the winning start (on the dense model), m"""
+    track_icp_distances: tuple[float, ...] = (0.02, 0.008, 0.003)
+    """ICP rounds of a tracked estimate from the previous pose (on the dense model), m: the first
+    reaches a cup moved a centimetre or two since"""
     icp_iterations: int = 15
     inlier_distance: float = 0.005
     """an observed point within this of the fitted model counts toward fitness, m"""
@@ -69,7 +72,12 @@ class PerceptionConfig:
     every: int = 0
     """re-estimate every this many steps (0: once per episode, at its start, when the arm is clear
     of the cup; the cup moves only once the hand touches it)"""
-    camera: str = CAMERA
+    cameras: tuple[str, ...] = (CAMERA,)
+    """the depth cameras whose clouds are fused for each estimate (the env needs as many:
+    `depth_cameras=2` adds "depth_camera_2")"""
+    tracking: bool = True
+    """within an episode, start each estimate from the last confident one (`CupTracker`) and
+    register globally only when that fit fails"""
 
 
 

@@ -16,22 +16,27 @@
    points visible from the camera were observed (a handle hidden behind the body fits "no handle
    points" perfectly, but then nothing has measured the yaw), the yaw is ambiguous.
 
+Several cameras' clouds are fused in the world frame (`views.py`: each point keeps its camera
+for normals and visibility), so the handle counts wherever any camera sees it. `track` refines the
+previous estimate by ICP alone, for the loop once the cup was found (`tracker.CupTracker`).
+
 Anything that is not a confident, unambiguous fit comes back as "no estimate" with its reason and
 confidence: a wrong pose must never pass silently into the state.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 import open3d as o3d
-from scipy.spatial import cKDTree
 
 from ..objects.cup import load_cup_spec
-from .pointclouds import CameraCloud
 from .config import EstimatorConfig
 from .cup_model import CupModel, fpfh, load_cup_model
+from .pointclouds import CameraCloud
+from .views import Observation, View, facing_indices, point_cloud, visible_indices
 
 reg = o3d.pipelines.registration
 
@@ -58,6 +63,9 @@ class PoseEstimate:
     reason: str | None = None
     """None when `pose` is set; otherwise what went wrong, in words"""
     fit: np.ndarray | None = None
+    tracked: bool = False
+    """refined from the previous estimate (`CupPoseEstimator.track`), not registered globally: no
+    yaw starts competed, so `yaw_margin` is not measured; the handle's points confirm the yaw"""
 
     @property
     def ok(self) -> bool:
@@ -67,7 +75,8 @@ class PoseEstimate:
         """JSON-ready scalars (the teleop state and recordings carry these)."""
         return dict(ok=self.ok, confidence=self.confidence, fitness=self.fitness, coverage=self.coverage,
                     rmse=None if np.isnan(self.rmse) else self.rmse, yaw_margin=self.yaw_margin,
-                    handle_points=self.handle_points, num_points=self.num_points, reason=self.reason)
+                    handle_points=self.handle_points, num_points=self.num_points, reason=self.reason,
+                    tracked=self.tracked)
 
 
 def no_estimate(reason: str, num_points: int = 0) -> PoseEstimate:
@@ -97,48 +106,88 @@ class CupPoseEstimator:
         """the starts made from RANSAC's guess: every yaw, upright and upside down (a cup's side wall
         looks the same both ways up; the rim, bottom and handle tell them apart)"""
 
-    def estimate(self, cloud: CameraCloud, cup_id: int | None = None) -> PoseEstimate:
-        """The cup's pose from `cloud`; `cup_id` selects its points by segmentation when known."""
-        if not np.isfinite(cloud.points).all():
-            raise ValueError("point cloud contains NaN or infinite coordinates")
-        candidates = ([cloud.points[cloud.segmentation == cup_id]] if cup_id is not None
-                      else self.clusters(cloud.points))
-        candidates = [c for c in candidates if len(c)]
+    def estimate(self, cloud: CameraCloud | Sequence[CameraCloud], cup_id: int | None = None) -> PoseEstimate:
+        """The cup's pose from one camera's cloud or several (fused: each keeps its viewpoint);
+        `cup_id` selects its points by segmentation when known."""
+        candidates = self._candidates(cloud, cup_id)
         if not candidates:
             return no_estimate("no cup points in the cloud" if cup_id is not None else "no cup-sized cluster in the cloud")
-        return max((self._estimate_one(points, cloud.camera_position) for points in candidates),
-                   key=lambda e: e.confidence)
+        return max((self._estimate_one(views) for views in candidates), key=lambda e: e.confidence)
+
+    def track(self, cloud: CameraCloud | Sequence[CameraCloud], previous: np.ndarray,
+              cup_id: int | None = None) -> PoseEstimate:
+        """Refine `previous` (a confident pose of this cup moments ago) on `cloud` by ICP alone, no
+        global registration: what runs in the loop once the cup was found (`CupTracker`). Judged
+        like a global fit, with the handle's points as the yaw's evidence; a fit that fails (the cup
+        moved beyond ICP's reach, or out of view) is "no estimate", and the caller registers anew."""
+        candidates = self._candidates(cloud, cup_id)
+        if not candidates:
+            return no_estimate("tracking lost: no cup points in the cloud")
+        near = min(candidates, key=lambda views: np.linalg.norm(_centroid(views) - previous[:3, 3]))
+        c, view = self.config, Observation.of(near, self.config)
+        if len(view.points) < c.min_points:
+            return no_estimate(f"tracking lost: only {len(view.points)} cup points", len(view.points))
+        best = self._fit(view, previous, view.cloud, self.model.dense, c.track_icp_distances, with_coverage=True)
+        result = dict(confidence=best.confidence, fitness=best.fitness, coverage=best.coverage, rmse=best.rmse,
+                      handle_points=best.handle_seen, num_points=len(view.points), fit=best.pose, tracked=True)
+        if best.confidence < c.min_confidence or best.handle_seen < c.min_handle_points:
+            return PoseEstimate(pose=None, reason=f"tracking lost: confidence {best.confidence:.2f}, "
+                                f"{best.handle_seen} handle points", **result)
+        return PoseEstimate(pose=best.pose, **result)
+
+    def _candidates(self, cloud: CameraCloud | Sequence[CameraCloud], cup_id: int | None) -> list[list[View]]:
+        """The point sets that may be the cup, each as its views (points, camera): the segmented
+        cup's, or every cup-sized cluster of the fused cloud split back into its cameras' points."""
+        views = [cloud] if isinstance(cloud, CameraCloud) else list(cloud)
+        if not views or not all(np.isfinite(v.points).all() for v in views):
+            raise ValueError("point cloud contains NaN or infinite coordinates" if views else "no camera cloud given")
+        if cup_id is not None:
+            candidates = [[(v.points[v.segmentation == cup_id], v.camera_position) for v in views]]
+        else:
+            points = np.concatenate([v.points for v in views])
+            source = np.concatenate([np.full(len(v.points), k) for k, v in enumerate(views)])
+            candidates = [[(points[mask & (source == k)], v.camera_position) for k, v in enumerate(views)]
+                          for mask in self._cluster_masks(points)]
+        return [[(p, camera) for p, camera in views if len(p)] for views in candidates
+                if sum(len(p) for p, _ in views)]
 
     # ---------------------------------------------------------------- isolation without segmentation
     def clusters(self, points: np.ndarray) -> list[np.ndarray]:
         """Cup-sized clusters standing on the dominant plane (the table), inside `crop` if set."""
+        return [points[mask] for mask in self._cluster_masks(points)]
+
+    def _cluster_masks(self, points: np.ndarray) -> list[np.ndarray]:
+        """`clusters` as boolean masks over `points`."""
         c = self.config
+        index = np.arange(len(points))
         if c.crop is not None:
             low, high = np.asarray(c.crop[0]), np.asarray(c.crop[1])
-            points = points[np.all((points >= low) & (points <= high), axis=1)]
-        if len(points) < 3:
+            index = index[np.all((points >= low) & (points <= high), axis=1)]
+        if len(index) < 3:
             return []
         o3d.utility.random.seed(c.seed)
-        plane, inliers = _cloud(points).segment_plane(c.plane_distance, 3, 200)
+        plane, inliers = point_cloud(points[index]).segment_plane(c.plane_distance, 3, 200)
         plane = np.asarray(plane) if plane[2] >= 0 else -np.asarray(plane)  # normal up, toward the cup
-        rest = np.delete(points, inliers, axis=0)
-        rest = rest[rest @ plane[:3] + plane[3] > c.plane_distance]
-        if len(rest) == 0:
+        index = np.delete(index, inliers)
+        index = index[points[index] @ plane[:3] + plane[3] > c.plane_distance]
+        if len(index) == 0:
             return []
-        labels = np.asarray(_cloud(rest).cluster_dbscan(c.cluster_eps, c.cluster_min_points))
+        labels = np.asarray(point_cloud(points[index]).cluster_dbscan(c.cluster_eps, c.cluster_min_points))
         out = []
         for label in range(labels.max() + 1):
-            member = rest[labels == label]
+            member = points[index[labels == label]]
             extent = np.linalg.norm(member.max(0) - member.min(0))
             stands = (member @ plane[:3] + plane[3]).min() <= c.support_gap
             if c.cup_extent[0] <= extent <= c.cup_extent[1] and stands:
-                out.append(member)
+                mask = np.zeros(len(points), dtype=bool)
+                mask[index[labels == label]] = True
+                out.append(mask)
         return out
 
     # ---------------------------------------------------------------- registration
-    def _estimate_one(self, points: np.ndarray, camera: np.ndarray) -> PoseEstimate:
+    def _estimate_one(self, views: list[View]) -> PoseEstimate:
         c = self.config
-        view = _Observation.of(points, camera, c)
+        view = Observation.of(views, c)
         n = len(view.points)
         if n < c.min_points:
             return no_estimate(f"only {n} cup points (at least {c.min_points} needed): empty or occluded view", n)
@@ -162,16 +211,14 @@ class CupPoseEstimator:
                                 "the best fit at another yaw", **result)
         return PoseEstimate(pose=best.pose, **result)
 
-    def _starts(self, view: _Observation) -> list[np.ndarray]:
+    def _starts(self, view: Observation) -> list[np.ndarray]:
         """RANSAC's guess turned to every yaw both ways up, plus the cup standing upright on the
         support plane at every yaw (the prior of a cup on a table: RANSAC on a few hundred points
         of a body of revolution often gets the axis wrong)."""
         guess = self._global_guess(view.cloud)
         up = np.asarray(self.config.up, dtype=np.float64)
-        away = view.points.mean(0) - view.camera
-        away -= (away @ up) * up
-        # the visible wall lies on the camera's side of the axis: start half a radius behind it
-        centre = view.points.mean(0) + 0.5 * load_cup_spec().outer_radius * away / max(np.linalg.norm(away), 1e-9)
+        # the visible wall lies on the cameras' side of the axis: start up to half a radius behind it
+        centre = view.points.mean(0) + 0.5 * load_cup_spec().outer_radius * view.toward_axis
         upright = np.eye(4)
         upright[:3, :3] = _frame_with_z(up)
         upright[:3, 3] = centre - ((centre - view.points[np.argmin(view.points @ up)]) @ up) * up  # on the lowest point
@@ -193,7 +240,7 @@ class CupPoseEstimator:
             criteria=reg.RANSACConvergenceCriteria(c.ransac_iterations, 0.999))
         return np.asarray(result.transformation)
 
-    def _fit(self, view: _Observation, start: np.ndarray, source: o3d.geometry.PointCloud,
+    def _fit(self, view: Observation, start: np.ndarray, source: o3d.geometry.PointCloud,
              model: o3d.geometry.PointCloud, distances: tuple[float, ...], with_coverage: bool = False) -> _Fit:
         """Point-to-plane ICP of `source` (observed points) onto the side of `model` that faces the
         camera, from `start`, then the score.
@@ -205,14 +252,14 @@ class CupPoseEstimator:
         """
         pose = start
         for distance in distances:
-            target = model.select_by_index(_facing_indices(model, pose, view.camera))
+            target = model.select_by_index(facing_indices(model, pose, view.cameras))
             world_to_model = reg.registration_icp(
                 source, target, distance, np.linalg.inv(pose), reg.TransformationEstimationPointToPlane(),
                 reg.ICPConvergenceCriteria(max_iteration=self.config.icp_iterations)).transformation
             pose = np.linalg.inv(world_to_model)
         return self._score(view, pose, with_coverage)
 
-    def _judged(self, fits: list[_Fit], view: _Observation) -> list[_Fit]:
+    def _judged(self, fits: list[_Fit], view: Observation) -> list[_Fit]:
         """The fits with coverage computed where it can matter, best fitness first.
 
         Confidence is fitness x coverage <= fitness, so once a fit's fitness is more than
@@ -229,7 +276,7 @@ class CupPoseEstimator:
             best = max(best, fits[i].confidence)
         return fits
 
-    def _score(self, view: _Observation, pose: np.ndarray, with_coverage: bool = False) -> _Fit:
+    def _score(self, view: Observation, pose: np.ndarray, with_coverage: bool = False) -> _Fit:
         """Fitness and RMSE of the observed points against the dense model; with coverage of the
         model points visible from the camera (hidden point removal) by the observed ones."""
         c = self.config
@@ -240,53 +287,20 @@ class CupPoseEstimator:
         coverage, handle_seen = self._coverage(view, pose) if with_coverage else (0.0, 0)
         return _Fit(pose=pose, fitness=float(inliers.mean()), coverage=coverage, rmse=rmse, handle_seen=handle_seen)
 
-    def _coverage(self, view: _Observation, pose: np.ndarray) -> tuple[float, int]:
-        """(share of the model points visible from the camera at `pose` that have an observed
-        neighbour, how many of those matched points lie on the handle)."""
-        facing = _facing_indices(self.model.coarse, pose, view.camera)
-        if len(facing) < 4:
+    def _coverage(self, view: Observation, pose: np.ndarray) -> tuple[float, int]:
+        """(share of the model points some camera sees at `pose` that have an observed neighbour,
+        how many of those matched points lie on the handle)."""
+        visible = visible_indices(self.model.coarse, pose, view.cameras)
+        if len(visible) == 0:
             return 0.0, 0
-        front = np.asarray(self.model.coarse.points)[facing] @ pose[:3, :3].T + pose[:3, 3]
-        _, visible = _cloud(front).hidden_point_removal(view.camera, 100 * np.linalg.norm(view.camera - front.mean(0)))
-        if not visible:
-            return 0.0, 0
-        gaps, _ = view.tree.query(front[visible], distance_upper_bound=self.config.coverage_distance)
+        front = np.asarray(self.model.coarse.points)[visible] @ pose[:3, :3].T + pose[:3, 3]
+        gaps, _ = view.tree.query(front, distance_upper_bound=self.config.coverage_distance)
         matched = np.isfinite(gaps)
-        handle = self.model.coarse_handle[facing[visible]]
-        return float(matched.mean()), int((matched & handle).sum())
+        return float(matched.mean()), int((matched & self.model.coarse_handle[visible]).sum())
 
 
-@dataclass(frozen=True)
-class _Observation:
-    """The observed cup points prepared once for every start: downsampled, with camera-facing
-    normals, a coarser copy for the starts' ICP and a KD-tree for coverage."""
-
-    cloud: o3d.geometry.PointCloud
-    coarse: o3d.geometry.PointCloud
-    points: np.ndarray
-    tree: cKDTree
-    camera: np.ndarray
-
-    @classmethod
-    def of(cls, points: np.ndarray, camera: np.ndarray, config: EstimatorConfig) -> _Observation:
-        cloud = _cloud(points).voxel_down_sample(config.voxel)
-        if len(cloud.points) >= 3:
-            cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=config.normal_radius, max_nn=30))
-            cloud.orient_normals_towards_camera_location(camera)
-        down = np.asarray(cloud.points)
-        return cls(cloud=cloud, coarse=cloud.voxel_down_sample(config.coarse_voxel), points=down,
-                   tree=cKDTree(down) if len(down) else None, camera=np.asarray(camera, dtype=np.float64))
-
-
-def _facing_indices(model: o3d.geometry.PointCloud, pose: np.ndarray, camera: np.ndarray) -> np.ndarray:
-    """Indices of the model points whose normals face `camera` when the model is at `pose`."""
-    points, normals = np.asarray(model.points), np.asarray(model.normals)
-    camera_in_model = (camera - pose[:3, 3]) @ pose[:3, :3]
-    return np.flatnonzero(np.einsum("ij,ij->i", normals, camera_in_model - points) > 0)
-
-
-def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
-    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+def _centroid(views: list[View]) -> np.ndarray:
+    return np.concatenate([points for points, _ in views]).mean(0)
 
 
 def _rot_z(angle: float) -> np.ndarray:

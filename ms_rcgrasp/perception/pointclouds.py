@@ -30,8 +30,10 @@ class CameraCloud:
 
     @classmethod
     def from_observation(cls, obs: dict, camera: str = CAMERA, env_index: int = 0) -> CameraCloud:
-        """The cloud of a ManiSkill `pointcloud` observation (`obs_mode="pointcloud"`; the RCGrasp
-        envs fuse one camera, `camera`, whose pose gives the viewpoint)."""
+        """The cloud of a ManiSkill `pointcloud` observation (`obs_mode="pointcloud"`) of an env with
+        one depth camera, `camera`, whose pose gives the viewpoint (ManiSkill fuses every camera
+        into one cloud without saying which point came from which: for `depth_cameras=2` use
+        `capture_views`)."""
         cloud = obs["pointcloud"]
         xyzw = _numpy(cloud["xyzw"][env_index])
         segmentation = _numpy(cloud["segmentation"][env_index]).reshape(-1).astype(np.int64)
@@ -76,6 +78,13 @@ def capture_camera_clouds(env, camera: str = CAMERA) -> list[CameraCloud]:
 def capture_camera_cloud(env, camera: str = CAMERA, env_index: int = 0) -> CameraCloud:
     """Env `env_index`'s cloud (see `capture_camera_clouds`)."""
     return capture_camera_clouds(env, camera)[env_index]
+
+
+def capture_views(env, cameras: tuple[str, ...] = (CAMERA,)) -> list[list[CameraCloud]]:
+    """Every env's clouds from each of `cameras` ([env][camera]), each in the world frame with its
+    own viewpoint: the estimator fuses them (`CupPoseEstimator.estimate` takes the list)."""
+    per_camera = [capture_camera_clouds(env, camera) for camera in cameras]
+    return [list(views) for views in zip(*per_camera)]
 
 
 def _numpy(x) -> np.ndarray:

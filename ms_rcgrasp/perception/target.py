@@ -19,15 +19,18 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 from scipy.spatial.transform import Rotation
 
-from .pointclouds import capture_camera_clouds
 from .config import PerceptionConfig
 from .estimator import CupPoseEstimator
+from .pointclouds import capture_views
+from .tracker import CupTracker
 
 
 class PerceivedTarget:
     def __init__(self, config: PerceptionConfig, prior: np.ndarray, num_envs: int):
         self.config = config
         self.estimator = CupPoseEstimator(config.estimator)
+        self.trackers = [CupTracker(self.estimator) for _ in range(num_envs)]
+        """per env: with `config.tracking`, estimates after the first start from the last confident one"""
         self.prior = np.asarray(prior, dtype=np.float64)
         self.pose = np.repeat(self.prior[None], num_envs, axis=0)
         """[B, 4, 4] world pose each env's target entry shows"""
@@ -41,14 +44,19 @@ class PerceivedTarget:
         self.pose[idx] = self.prior
         self.estimated[idx] = False
         self.confidence[idx] = 0.0
+        for i in idx.tolist():
+            self.trackers[i].reset()
         self._as_pose = None
 
     def update(self, env, env_idx: torch.Tensor) -> None:
-        """Capture the camera and estimate the cup's pose in the envs `env_idx`."""
-        clouds = capture_camera_clouds(env, self.config.camera)
+        """Capture the cameras and estimate the cup's pose in the envs `env_idx`."""
+        views = capture_views(env, self.config.cameras)
         for i in env_idx.cpu().numpy().tolist():
             cup_id = env.cup._objs[i].per_scene_id if self.config.use_segmentation else None
-            estimate = self.estimator.estimate(clouds[i], cup_id)
+            if self.config.tracking:
+                estimate = self.trackers[i].estimate(views[i], cup_id)
+            else:
+                estimate = self.estimator.estimate(views[i], cup_id)
             self.confidence[i] = estimate.confidence
             if estimate.ok:
                 self.pose[i] = estimate.pose

@@ -48,7 +48,11 @@ class Workspace:
 
 # The paper's RGB-D sensor (a RealSense SR305) is fixed beside the workspace, looking at the cup.
 DEPTH_CAMERA_EYE = (-0.05, 0.50, 0.45)
+SECOND_DEPTH_CAMERA_EYE = (-0.05, -0.50, 0.45)
+"""`depth_cameras=2`: a second sensor mirrored across the workspace, so that a handle hidden behind
+the body from one side is seen from the other (docs/perception.md)"""
 RENDER_CAMERA_EYE = (0.22, 0.50, 0.48)
+DEPTH_CAMERAS = ("depth_camera", "depth_camera_2")
 GRASP_MARKER_COLOR = (0.1, 0.3, 1.0, 1.0)  # the paper's blue "target direction" line
 
 
@@ -75,8 +79,10 @@ class RCGraspBaseEnv(BaseEnv):
     agent: RCGraspArm
 
     def __init__(self, *args, robot_uids="rcgrasp_arm", workspace: Workspace | None = None, cup: str = "default",
-                 **kwargs):
-        self.workspace = workspace or Workspace()
+                 depth_cameras: int = 1, **kwargs):
+        if depth_cameras not in (1, 2):
+            raise ValueError(f"depth_cameras must be 1 (the paper's sensor) or 2 (a second one opposite), got {depth_cameras!r}")
+        self.workspace, self.depth_cameras = workspace or Workspace(), depth_cameras
         self.cups = resolve_cups(cup)
         self.cup_spec = load_cup_spec(self.cups[0])
         if len(self.cups) > 1:
@@ -94,8 +100,9 @@ class RCGraspBaseEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         target = (*self.workspace.cup_center, 0.05)
-        pose = sapien_utils.look_at(eye=DEPTH_CAMERA_EYE, target=target)
-        return [CameraConfig("depth_camera", pose, width=128, height=96, fov=np.deg2rad(54), near=0.05, far=3.0)]
+        eyes = (DEPTH_CAMERA_EYE, SECOND_DEPTH_CAMERA_EYE)[: self.depth_cameras]
+        return [CameraConfig(name, sapien_utils.look_at(eye=eye, target=target), width=128, height=96,
+                             fov=np.deg2rad(54), near=0.05, far=3.0) for name, eye in zip(DEPTH_CAMERAS, eyes)]
 
     @property
     def _default_human_render_camera_configs(self):

@@ -125,6 +125,11 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         if self.target_source == "perceived":
             from ..perception.target import PerceivedTarget, workspace_prior  # open3d only when asked for
 
+            cameras = [c.uid for c in self._default_sensor_configs]
+            missing = [c for c in self.perception_config.cameras if c not in cameras]
+            if missing:
+                raise ValueError(f"perception cameras {missing} are not in this env (it has {cameras}; "
+                                 f"depth_cameras=2 adds depth_camera_2)")
             prior = workspace_prior(self.workspace.cup_center, float(np.mean(self.workspace.handle_yaw)))
             self.perceived_target = PerceivedTarget(self.perception_config, prior, n)
 
