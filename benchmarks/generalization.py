@@ -21,7 +21,7 @@ from orchestrator.run_state import learned_policies
 
 from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
 from ms_rcgrasp.rl.variants import variant_label
-from ms_rcgrasp.results import read_results, write_results
+from ms_rcgrasp.results import write_results, write_run_rows
 from ms_rcgrasp.seeds import TEST
 
 RESULT = Path(__file__).resolve().parent / "results" / "generalization.json"
@@ -61,16 +61,9 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     if args.quick:
         args.episodes = 2
-    result = read_results(args.out)
-    rows = result.setdefault("rows", {})
-    for spec in args.run:
-        name, _, folder = spec.partition("=")
-        if not folder:
-            raise SystemExit(f"--run takes NAME=RUN_DIR, got {spec!r}")
-        rows[name] = run_row(Path(folder), args.episodes)
-        write_results(args.out, result)
+    result = write_run_rows(args.out, args.run, lambda run_dir: run_row(run_dir, args.episodes))
     if not args.no_expert:
-        rows["expert"] = expert_row(args.episodes)
+        result.setdefault("rows", {})["expert"] = expert_row(args.episodes)
         write_results(args.out, result)
     return result
 

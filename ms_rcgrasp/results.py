@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import Callable
 
 
 def write_results(path: Path, result: dict) -> None:
@@ -32,3 +33,17 @@ def read_results(path: Path) -> dict:
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a results file holds a JSON object, got {type(data).__name__}")
     return data
+
+
+def write_run_rows(path: Path, specs: list[str], row: Callable[[Path], dict]) -> dict:
+    """Measure each `NAME=RUN_DIR` of `specs` with `row` into the file's `rows` under NAME, written
+    after each run (a stopped command keeps what it measured); rows not named keep their entries."""
+    result = read_results(path)
+    rows = result.setdefault("rows", {})
+    for spec in specs:
+        name, _, folder = spec.partition("=")
+        if not name or not folder:
+            raise SystemExit(f"--run takes NAME=RUN_DIR, got {spec!r}")
+        rows[name] = row(Path(folder))
+        write_results(path, result)
+    return result

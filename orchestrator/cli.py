@@ -75,6 +75,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from ms_rcgrasp.perception.config import perceived_env_kwargs
     from ms_rcgrasp.rl.evaluation import evaluate
     from ms_rcgrasp.seeds import EVALUATION, SeedRange
 
@@ -89,9 +90,16 @@ def _eval(args: argparse.Namespace) -> int:
         raise SystemExit(f"rcgrasp eval: {exc}") from None
     seeds = EVALUATION if args.seed_base is None else SeedRange(f"from {args.seed_base}", args.seed_base, args.episodes)
     out = Path(args.out) if args.out else run_dir / ("eval.json" if args.seed_base is None else f"eval_seed{args.seed_base}.json")
+    env_kwargs = state.evaluation_env_kwargs()
+    if args.perceived:
+        try:
+            env_kwargs.update(perceived_env_kwargs(args.cameras, args.every))
+        except ValueError as exc:
+            raise SystemExit(f"rcgrasp eval: {exc}") from None
+        out = out.with_name(out.stem + "_perceived.json") if not args.out else out
     result = evaluate(policies, args.episodes, single_policy=config.experiment != "fused",
                       demo_mean_steps=state.demo_mean_steps, seeds=seeds,
-                      video_dir=run_dir / "videos" if args.video else None, env_kwargs=state.evaluation_env_kwargs())
+                      video_dir=run_dir / "videos" if args.video else None, env_kwargs=env_kwargs)
     print(json.dumps(result, indent=1))
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}", file=sys.stderr)
@@ -108,6 +116,12 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="result file (default: the run's eval.json; eval_seed<N>.json with --seed-base, "
                                  "so the run's own evaluation stays)")
     p.add_argument("--video", action="store_true", help="also write videos of the first episodes (RecordEpisode)")
+    p.add_argument("--perceived", action="store_true",
+                   help="the state's target entries from the depth cameras' pose estimates, not the simulator "
+                        "(until the first confident estimate: the workspace prior; counted in the result)")
+    p.add_argument("--cameras", type=int, choices=(1, 2), default=2, help="with --perceived: depth cameras fused")
+    p.add_argument("--every", type=int, default=10,
+                   help="with --perceived: re-estimate every N steps (tracked from the last estimate; 0: at the start only)")
     p.set_defaults(func=_eval)
 
 

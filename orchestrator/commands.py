@@ -141,7 +141,8 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 BENCHMARKS = {"env": "env_step", "teleop": "teleop", "pipeline": "pipeline", "sample-efficiency": "sample_efficiency",
-              "perception": "perception", "faults": "faults", "generalization": "generalization"}
+              "perception": "perception", "faults": "faults", "generalization": "generalization",
+              "perceived-grasp": "perceived_grasp"}
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:

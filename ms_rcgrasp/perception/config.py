@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from ..config_dicts import config_argument
 
 CAMERA = "depth_camera"
+CAMERAS = (CAMERA, "depth_camera_2")
+"""the envs' depth cameras: the paper's one sensor, and with `depth_cameras=2` its mirror"""
 TARGET_SOURCES = ("sim", "perceived")
 
 
@@ -29,6 +31,9 @@ class EstimatorConfig:
     track_icp_distances: tuple[float, ...] = (0.02, 0.008, 0.003)
     """ICP rounds of a tracked estimate from the previous pose (on the dense model), m: the first
     reaches a cup moved a centimetre or two since"""
+    track_max_shift: float = 0.03
+    """a cup whose points moved farther than this along the table since the last estimate is
+    registered globally again instead of tracked (it may have been turned as well), m"""
     icp_iterations: int = 15
     inlier_distance: float = 0.005
     """an observed point within this of the fitted model counts toward fitness, m"""
@@ -80,6 +85,15 @@ class PerceptionConfig:
     register globally only when that fit fails"""
 
 
+
+
+def perceived_env_kwargs(cameras: int = 2, every: int = 10) -> dict:
+    """Env kwargs for a perceived target fused from `cameras` depth cameras, re-estimated (tracked)
+    every `every` steps (0: at the episode's start only): what `rcgrasp eval --perceived` runs."""
+    if cameras not in (1, 2) or every < 0:
+        raise ValueError(f"a perceived target needs 1 or 2 cameras and every >= 0, got {cameras} and {every}")
+    return dict(target_source="perceived", depth_cameras=cameras,
+                perception=dict(cameras=list(CAMERAS[:cameras]), every=every, tracking=True))
 
 
 def perception_config(value: PerceptionConfig | dict | None) -> PerceptionConfig:

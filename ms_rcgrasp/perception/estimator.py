@@ -36,7 +36,7 @@ from ..objects.cup import load_cup_spec
 from .config import EstimatorConfig
 from .cup_model import CupModel, fpfh, load_cup_model
 from .pointclouds import CameraCloud
-from .views import Observation, View, facing_indices, point_cloud, visible_indices
+from .views import Observation, View, cluster_masks, facing_indices, visible_indices
 
 reg = o3d.pipelines.registration
 
@@ -127,13 +127,32 @@ class CupPoseEstimator:
         c, view = self.config, Observation.of(near, self.config)
         if len(view.points) < c.min_points:
             return no_estimate(f"tracking lost: only {len(view.points)} cup points", len(view.points))
-        best = self._fit(view, previous, view.cloud, self.model.dense, c.track_icp_distances, with_coverage=True)
+        start = self._shifted(previous, view)
+        jump = float(np.linalg.norm(start[:3, 3] - previous[:3, 3]))
+        if jump > c.track_max_shift:  # picked up and put down, perhaps turned: register it anew
+            return no_estimate(f"tracking lost: the cup moved {100 * jump:.0f} cm since the last estimate", len(view.points))
+        best = self._fit(view, start, view.cloud, self.model.dense, c.track_icp_distances, with_coverage=True)
         result = dict(confidence=best.confidence, fitness=best.fitness, coverage=best.coverage, rmse=best.rmse,
                       handle_points=best.handle_seen, num_points=len(view.points), fit=best.pose, tracked=True)
         if best.confidence < c.min_confidence or best.handle_seen < c.min_handle_points:
             return PoseEstimate(pose=None, reason=f"tracking lost: confidence {best.confidence:.2f}, "
                                 f"{best.handle_seen} handle points", **result)
         return PoseEstimate(pose=best.pose, **result)
+
+    def _shifted(self, previous: np.ndarray, view: Observation) -> np.ndarray:
+        """`previous` moved along the table by how far the observed points' centroid lies from the
+        centroid of what the cameras would see of the cup at `previous`: ICP then starts within a
+        millimetre or so, and a body of revolution pulled a centimetre sideways does not turn
+        about its axis on the way (one tracked fit of a 1 cm move settled 8 degrees off without)."""
+        visible = visible_indices(self.model.coarse, previous, view.cameras)
+        if len(visible) == 0:
+            return previous
+        expected = (np.asarray(self.model.coarse.points)[visible] @ previous[:3, :3].T + previous[:3, 3]).mean(0)
+        up = np.asarray(self.config.up, dtype=np.float64)
+        shift = view.points.mean(0) - expected
+        moved = previous.copy()
+        moved[:3, 3] += shift - (shift @ up) * up
+        return moved
 
     def _candidates(self, cloud: CameraCloud | Sequence[CameraCloud], cup_id: int | None) -> list[list[View]]:
         """The point sets that may be the cup, each as its views (points, camera): the segmented
@@ -147,42 +166,14 @@ class CupPoseEstimator:
             points = np.concatenate([v.points for v in views])
             source = np.concatenate([np.full(len(v.points), k) for k, v in enumerate(views)])
             candidates = [[(points[mask & (source == k)], v.camera_position) for k, v in enumerate(views)]
-                          for mask in self._cluster_masks(points)]
+                          for mask in cluster_masks(points, self.config)]
         return [[(p, camera) for p, camera in views if len(p)] for views in candidates
                 if sum(len(p) for p, _ in views)]
 
     # ---------------------------------------------------------------- isolation without segmentation
     def clusters(self, points: np.ndarray) -> list[np.ndarray]:
         """Cup-sized clusters standing on the dominant plane (the table), inside `crop` if set."""
-        return [points[mask] for mask in self._cluster_masks(points)]
-
-    def _cluster_masks(self, points: np.ndarray) -> list[np.ndarray]:
-        """`clusters` as boolean masks over `points`."""
-        c = self.config
-        index = np.arange(len(points))
-        if c.crop is not None:
-            low, high = np.asarray(c.crop[0]), np.asarray(c.crop[1])
-            index = index[np.all((points >= low) & (points <= high), axis=1)]
-        if len(index) < 3:
-            return []
-        o3d.utility.random.seed(c.seed)
-        plane, inliers = point_cloud(points[index]).segment_plane(c.plane_distance, 3, 200)
-        plane = np.asarray(plane) if plane[2] >= 0 else -np.asarray(plane)  # normal up, toward the cup
-        index = np.delete(index, inliers)
-        index = index[points[index] @ plane[:3] + plane[3] > c.plane_distance]
-        if len(index) == 0:
-            return []
-        labels = np.asarray(point_cloud(points[index]).cluster_dbscan(c.cluster_eps, c.cluster_min_points))
-        out = []
-        for label in range(labels.max() + 1):
-            member = points[index[labels == label]]
-            extent = np.linalg.norm(member.max(0) - member.min(0))
-            stands = (member @ plane[:3] + plane[3]).min() <= c.support_gap
-            if c.cup_extent[0] <= extent <= c.cup_extent[1] and stands:
-                mask = np.zeros(len(points), dtype=bool)
-                mask[index[labels == label]] = True
-                out.append(mask)
-        return out
+        return [points[mask] for mask in cluster_masks(points, self.config)]
 
     # ---------------------------------------------------------------- registration
     def _estimate_one(self, views: list[View]) -> PoseEstimate:

@@ -1,5 +1,5 @@
-"""The observed cup points of one or more depth cameras, fused in the world frame, and the
-geometry that judges a fitted model against them.
+"""The observed cup points of one or more depth cameras, fused in the world frame, the geometry
+that judges a fitted model against them, and the cup's isolation without segmentation.
 
 Every camera's cloud is already in the world frame, so fusing views is their union; what a view
 keeps of its own is its viewpoint. Normals are oriented toward the camera that saw each point,
@@ -84,6 +84,35 @@ def visible_indices(model: o3d.geometry.PointCloud, pose: np.ndarray, cameras: n
         _, visible = point_cloud(front).hidden_point_removal(camera, 100 * np.linalg.norm(camera - front.mean(0)))
         seen.append(facing[np.asarray(visible, dtype=np.int64)])
     return np.unique(np.concatenate(seen)) if seen else np.zeros(0, dtype=np.int64)
+
+
+def cluster_masks(points: np.ndarray, c: EstimatorConfig) -> list[np.ndarray]:
+    """Without segmentation: boolean masks over `points` of the cup-sized clusters standing on the
+    dominant plane (the table; RANSAC), inside `c.crop` if set (DBSCAN clusters of the rest)."""
+    index = np.arange(len(points))
+    if c.crop is not None:
+        low, high = np.asarray(c.crop[0]), np.asarray(c.crop[1])
+        index = index[np.all((points >= low) & (points <= high), axis=1)]
+    if len(index) < 3:
+        return []
+    o3d.utility.random.seed(c.seed)
+    plane, inliers = point_cloud(points[index]).segment_plane(c.plane_distance, 3, 200)
+    plane = np.asarray(plane) if plane[2] >= 0 else -np.asarray(plane)  # normal up, toward the cup
+    index = np.delete(index, inliers)
+    index = index[points[index] @ plane[:3] + plane[3] > c.plane_distance]
+    if len(index) == 0:
+        return []
+    labels = np.asarray(point_cloud(points[index]).cluster_dbscan(c.cluster_eps, c.cluster_min_points))
+    out = []
+    for label in range(labels.max() + 1):
+        member = points[index[labels == label]]
+        extent = np.linalg.norm(member.max(0) - member.min(0))
+        stands = (member @ plane[:3] + plane[3]).min() <= c.support_gap
+        if c.cup_extent[0] <= extent <= c.cup_extent[1] and stands:
+            mask = np.zeros(len(points), dtype=bool)
+            mask[index[labels == label]] = True
+            out.append(mask)
+    return out
 
 
 def point_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:

@@ -61,15 +61,20 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
     With `hold`, a success of an env that ends with Task 3 is followed by the hold test."""
     obs, info = env.reset(seed=seed)
     task = 1 if single_policy else int(info["next_task"])
-    start, steps, completed = True, 0, 0
+    start, steps, completed, unestimated = True, 0, 0, 0
+    perceived = "target_estimated" in info  # `target_source="perceived"`: count what the policy saw
+    started_unestimated = perceived and not bool(info["target_estimated"])
     while True:
         obs, _, terminated, truncated, info = env.step(act(obs, task, start))
         steps += 1
+        unestimated += int(perceived and not bool(info["target_estimated"]))
         next_task = 1 if single_policy else int(info["next_task"])
         completed += int(bool(info.get("task_success", False)))
         if terminated or truncated:
             result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
                           seed=seed)
+            if perceived:
+                result.update(unestimated_steps=unestimated, started_unestimated=started_unestimated)
             if hold is not None and result["success"] and env.unwrapped.task_sequence[-1] == 3:
                 result["hold"] = lift_and_check(env, hold)
             return result
@@ -162,7 +167,17 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
                 outcomes=outcomes, mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
-                env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps)
+                env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps,
+                **_perceived_counts(results))
+
+
+def _perceived_counts(results: list[dict]) -> dict:
+    """With a perceived target: the steps the policy acted on the workspace prior (no confident
+    estimate yet in the episode), and the episodes that started so."""
+    if not results or "unestimated_steps" not in results[0]:
+        return {}
+    return dict(unestimated_steps=int(sum(r["unestimated_steps"] for r in results)),
+                episodes_started_unestimated=int(sum(r["started_unestimated"] for r in results)))
 
 
 def _mean_placement(tests: list[dict]) -> dict[str, float] | None:

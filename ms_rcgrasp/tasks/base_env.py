@@ -24,6 +24,7 @@ from transforms3d.euler import euler2quat
 from ..agents import RCGraspArm
 from ..objects.catalog import resolve_cups
 from ..objects.cup import build_cup, grasp_pose_world, load_cup_spec
+from ..perception.config import CAMERAS
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ SECOND_DEPTH_CAMERA_EYE = (-0.05, -0.50, 0.45)
 """`depth_cameras=2`: a second sensor mirrored across the workspace, so that a handle hidden behind
 the body from one side is seen from the other (docs/perception.md)"""
 RENDER_CAMERA_EYE = (0.22, 0.50, 0.48)
-DEPTH_CAMERAS = ("depth_camera", "depth_camera_2")
+DEPTH_CAMERAS = CAMERAS
 GRASP_MARKER_COLOR = (0.1, 0.3, 1.0, 1.0)  # the paper's blue "target direction" line
 
 

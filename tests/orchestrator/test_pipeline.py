@@ -116,6 +116,25 @@ def test_a_run_directory_moved_elsewhere_evaluates_and_resumes_from_any_director
     assert missing.returncode != 0 and "not a run directory" in missing.stderr and "Traceback" not in missing.stderr
 
 
+def test_a_run_evaluates_on_perceived_cup_poses_beside_the_simulators(smoke_run, tmp_path):
+    """`rcgrasp eval --perceived` (both cameras, tracked every N steps) counts what the policy saw
+    without an estimate; the perceived-grasp benchmark puts both sources in one row that names
+    the run."""
+    perceived = _rcgrasp("eval", str(smoke_run), "--episodes", "1", "--perceived", "--every", "5",
+                         "--out", str(tmp_path / "p.json"), cwd=tmp_path)
+    assert perceived.returncode == 0, perceived.stderr[-2000:]
+    result = json.loads((tmp_path / "p.json").read_text())
+    assert result["episodes"] == 1 and 0 <= result["unestimated_steps"] <= result["env_steps"]
+    bad = _rcgrasp("eval", str(smoke_run), "--perceived", "--every", "-1", cwd=tmp_path)
+    assert bad.returncode != 0 and "every" in bad.stderr and "Traceback" not in bad.stderr
+    out = tmp_path / "perceived_grasp.json"
+    bench = _rcgrasp("bench", "perceived-grasp", "--run", f"smoke={smoke_run}", "--quick", "--out", str(out), cwd=tmp_path)
+    assert bench.returncode == 0, bench.stderr[-2000:]
+    row = json.loads(out.read_text())["rows"]["smoke"]
+    assert row["sim"]["episodes"] == row["perceived"]["episodes"] == 2 and row["cameras"] == 2
+    assert row["commit"] and row["evaluated_at"] and row["policy_variant"] and "unestimated_steps" in row["perceived"]
+
+
 def _step_stage_start(switches: list[dict], task: int) -> int:
     """The task's env steps when it entered the step-penalty stage."""
     return next(s["task_steps"] for s in switches if s["task"] == task and s["target"] == "rl+step")

@@ -65,3 +65,20 @@ def test_the_expert_grasps_are_lift_tested_and_hold():
     assert held["depth_mm"] < 1.0 and held["closing_mm"] < 1.0 and held["roll_deg"] < 1.0, "the expert closes on the point"
     task1 = evaluate_expert(episodes=1, env_id="RCGrasp-FaceGraspDirection-v1")
     assert task1["hold_tested"] == 0 and task1["hold_rate"] is None  # no grasp to lift before Task 3
+
+
+def test_a_perceived_evaluation_counts_the_steps_without_an_estimate():
+    """With the perceived target, every step the policy acts on the workspace prior is counted:
+    an estimator that is never confident leaves all of them so, a working one none."""
+    from ms_rcgrasp.perception.config import perceived_env_kwargs
+
+    torch.manual_seed(0)
+    policy = RecurrentPolicy(PolicyConfig(hidden=16, layers=1))
+    kwargs = {"max_episode_steps": 6, **perceived_env_kwargs(cameras=2, every=3)}
+    seeing = evaluate({1: policy}, episodes=1, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs=kwargs)
+    assert seeing["unestimated_steps"] == 0 and seeing["episodes_started_unestimated"] == 0
+    blind = dict(kwargs, perception={**kwargs["perception"], "estimator": {"min_confidence": 1.01}})
+    result = evaluate({1: policy}, episodes=1, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs=blind)
+    assert result["unestimated_steps"] == result["env_steps"] == 6 and result["episodes_started_unestimated"] == 1
+    plain = evaluate({1: policy}, episodes=1, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs={"max_episode_steps": 6})
+    assert "unestimated_steps" not in plain, "a simulator target has nothing to count"
