@@ -33,7 +33,7 @@ def prepare_demo_set(run_dir: Path, state: RunState, config: OrchestratorConfig,
                          parallel=max(1, recorders))
         state.demos = stored_path(run_dir, folder)
     demos = DemoSet(resolved_path(run_dir, state.demos))
-    demos.require_grasp()  # a set given for another grasp fails here, not in phase 1
+    demos.require_grasp(cup=config.train.env.kwargs.get("cup", "default"))  # a set for another grasp fails here
     summary = demos.summary()
     state.demo_mean_steps = summary["mean_episode_steps"]
     return (f"demos: {summary['successful']} successful of {summary['episodes']} in {state.demos}, "

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..objects.catalog import resolve_cups
 from ..objects.cup import load_cup_spec
 from .episodes import Episode, RecordingError, read_episode
 from .starts import DemoStarts
@@ -58,16 +59,30 @@ class DemoSet:
                 self.skipped[path.name] = str(exc)
                 log.warning("skipping %s", exc)
 
-    def require_grasp(self, grasp: dict[str, list[float]] | None = None, atol: float = 1e-6) -> None:
-        """Raise unless every episode was recorded for `grasp` (`CupSpec.grasp_record`; default:
-        the cup's own): the pose state holds the cup's pose, not the grasp frame, so demos of
-        another grasp would train without complaint toward the wrong hand pose."""
-        grasp = grasp or load_cup_spec().grasp_record()
-        wrong = [e.path.name for e in self.episodes if not _same_grasp(e.start.get("grasp"), grasp, atol)]
+    def require_grasp(self, grasp: dict[str, list[float]] | None = None, atol: float = 1e-6, cup: str = "default") -> None:
+        """Raise unless every episode was recorded for the grasp it will train: `grasp` for all of
+        them if given, else each episode's own cup's (its recorded `cup` name, one of the training
+        env's `cup` set; recordings without a name were made on the default cup). The pose state
+        holds the cup's pose, not the grasp frame, so demos of another grasp would train without
+        complaint toward the wrong hand pose."""
+        if grasp is not None:
+            wrong = [e.path.name for e in self.episodes if not _same_grasp(e.start.get("grasp"), grasp, atol)]
+        else:
+            specs = {spec.name: spec for spec in map(load_cup_spec, resolve_cups(cup))}
+            foreign = [e.path.name for e in self.episodes if e.start.get("cup", "default") not in specs]
+            if foreign:
+                raise ValueError(f"{self.folder}: {len(foreign)} of {len(self.episodes)} episodes were recorded on a cup "
+                                 f"outside cup={cup!r} (e.g. {foreign[0]}, on {self._cup_of(foreign[0])!r}); record the set "
+                                 f"with `rcgrasp demos record --cup {cup}` or train on its cups")
+            wrong = [e.path.name for e in self.episodes
+                     if not _same_grasp(e.start.get("grasp"), specs[e.start.get("cup", "default")].grasp_record(), atol)]
         if wrong:
             raise ValueError(f"{self.folder}: {len(wrong)} of {len(self.episodes)} episodes were recorded for another "
                              f"grasp than the cup's current one, or before recordings stored it (e.g. {wrong[0]}); "
                              f"record the set again with `rcgrasp demos record`")
+
+    def _cup_of(self, name: str) -> str:
+        return next(str(e.start.get("cup", "default")) for e in self.episodes if e.path.name == name)
 
     def successful(self) -> list[Episode]:
         return [e for e in self.episodes if e.success]

@@ -193,7 +193,12 @@ class TrainConfig:
         if self.chunk_steps < 2 or self.batch_chunks < 1 or self.ppo.minibatches > self.batch_chunks:
             raise ValueError(f"need chunk_steps >= 2 and 1 <= ppo.minibatches <= batch_chunks, got chunk_steps="
                              f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
-        policy_variant(self.policy_variant)  # an unknown name is an error here, not in a worker
+        variant = policy_variant(self.policy_variant)  # an unknown name is an error here, not in a worker
+        cup = self.env.kwargs.get("cup", "default")
+        if cup != "default" and (variant.grasp_feature_tasks or variant.ik_hint_tasks):
+            raise ValueError(f"policy variant {self.policy_variant!r} computes its inputs with the default cup's grasp "
+                             f"frame, so it cannot train on cup={cup!r} (per-episode grasp frames are not built yet, "
+                             f"issue 33): use policy_variant 'pose63'")
         if not 0 < self.max_sender_share <= 1:
             raise ValueError(f"max_sender_share must be in (0, 1], got {self.max_sender_share}")
         if self.ppo.lr_schedule not in ("linear", "constant"):

@@ -34,7 +34,7 @@ def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> tuple[dic
     if not config.demos:
         return {}, {}
     demos = DemoSet(Path(config.demos))
-    demos.require_grasp()
+    demos.require_grasp(cup=config.env.kwargs.get("cup", "default"))
     if config.single_policy:
         return {1: demos.whole_episodes()}, {}
     plain = {task: demos.segments(task - 1) for task in tasks}

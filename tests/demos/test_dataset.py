@@ -39,15 +39,37 @@ def test_demos_carry_their_grasp_and_a_set_for_another_grasp_is_refused(recorded
         demos.require_grasp(horizontal)
 
 
-def test_a_recording_without_its_grasp_is_refused(tmp_path):
-    """Sets recorded before recordings stored the grasp were made for the old horizontal grasp."""
-    recorder = EpisodeRecorder(tmp_path / "episode_0000.mcap", 0.05, {"seed": 0, "env": "RCGrasp-Grasp-v1"})
+def _record(path, **start) -> None:
+    """A one-step recording whose start metadata is `start` (the grasp, the cup's name)."""
+    recorder = EpisodeRecorder(path, 0.05, {"seed": 0, "env": "RCGrasp-Grasp-v1", **start})
     recorder.write_step(dict(step=0, task_index=0, pose_state=[0.0] * 63, action=[0.0] * 7, reward=0.0, reward_terms={},
                              target_position=[0.4, 0, 0.2], target_orientation=[1, 0, 0, 0], gripper_command=0.0,
                              success=False, fail=False),
                         qpos=[0.0] * 8, qvel=[0.0] * 8, joint_names=[f"j{k}" for k in range(8)],
                         tcp_pose=([0.3, 0, 0.2], [1, 0, 0, 0]), cup_pose=([0.5, 0, 0], [1, 0, 0, 0]))
     recorder.close(success=True, status="success")
+
+
+def test_each_episode_is_checked_against_its_own_cups_grasp(tmp_path):
+    """A set recorded over several mugs trains on their cups: each episode must carry its own
+    mug's grasp, and a set for another cup than the training env's is refused by name."""
+    from ms_rcgrasp.objects.catalog import resolve_cups
+    from ms_rcgrasp.objects.mug_family import family
+
+    mug = family("test")[0].name
+    mug_spec = load_cup_spec(resolve_cups(mug)[0])
+    _record(tmp_path / "episode_0000.mcap", grasp=mug_spec.grasp_record(), cup=mug)
+    DemoSet(tmp_path).require_grasp(cup=mug)
+    with pytest.raises(ValueError, match=f"outside cup='default' .*on '{mug}'"):
+        DemoSet(tmp_path).require_grasp()
+    _record(tmp_path / "episode_0001.mcap", grasp=load_cup_spec().grasp_record(), cup=mug)  # the wrong mug's grasp
+    with pytest.raises(ValueError, match="1 of 2 episodes were recorded for another grasp"):
+        DemoSet(tmp_path).require_grasp(cup=mug)
+
+
+def test_a_recording_without_its_grasp_is_refused(tmp_path):
+    """Sets recorded before recordings stored the grasp were made for the old horizontal grasp."""
+    _record(tmp_path / "episode_0000.mcap")
     with pytest.raises(ValueError, match="before recordings stored it"):
         DemoSet(tmp_path).require_grasp(load_cup_spec().grasp_record())
 

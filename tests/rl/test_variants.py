@@ -32,3 +32,13 @@ def test_the_default_is_a_learned_variant_and_travels_in_the_config():
 def test_an_unknown_variant_is_an_error_naming_the_known_ones():
     with pytest.raises(ValueError, match=r"unknown policy variant 'ik'.*pose63\+rel"):
         TrainConfig(policy_variant="ik")
+
+
+def test_a_variant_with_the_default_cups_grasp_frame_refuses_other_cups():
+    """pose63+rel's features and the IK hint compose the default cup's grasp: on other mugs they
+    would point at the wrong handle, so such a config is an error naming the way out."""
+    from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
+
+    with pytest.raises(ValueError, match="pose63"):
+        TrainConfig(env=EnvConfig(kwargs={"cup": "train"}), policy_variant="pose63+rel")
+    assert TrainConfig(env=EnvConfig(kwargs={"cup": "train"}), policy_variant="pose63").env.kwargs["cup"] == "train"

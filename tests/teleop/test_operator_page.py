@@ -99,6 +99,7 @@ def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
         assert state["recording"]["file"] == "episode_0000.mcap" and "episode_0000.mcap" in _text(page, "recording")
         assert _text(page, "episode") == "0" and _text(page, "elapsed").endswith(" s")
         assert _text(page, "saved") == "0 successful of 0" and _text(page, "latency").endswith(" ms")
+        assert re.fullmatch(r"\d+ Hz, \d+ ms old", _text(page, "rate")), _text(page, "rate")
         if os.environ.get("RCGRASP_SCREENSHOTS"):
             page.screenshot(path=str(Path(os.environ["RCGRASP_SCREENSHOTS"]) / "operator-page.png"))
         # the drawn fingers follow the gripper's joints as the synthetic operator closes the hand

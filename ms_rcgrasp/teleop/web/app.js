@@ -326,6 +326,17 @@ function showRecording(r) {
   if (r.target_stamp !== null) ui("latency", `${Math.max(0, (Date.now() / 1000 - r.target_stamp) * 1000).toFixed(0)} ms`);
 }
 
+const arrivals = [];
+function showLink(s) {
+  // how fresh the robot's state is (its age on the client's clock) and how often it comes
+  const now = performance.now();
+  arrivals.push(now);
+  while (arrivals[0] < now - 2000) arrivals.shift();
+  const rate = arrivals.length > 1 ? (arrivals.length - 1) / ((now - arrivals[0]) / 1000) : 0;
+  const age = Math.max(0, Date.now() / 1000 - s.stamp) * 1000;
+  ui("rate", `${rate.toFixed(0)} Hz, ${age.toFixed(0)} ms old`, rate > 0 && rate < 5 ? "bad" : "");
+}
+
 function showRefusal(r) {
   // the client refused a target: the robot holds the previous one, and the operator must know why
   if (!r) return;
@@ -379,6 +390,7 @@ function connect() {
       if (!target.position || (state && s.episode !== state.episode)) grabTcp(s);
       state = s;
       stats.states += 1;
+      showLink(s);
       show(s);
     } else if (message.type === "rejected") {
       stats.rejected.push(message.reason);
