@@ -36,7 +36,7 @@ FIGURES = ("episodes", "success_rate", "hold_rate", "held", "hold_tested", "mean
            "outcomes", "unestimated_steps", "episodes_started_unestimated", "env_steps")
 
 
-def run_row(run_dir: Path, episodes: int, cameras: int, every: int) -> dict:
+def run_row(run_dir: Path, episodes: int, cameras: int, every: int, commit: str) -> dict:
     config, state, policies = learned_policies(run_dir)
     kwargs = state.evaluation_env_kwargs()
     sources = {"sim": kwargs, "perceived": {**kwargs, **perceived_env_kwargs(cameras, every)}}
@@ -53,7 +53,7 @@ def run_row(run_dir: Path, episodes: int, cameras: int, every: int) -> dict:
     return dict(run_dir=str(run_dir), experiment=config.experiment, preset=config.preset,
                 policy_variant=config.train.policy_variant, variant_label=variant_label(config.train.policy_variant),
                 seed=config.train.seed, demos=state.demos, commit=commits_label(state.commits),
-                evaluated_at=source_commit(), seed_range=TEST.name, cameras=cameras, every=every,
+                evaluated_at=commit, seed_range=TEST.name, cameras=cameras, every=every,
                 trained_with_estimator_noise=False, sim=sim, perceived=perceived, wall_s=seconds,
                 success_points_lost=round(100 * (sim["success_rate"] - perceived["success_rate"]), 1),
                 hold_points_lost=(None if sim["hold_rate"] is None or perceived["hold_rate"] is None
@@ -73,7 +73,9 @@ def main(argv=None) -> dict:
         raise SystemExit("perceived_grasp: give at least one --run NAME=RUN_DIR (a trained run, e.g. make run's runs/main)")
     if args.quick:
         args.episodes = 2
-    return write_run_rows(args.out, args.run, lambda run_dir: run_row(run_dir, args.episodes, args.cameras, args.every))
+    commit = source_commit()  # at the start: the code that runs is the code of this commit
+    return write_run_rows(args.out, args.run, lambda run_dir: run_row(run_dir, args.episodes, args.cameras, args.every,
+                                                                      commit))
 
 
 if __name__ == "__main__":
