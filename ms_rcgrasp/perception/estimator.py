@@ -141,9 +141,8 @@ class CupPoseEstimator:
 
     def _shifted(self, previous: np.ndarray, view: Observation) -> np.ndarray:
         """`previous` moved along the table by how far the observed points' centroid lies from the
-        centroid of what the cameras would see of the cup at `previous`: ICP then starts within a
-        millimetre or so, and a body of revolution pulled a centimetre sideways does not turn
-        about its axis on the way (one tracked fit of a 1 cm move settled 8 degrees off without)."""
+        centroid of what the cameras would see of the cup at `previous`: ICP then starts close, and
+        a body of revolution pulled sideways by ICP does not turn about its axis on the way."""
         visible = visible_indices(self.model.coarse, previous, view.cameras)
         if len(visible) == 0:
             return previous

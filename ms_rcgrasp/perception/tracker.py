@@ -1,8 +1,8 @@
 """One cup's pose over an episode: tracked from the last confident estimate while that holds.
 
-A global registration (RANSAC, a dozen yaw starts, the coverage test) costs about a hundred
-milliseconds; refining the previous pose by ICP costs a fraction of that, and between two
-estimates a resting cup moves by nothing and a pushed one by millimetres. So once the cup was
+A global registration (RANSAC, a dozen yaw starts, the coverage test) is costly; refining the
+previous pose by ICP costs a fraction of it (docs/perception.md), and between two estimates a
+resting cup moves by nothing and a pushed one by millimetres. So once the cup was
 found, each estimate starts from the last one (`CupPoseEstimator.track`), and the tracker falls
 back to a global registration only when that fit is lost: the cup moved beyond ICP's reach, left
 the view, or its handle is no longer seen. The judgement of every fit stays the estimator's: a

@@ -53,7 +53,6 @@ SECOND_DEPTH_CAMERA_EYE = (-0.05, -0.50, 0.45)
 """`depth_cameras=2`: a second sensor mirrored across the workspace, so that a handle hidden behind
 the body from one side is seen from the other (docs/perception.md)"""
 RENDER_CAMERA_EYE = (0.22, 0.50, 0.48)
-DEPTH_CAMERAS = CAMERAS
 GRASP_MARKER_COLOR = (0.1, 0.3, 1.0, 1.0)  # the paper's blue "target direction" line
 
 
@@ -103,7 +102,7 @@ class RCGraspBaseEnv(BaseEnv):
         target = (*self.workspace.cup_center, 0.05)
         eyes = (DEPTH_CAMERA_EYE, SECOND_DEPTH_CAMERA_EYE)[: self.depth_cameras]
         return [CameraConfig(name, sapien_utils.look_at(eye=eye, target=target), width=128, height=96,
-                             fov=np.deg2rad(54), near=0.05, far=3.0) for name, eye in zip(DEPTH_CAMERAS, eyes)]
+                             fov=np.deg2rad(54), near=0.05, far=3.0) for name, eye in zip(CAMERAS, eyes)]
 
     @property
     def _default_human_render_camera_configs(self):

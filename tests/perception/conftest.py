@@ -11,8 +11,8 @@ import pytest
 import sapien
 from transforms3d.euler import euler2quat
 
+from ms_rcgrasp.perception.config import CAMERAS
 from ms_rcgrasp.perception.pointclouds import CameraCloud, capture_views
-from ms_rcgrasp.tasks.base_env import DEPTH_CAMERAS
 
 
 @dataclass
@@ -29,7 +29,7 @@ class SceneMaker:
     def __init__(self, depth_cameras: int = 1):
         self.env = gym.make("RCGrasp-FaceGraspDirection-v1", obs_mode="state", render_backend="cpu",
                             depth_cameras=depth_cameras)
-        self.raw, self.cameras = self.env.unwrapped, DEPTH_CAMERAS[:depth_cameras]
+        self.raw, self.cameras = self.env.unwrapped, CAMERAS[:depth_cameras]
 
     def seeded(self, seed: int) -> Scene:
         self.env.reset(seed=seed)
