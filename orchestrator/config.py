@@ -125,6 +125,10 @@ class TaskPlan:
     explores only the operator's jitter: the cloned Task 2 went 128 -> 120 steps in its stage, and
     with a floor of 0.15 on its arm 115 -> 53 (docs/learning.md). The first update after it learns
     little (its batch was acted with the old std; PPO's KL stop ends it early)"""
+    step_max_std: float | None = None
+    """ceiling on the policy's std, set once when the step-penalty stage begins (None: off). The
+    std stays near BC's fit through PPO (above), and at it the training window succeeds by noise
+    from states where the deterministic policy stops (docs/learning.md, *Task 1's stalls*)"""
     plateau_points: int = 4
     """the plateau test compares the means of the last two windows of this many updates"""
     plateau_tolerance: float = 0.05
@@ -141,6 +145,8 @@ class TaskPlan:
     def __post_init__(self):
         if self.switch_on not in SWITCH_SOURCES:
             raise ValueError(f"task {self.task}: switch_on must be one of {SWITCH_SOURCES}, got {self.switch_on!r}")
+        if self.step_max_std is not None and not self.step_max_std > 0:
+            raise ValueError(f"task {self.task}: step_max_std must be a positive std or null, got {self.step_max_std}")
         if self.step_min_std is None:
             return
         floors = self.step_min_std if isinstance(self.step_min_std, list) else [self.step_min_std]

@@ -276,9 +276,10 @@ class Orchestrator:
                    f"({switch.metric} {switch.value:.3f} vs {switch.threshold:.3f})")
         self._apply_stage(task, machine.stage, self.node)
         plan = self.config.plan(task)
-        if machine.stage is Stage.RL_STEP and plan.step_min_std is not None:  # once, here: not again at a resume
-            std = self.task_learners[task].widen_exploration(plan.step_min_std)
-            self._note(f"task {task} at {m.task_steps} steps: policy std raised to at least {plan.step_min_std} "
+        bounds = plan.step_min_std, plan.step_max_std
+        if machine.stage is Stage.RL_STEP and bounds != (None, None):  # once, here: not again at a resume
+            std = self.task_learners[task].bound_exploration(*bounds)
+            self._note(f"task {task} at {m.task_steps} steps: policy std bounded to [{bounds[0]}, {bounds[1]}] "
                        f"(mean {std:.3f}) for the step-penalty stage")
         for schedule in machine.due_schedules(m):  # `stage` schedules of the new stage
             self._apply_schedule(task, schedule, m)

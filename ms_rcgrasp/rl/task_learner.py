@@ -137,14 +137,17 @@ class TaskLearner:
         policy is to improve on the demos, not stay near them."""
         self.demo_term = False
 
-    def widen_exploration(self, min_std: float | Sequence[float]) -> float:
-        """Raise the policy's std to at least `min_std`, one floor for every action or one per
-        action (0 leaves that action's std), for the orchestrator's step-penalty stage
-        (`TaskPlan.step_min_std`); returns the new mean std."""
+    def bound_exploration(self, min_std: float | Sequence[float] | None = None, max_std: float | None = None) -> float:
+        """Clamp the policy's std into [`min_std`, `max_std`] (a floor for every action or one per
+        action, 0 leaving that action's std; None: no bound), for the orchestrator's step-penalty
+        stage (`TaskPlan.step_min_std`, `step_max_std`); returns the new mean std."""
         log_std = self.policy.log_std
-        floor = torch.as_tensor(min_std, dtype=log_std.dtype, device=log_std.device).log().expand_as(log_std)
         with torch.no_grad():
-            log_std.copy_(torch.maximum(log_std, floor))
+            if min_std is not None:
+                floor = torch.as_tensor(min_std, dtype=log_std.dtype, device=log_std.device).log().expand_as(log_std)
+                log_std.copy_(torch.maximum(log_std, floor))
+            if max_std is not None:
+                log_std.clamp_(max=float(np.log(max_std)))
         return float(log_std.detach().exp().mean())
 
     def set_gail_lr(self, lr: float) -> None:

@@ -74,8 +74,8 @@ def test_smoke_preset_runs_the_whole_fused_pipeline(smoke_run):
     assert all(not tl["demo_term"] for tl in checkpoint["task_learners"].values())
     assert not any("reward/gail" in s for s in _stats_lines(run_dir) if s.get("task") == 1 and s["env_steps"] > _step_stage_start(switches, 1))
     state = checkpoint["state"]
-    # Task 3's step stage widened the cloned hand's exploration (`step_min_std` 0.3 in the smoke preset)
-    assert [n for n in state["notes"] if n.startswith("task 3") and "std raised to at least 0.3" in n]
+    # Task 3's step stage widened the cloned hand's exploration (`step_min_std` 0.3, `step_max_std` 0.6 in the smoke preset)
+    assert [n for n in state["notes"] if n.startswith("task 3") and "std bounded to [0.3, 0.6]" in n]
     assert state["phase"] == "done" and state["evaluation"]["episodes"] == 2
     # the per-task policies chained before the whole-motion stage, on the same seeds
     assert state["evaluation_before_whole"]["episodes"] == 2 and "before the whole-motion stage" in report

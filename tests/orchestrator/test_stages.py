@@ -175,6 +175,8 @@ def test_presets_load_and_bad_configs_name_the_problem():
     for floors in (0.0, [0.0, 0.0], [-0.1, 0.3]):
         with pytest.raises(ValueError, match="task 3: step_min_std"):
             TaskPlan(3, step_min_std=floors)
+    with pytest.raises(ValueError, match="task 2: step_max_std"):
+        TaskPlan(2, step_max_std=0.0)
     with pytest.raises(ValueError, match="task 3: step_min_std lists 2 stds for 7 actions"):
         OrchestratorConfig(tasks=[TaskPlan(1), TaskPlan(2), TaskPlan(3, step_min_std=[0.0, 0.3])])
 

@@ -153,17 +153,19 @@ def test_an_ended_demo_term_stays_off_through_a_checkpoint():
     assert weights == [None, None, 1.0] and after == [None, None]
 
 
-def test_widening_exploration_raises_only_the_stds_below_the_floor():
+def test_bounding_exploration_moves_only_the_stds_outside_the_bounds():
     learner, _ = _warm_started()
     with torch.no_grad():
         learner.policy.log_std.copy_(torch.log(torch.tensor([0.05, 0.6])))
-    mean_std = learner.widen_exploration(0.3)
+    mean_std = learner.bound_exploration(0.3)
     assert learner.policy.log_std.exp().tolist() == pytest.approx([0.3, 0.6]) and mean_std == pytest.approx(0.45)
     resumed, _ = _warm_started()
     resumed.load_state_dict(learner.state_dict())  # the std is a weight: a checkpoint keeps it
     assert resumed.policy.log_std.exp().tolist() == pytest.approx([0.3, 0.6])
-    resumed.widen_exploration([0.0, 0.8])  # one floor per action, 0: that std stays
+    resumed.bound_exploration([0.0, 0.8])  # one floor per action, 0: that std stays
     assert resumed.policy.log_std.exp().tolist() == pytest.approx([0.3, 0.8])
+    assert resumed.bound_exploration(max_std=0.5) == pytest.approx(0.4)  # a ceiling lowers only those above it
+    assert resumed.policy.log_std.exp().tolist() == pytest.approx([0.3, 0.5])
 
 
 def test_an_update_stops_its_epochs_once_the_policy_strays_past_the_kl_target():
