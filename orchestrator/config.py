@@ -169,6 +169,13 @@ class WholeMotionPlan:
     beat the best one's held grasps (successes whose hold test carried the cup), and keep the
     best evaluated policies (model selection on the evaluation seeds, never the test seeds); 0:
     the stage runs its budget and ends with its last policies"""
+    max_std: float | None = None
+    """ceiling on every policy's std in the stage (None: off), as `TaskPlan.step_max_std`: the
+    chain's training episodes then stray less from the deterministic ones it is judged on"""
+
+    def __post_init__(self):
+        if self.max_std is not None and not self.max_std > 0:
+            raise ValueError(f"whole: max_std must be a positive std or null, got {self.max_std}")
 
 
 @dataclass

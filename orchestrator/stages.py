@@ -227,11 +227,13 @@ def apply_stage(stage: Stage, plan: TaskPlan, learner: TaskLearner, gail_lr: flo
 
 def apply_phase_mix(config: OrchestratorConfig, phase: Phase, learners: dict[int, TaskLearner]) -> None:
     """The reward mix of the phases without a stage machine: the whole motion (env reward, the
-    next-task reward, its GAIL weight and learning rate factor) and the paper's baselines."""
+    next-task reward, its GAIL weight, learning rate factor and std ceiling) and the paper's baselines."""
     if phase is Phase.WHOLE:
         for learner in learners.values():
             learner.set_mix(env=1.0, gail=config.whole.gail_weight, next_task=config.whole.next_task_weight)
             learner.lr_factor = config.whole.lr_factor
+            if config.whole.max_std is not None:  # a ceiling: at a resume it only clamps again
+                learner.bound_exploration(max_std=config.whole.max_std)
     elif phase is Phase.BASELINE:
         gail = config.experiment == "gail-only"
         learners[1].set_mix(env=0.0 if gail else 1.0, gail=1.0 if gail else 0.0)

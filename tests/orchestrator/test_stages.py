@@ -8,8 +8,9 @@ from dataclasses import replace
 
 import pytest
 
-from orchestrator.config import OrchestratorConfig, Schedule, TaskPlan
-from orchestrator.stages import Evaluated, Metrics, Stage, StageMachine, plateau_change
+from orchestrator.config import OrchestratorConfig, Schedule, TaskPlan, WholeMotionPlan
+from orchestrator.run_state import Phase
+from orchestrator.stages import Evaluated, Metrics, Stage, StageMachine, apply_phase_mix, plateau_change
 
 PLAN = TaskPlan(1, gail_success=0.3, rl_success=0.7, min_episodes=10, plateau_points=3, plateau_tolerance=0.05,
                 max_env_steps=10_000)
@@ -237,3 +238,26 @@ def test_evaluation_switches_need_a_progress_interval():
         OrchestratorConfig.from_dict(config)
     with pytest.raises(ValueError, match="switch_on"):
         TaskPlan(1, switch_on="deterministic")
+
+
+class _Learner:
+    """What `apply_phase_mix` sets on a task learner, recorded."""
+
+    def __init__(self):
+        self.mix, self.lr_factor, self.max_std = None, 1.0, None
+
+    def set_mix(self, **mix):
+        self.mix = mix
+
+    def bound_exploration(self, min_std=None, max_std=None):
+        self.max_std = max_std
+
+
+def test_the_whole_stage_caps_every_policys_std_only_when_asked():
+    capped, plain = {t: _Learner() for t in (1, 2, 3)}, {t: _Learner() for t in (1, 2, 3)}
+    apply_phase_mix(OrchestratorConfig(whole=WholeMotionPlan(max_std=0.08, lr_factor=0.3)), Phase.WHOLE, capped)
+    apply_phase_mix(OrchestratorConfig(), Phase.WHOLE, plain)
+    assert all(l.max_std == 0.08 and l.lr_factor == 0.3 and l.mix["next_task"] == 1.0 for l in capped.values())
+    assert all(l.max_std is None for l in plain.values())
+    with pytest.raises(ValueError, match="whole: max_std"):
+        WholeMotionPlan(max_std=-0.1)
