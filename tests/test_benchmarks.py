@@ -92,3 +92,16 @@ def test_generalization_benchmark_measures_the_expert_on_the_default_and_the_hel
     for figures in expert["cups"].values():
         assert figures["episodes"] == 2 and 0.0 <= figures["success_rate"] <= 1.0
         assert sum(figures["outcomes"].values()) == 2
+
+
+def test_learning_curves_draws_the_chosen_rows_and_names_a_missing_one(tmp_path):
+    row = dict(experiment="fused", policy_variant="pose63", seed=0, commit="abc1234", env_steps=250_000,
+               curve=[[130_000, 0.5, 0.5], [250_000, 0.8, 0.75]])
+    results = tmp_path / "rows.json"
+    results.write_text(json.dumps({"rows": {"a": row, "b": {**row, "commit": "def5678"}}}))
+    script = [sys.executable, str(BENCHMARKS / "learning_curves.py"), "--results", str(results)]
+    done = subprocess.run([*script, "--out", str(tmp_path / "one.png"), "--rows", "b"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "1 curves" in done.stdout and (tmp_path / "one.png").stat().st_size > 0
+    missing = subprocess.run([*script, "--out", str(tmp_path / "x.png"), "--rows", "c"], capture_output=True, text=True)
+    assert missing.returncode != 0 and "no rows ['c']" in missing.stderr
