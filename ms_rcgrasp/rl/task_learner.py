@@ -8,6 +8,7 @@ chunks; nothing here knows about transport.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
@@ -147,7 +148,7 @@ class TaskLearner:
                 floor = torch.as_tensor(min_std, dtype=log_std.dtype, device=log_std.device).log().expand_as(log_std)
                 log_std.copy_(torch.maximum(log_std, floor))
             if max_std is not None:
-                log_std.clamp_(max=float(np.log(max_std)))
+                log_std.clamp_(max=math.log(max_std))
         return float(log_std.detach().exp().mean())
 
     def set_gail_lr(self, lr: float) -> None:

@@ -8,7 +8,7 @@ once, following ManiSkill's split between load-time (`_load_agent`, `_load_scene
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import sapien
@@ -21,6 +21,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 from transforms3d.euler import euler2quat
 
+from ..config_dicts import config_argument
 from ..agents import RCGraspArm
 from ..objects.catalog import resolve_cups
 from ..objects.cup import build_cup, grasp_pose_world, load_cup_spec
@@ -45,20 +46,6 @@ class Workspace:
     def cup_center(self) -> tuple[float, float]:
         """Centre of the cup's spawn region (x, y), for cameras and documentation."""
         return (self.robot_base[0] + float(np.mean(self.cup_distance)), self.robot_base[1])
-
-
-def as_workspace(value: Workspace | dict | None) -> Workspace:
-    """A `Workspace` from an env kwarg: JSON configs (presets, the config workers receive) give a
-    dict of its fields; a key it does not have is an error, not a silently default field."""
-    if value is None or isinstance(value, Workspace):
-        return value or Workspace()
-    if not isinstance(value, dict):
-        raise TypeError(f"workspace must be a Workspace or a dict of its fields, got {type(value).__name__}")
-    known = {f.name for f in fields(Workspace)}
-    unknown = sorted(set(value) - known)
-    if unknown:
-        raise ValueError(f"workspace: unknown field(s) {unknown}; known: {sorted(known)}")
-    return Workspace(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
 
 
 # The paper's RGB-D sensor (a RealSense SR305) is fixed beside the workspace, looking at the cup.
@@ -96,7 +83,7 @@ class RCGraspBaseEnv(BaseEnv):
                  depth_cameras: int = 1, **kwargs):
         if depth_cameras not in (1, 2):
             raise ValueError(f"depth_cameras must be 1 (the paper's sensor) or 2 (a second one opposite), got {depth_cameras!r}")
-        self.workspace, self.depth_cameras = as_workspace(workspace), depth_cameras
+        self.workspace, self.depth_cameras = config_argument(Workspace, workspace, "workspace"), depth_cameras
         self.cups = resolve_cups(cup)
         self.cup_spec = load_cup_spec(self.cups[0])
         if len(self.cups) > 1:

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from ms_rcgrasp.tasks.base_env import Workspace, as_workspace
+from ms_rcgrasp.config_dicts import config_argument
+from ms_rcgrasp.tasks.base_env import Workspace
+
+
+def as_workspace(value):
+    return config_argument(Workspace, value, "workspace")
 
 
 def test_dict_gives_workspace_with_tuples():
@@ -28,7 +33,6 @@ def test_wrong_type_is_an_error():
 
 def test_env_takes_the_dict(task_env):
     """Widened start noise (as a training config sets it) reaches the arm's start configuration."""
-
     still = task_env("RCGrasp-FaceGraspDirection-v1", workspace={"robot_init_qpos_noise": 0.0})
     still.reset(seed=0)
     rest = still.unwrapped.agent.keyframes["rest"].qpos[:6]
