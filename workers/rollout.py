@@ -30,6 +30,7 @@ from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.reverse_curriculum import sampler_for
 from ms_rcgrasp.rl.rollout import RolloutCollector, env_tasks, make_env
+from ms_rcgrasp.rl.start_replay import replay_for
 from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
 
@@ -141,7 +142,8 @@ class RolloutWorker:
         policies = {task: RecurrentPolicy(run_config.policy_for(task)) for task in tasks}
         collector = RolloutCollector(env, policies, run_config.chunk_steps, self.config.worker_id, seed=seed,
                                      single_policy=run_config.single_policy,
-                                     start_sampler=sampler_for(run_config, tasks, seed))
+                                     start_sampler=sampler_for(run_config, tasks, seed),
+                                     start_replay=replay_for(run_config, env, seed))
         for task in collector.tasks:
             weights = self._fetch_weights(task)
             collector.set_weights(task, weights.policy_version, weights.arrays)

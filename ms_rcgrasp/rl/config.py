@@ -53,6 +53,28 @@ class ReverseCurriculumConfig:
 
 
 @dataclass
+class StartReplayConfig:
+    """Failed starts replayed (prioritized level replay, Jiang et al. 2021, in its simplest form):
+    each worker keeps the start states (arm and cup) of its episodes that failed, and starts a share
+    of its episodes there again, so the placements the policy fails on are trained on more often
+    than the env's start distribution draws them."""
+
+    tasks: tuple[int, ...] = ()
+    """one-task envs whose episodes replay failed starts (empty: off); never the chained env"""
+    share: float = 0.25
+    """share of resets that replay a failed start while one is kept"""
+    capacity: int = 32
+    """failed starts a worker keeps, the oldest dropped first; a replayed start that fails again
+    is kept again, one that succeeds is dropped"""
+
+    def __post_init__(self):
+        if not set(self.tasks) <= {1, 2, 3}:
+            raise ValueError(f"start_replay.tasks must name tasks 1-3, got {list(self.tasks)}")
+        if not 0 < self.share < 1 or self.capacity < 1:
+            raise ValueError(f"start_replay: need 0 < share < 1 and capacity >= 1, got {self.share}, {self.capacity}")
+
+
+@dataclass
 class EnvConfig:
     env_id: str = "RCGrasp-FaceGraspDirection-v1"
     obs_mode: str = "state"
@@ -166,6 +188,7 @@ class TrainConfig:
     demos: str | None = None
     """folder of a demo set (`rcgrasp demos record`); needed when `mix.gail` > 0 or `bc.steps` > 0"""
     curriculum: ReverseCurriculumConfig = field(default_factory=ReverseCurriculumConfig)
+    start_replay: StartReplayConfig = field(default_factory=StartReplayConfig)
     demo_starts: dict[str, dict] = field(default_factory=dict)
     """per task ("1", "2", ...), the demo frames its reverse curriculum starts from
     (`DemoStarts.to_dict`), inlined from `demos` by `with_demo_starts` so that workers on other

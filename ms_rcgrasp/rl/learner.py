@@ -59,7 +59,7 @@ def episode_problem(episode) -> str | None:
         return "return"
     if isinstance(length, bool) or not isinstance(length, int) or not 0 <= length <= MAX_EPISODE_STEPS:
         return "length"
-    for flag in ("success", "fail"):
+    for flag in ("success", "fail", "replayed"):
         if not isinstance(episode.get(flag, False), bool):
             return flag
     completed = episode.get("tasks_completed", 0)
@@ -90,6 +90,8 @@ class Learner:
         """the last 100 episodes from the env's own starts: what the stage rules judge"""
         self.curriculum_episodes: deque[dict] = deque(maxlen=100)
         """the last 100 episodes started at demo frames (the reverse curriculum's, easier by design)"""
+        self.replay_episodes: deque[dict] = deque(maxlen=100)
+        """the last 100 episodes started where earlier ones failed (`start_replay`, harder by design)"""
         self.episodes_seen = 0
         self.successes_seen = 0
         self.dropped: Counter[str] = Counter()
@@ -174,10 +176,13 @@ class Learner:
 
     def record_episodes(self, stats: list) -> None:
         """Book finished episodes: those from the env's own starts in the window the stage rules
-        read, those from demo frames in their own window and in their task's curriculum."""
+        read, those from demo frames in their own window and in their task's curriculum, replayed
+        failed starts in theirs."""
         for episode in self._well_formed(stats):
             start = episode.get("start")
-            if start is None:
+            if episode.get("replayed"):
+                self.replay_episodes.append(episode)
+            elif start is None:
                 self.episodes.append(episode)
                 self.episodes_seen += 1
                 self.successes_seen += bool(episode.get("success"))
@@ -202,11 +207,12 @@ class Learner:
         """The episode counts and the rolling window the stage rules read, for a checkpoint: a
         resumed run then judges its success rates on the same episodes as before the kill."""
         return {"window": list(self.episodes), "episodes_seen": self.episodes_seen, "successes_seen": self.successes_seen,
-                "curriculum_window": list(self.curriculum_episodes)}
+                "curriculum_window": list(self.curriculum_episodes), "replay_window": list(self.replay_episodes)}
 
     def load_episode_state(self, state: dict) -> None:
         self.episodes = deque(state["window"], maxlen=self.episodes.maxlen)
         self.curriculum_episodes = deque(state.get("curriculum_window", []), maxlen=self.curriculum_episodes.maxlen)
+        self.replay_episodes = deque(state.get("replay_window", []), maxlen=self.replay_episodes.maxlen)
         self.episodes_seen, self.successes_seen = state["episodes_seen"], state["successes_seen"]
 
     def step(self) -> dict[int, dict[str, float]]:
@@ -263,7 +269,8 @@ class Learner:
                "dropped_chunks": float(sum(self.dropped.values())),
                "rejected_episodes": float(sum(self.rejected_episodes.values())), "time/elapsed_s": elapsed,
                "time/env_steps_per_s": self.env_steps / elapsed if elapsed > 0 else 0.0}
-        for prefix, window in (("episode", episodes), ("curriculum", list(self.curriculum_episodes))):
+        for prefix, window in (("episode", episodes), ("curriculum", list(self.curriculum_episodes)),
+                               ("replay", list(self.replay_episodes))):
             if window:
                 out.update({f"{prefix}/return": float(np.mean([e["return"] for e in window])),
                             f"{prefix}/length": float(np.mean([e.get("length", 0) for e in window])),

@@ -22,6 +22,7 @@ from ..seeds import training_seed
 from .config import EnvConfig
 from .policy import RecurrentPolicy
 from .reverse_curriculum import Start, StartSampler
+from .start_replay import FailedStartReplay, start_state
 
 STEP_ARRAYS = TRAJECTORY_STEP_FLOATS + TRAJECTORY_STEP_FLAGS
 
@@ -94,11 +95,16 @@ class RolloutCollector:
     """Steps one env with per-task policies and cuts each policy's experience into chunks."""
 
     def __init__(self, env: gym.Env, policies: dict[int, RecurrentPolicy], chunk_steps: int, worker_id: str,
-                 seed: int = 0, single_policy: bool = False, start_sampler: StartSampler | None = None):
+                 seed: int = 0, single_policy: bool = False, start_sampler: StartSampler | None = None,
+                 start_replay: FailedStartReplay | None = None):
         """`seed` names this collector's stream of training episodes (`seeds.training_seed`);
-        `start_sampler` starts episodes along demo segments (the reverse curriculum)."""
+        `start_sampler` starts episodes along demo segments (the reverse curriculum), `start_replay`
+        starts a share of the others where earlier episodes failed."""
         self.env, self.policies, self.chunk_steps, self.worker_id = env, policies, chunk_steps, worker_id
         self.start_sampler = start_sampler
+        self.start_replay = start_replay
+        self._replayed = False
+        self._start_state: tuple[np.ndarray, np.ndarray] | None = None
         self.single_policy = single_policy
         self.tasks = env_tasks(env, single_policy)
         if set(self.tasks) != set(policies):
@@ -145,7 +151,11 @@ class RolloutCollector:
         seed = training_seed(self._stream, self._episodes_started)
         self._episodes_started += 1
         self._start = self.start_sampler.sample() if self.start_sampler is not None else None
-        self.obs, info = self.env.reset(seed=seed, options=self._start.options if self._start else None)
+        replay = self.start_replay.sample() if self.start_replay is not None and self._start is None else None
+        self._replayed = replay is not None
+        self.obs, info = self.env.reset(seed=seed, options=self._start.options if self._start else replay)
+        if self.start_replay is not None and self._start is None:
+            self._start_state = start_state(self.env)
         self.task = self._acting(info)
         self._episode = dict(ret=0.0, length=0, completed=0)
         for stream in self.streams.values():
@@ -205,7 +215,11 @@ class RolloutCollector:
                                          "success": bool(info.get("success", False)),
                                          "fail": bool(info.get("fail", False)),
                                          "tasks_completed": self._episode["completed"],
-                                         **({"start": self._start.meta()} if self._start else {})})
+                                         **({"start": self._start.meta()} if self._start else {}),
+                                         **({"replayed": True} if self._replayed else {})})
+            if self._start_state is not None:
+                self.start_replay.record(self._start_state, bool(info.get("success", False)))
+                self._start_state = None
         if len(stream) >= self.chunk_steps:
             if any(s is stream for s, _ in self._credit.values()):
                 stream.held = True

@@ -18,6 +18,7 @@ from .learner import Learner
 from .policy import RecurrentPolicy
 from .reverse_curriculum import sampler_for
 from .rollout import RolloutCollector, env_tasks, make_env
+from .start_replay import replay_for
 
 log = logging.getLogger("rcgrasp.trainer")
 UpdateCallback = Callable[[int, dict], None]
@@ -34,7 +35,8 @@ class SyncTrainer:
         policies = {task: RecurrentPolicy(config.policy_for(task)) for task in tasks}
         self.collector = RolloutCollector(self.env, policies, config.chunk_steps, worker_id, seed=config.seed,
                                           single_policy=config.single_policy,
-                                          start_sampler=sampler_for(config, tasks, config.seed))
+                                          start_sampler=sampler_for(config, tasks, config.seed),
+                                          start_replay=replay_for(config, self.env, config.seed))
         for task, task_learner in self.learner.task_learners.items():
             stats = task_learner.warm_start()
             if stats:
