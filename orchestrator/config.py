@@ -172,10 +172,16 @@ class WholeMotionPlan:
     max_std: float | None = None
     """ceiling on every policy's std in the stage (None: off), as `TaskPlan.step_max_std`: the
     chain's training episodes then stray less from the deterministic ones it is judged on"""
+    progress_every: int | None = None
+    """env steps between the stage's progress evaluations (None: `progress.every`): its chained
+    episodes with the hold test cost about twice a task phase's, and without `patience` they
+    only draw the curve"""
 
     def __post_init__(self):
         if self.max_std is not None and not self.max_std > 0:
             raise ValueError(f"whole: max_std must be a positive std or null, got {self.max_std}")
+        if self.progress_every is not None and self.progress_every < 1:
+            raise ValueError(f"whole: progress_every must be a positive number of env steps or null, got {self.progress_every}")
 
 
 @dataclass
@@ -214,6 +220,12 @@ class OrchestratorConfig:
         for p in self.tasks:
             if isinstance(p.step_min_std, list) and len(p.step_min_std) != actions:
                 raise ValueError(f"task {p.task}: step_min_std lists {len(p.step_min_std)} stds for {actions} actions")
+
+    def progress_every(self, phase_is_whole: bool) -> int:
+        """The progress evaluation's interval in a phase (0: off)."""
+        if phase_is_whole and self.progress.every and self.whole.progress_every is not None:
+            return self.whole.progress_every
+        return self.progress.every
 
     @property
     def before_whole_episodes(self) -> int:

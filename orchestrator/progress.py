@@ -28,8 +28,9 @@ class ProgressEvaluator:
         self.config, self.run_dir = config, run_dir
         self.env: SeededEvaluation | None = None
 
-    def due(self, state: RunState) -> bool:
-        return bool(self.config.every) and state.progress_clock >= self.config.every
+    def due(self, state: RunState, every: int) -> bool:
+        """`every` env steps have passed since the last evaluation (the phase's interval; 0: off)."""
+        return bool(every) and state.progress_clock >= every
 
     def __call__(self, state: RunState, phase: Phase, task: int, target: tuple[str, dict],
                  policies: dict[int, RecurrentPolicy], task_steps: int) -> dict:

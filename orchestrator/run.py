@@ -223,7 +223,8 @@ class Orchestrator:
         self.state.total_steps += self.config.train.batch_steps
         self.state.progress_clock += self.config.train.batch_steps
         tl = self.task_learners[task]
-        evaluated = self._progress_evaluation(phase, task) if self.progress.due(self.state) else None
+        every = self.config.progress_every(phase is Phase.WHOLE)
+        evaluated = self._progress_evaluation(phase, task) if self.progress.due(self.state, every) else None
         m = Metrics.from_stats(tl.env_steps, stats, evaluated)
         per_task = phase.task is not None
         stage_label = self.machines[task].stage.value if per_task else (

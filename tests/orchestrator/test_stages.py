@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import pytest
 
-from orchestrator.config import OrchestratorConfig, Schedule, TaskPlan, WholeMotionPlan
+from orchestrator.config import OrchestratorConfig, ProgressEvaluation, Schedule, TaskPlan, WholeMotionPlan
 from orchestrator.run_state import Phase
 from orchestrator.stages import Evaluated, Metrics, Stage, StageMachine, apply_phase_mix, plateau_change
 
@@ -261,3 +261,12 @@ def test_the_whole_stage_caps_every_policys_std_only_when_asked():
     assert all(l.max_std is None for l in plain.values())
     with pytest.raises(ValueError, match="whole: max_std"):
         WholeMotionPlan(max_std=-0.1)
+
+
+def test_the_whole_stage_evaluates_at_its_own_interval_when_it_has_one():
+    config = OrchestratorConfig(progress=ProgressEvaluation(every=12288), whole=WholeMotionPlan(progress_every=24576))
+    assert config.progress_every(True) == 24576 and config.progress_every(False) == 12288
+    assert OrchestratorConfig(progress=ProgressEvaluation(every=12288)).progress_every(True) == 12288
+    assert OrchestratorConfig(whole=WholeMotionPlan(progress_every=24576)).progress_every(True) == 0  # progress off: off
+    with pytest.raises(ValueError, match="whole: progress_every"):
+        WholeMotionPlan(progress_every=0)
