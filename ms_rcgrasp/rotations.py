@@ -26,3 +26,14 @@ def rotate_vectors(quaternions: torch.Tensor, vectors: np.ndarray | torch.Tensor
 
 def conjugate(q: torch.Tensor) -> torch.Tensor:
     return torch.cat([q[..., :1], -q[..., 1:]], dim=-1)
+
+
+def rotation_6d(q: torch.Tensor) -> torch.Tensor:
+    """[..., 4] unit quaternions (wxyz) -> [..., 6]: the first two columns of their rotation
+    matrices (Zhou et al., CVPR 2019). Continuous in the rotation and the same for q and -q, where
+    a quaternion sign convention such as the pose state's w >= 0 jumps: a cup turned 179 and 181
+    degrees about z has z components +1 and -1 there."""
+    from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
+
+    matrix = quaternion_to_matrix(q)
+    return torch.cat([matrix[..., :, 0], matrix[..., :, 1]], dim=-1)

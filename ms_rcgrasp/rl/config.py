@@ -253,6 +253,7 @@ class TrainConfig:
         hint is the wrong prior for the whole motion."""
         variant = policy_variant(self.policy_variant)
         return replace(self.policy, grasp_features=task in variant.grasp_feature_tasks,
+                       rotation_6d=task in variant.rotation_6d_tasks,
                        ik_hint=IK_HINT_GOALS[task] if task in variant.ik_hint_tasks else None,
                        hint_residual=task in variant.hint_residual_tasks and not self.single_policy)
 

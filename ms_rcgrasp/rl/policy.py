@@ -39,6 +39,9 @@ class PolicyConfig:
     ik_hint: str | None = None
     """append the IK hint (`IKHint`: the Jacobian IK's joint velocities toward the goal) with this
     goal, 'pregrasp' or 'grasp'; None: no hint. Set per task by `TrainConfig.policy_variant`"""
+    rotation_6d: bool = False
+    """the pose state's nine quaternions enter the network as `rotations.rotation_6d` (continuous)
+    instead of as they are; which tasks' policies get it is their `TrainConfig.policy_variant`'s"""
     hint_residual: bool = False
     """add the IK hint to the action mean's arm joints, so the network learns a correction to the
     IK controller (residual policy learning, Silver et al. 2018) instead of reproducing it

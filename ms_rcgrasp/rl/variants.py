@@ -27,6 +27,8 @@ class PolicyVariant:
     hint_residual_tasks: tuple[int, ...]
     """tasks whose policies add their output to the IK hint (each also in `ik_hint_tasks`)"""
     description: str
+    rotation_6d_tasks: tuple[int, ...] = ()
+    """tasks whose policies see the pose state's rotations as matrix columns (`rotations.rotation_6d`)"""
 
     @property
     def learned(self) -> bool:
@@ -38,6 +40,9 @@ POLICY_VARIANTS = {v.name: v for v in (
     PolicyVariant("pose63", (), (), (), "learned: the paper's 63-dim pose state only"),
     PolicyVariant("pose63+rel", (1, 2, 3), (), (),
                   "learned: the pose state plus 15 grasp-relative numbers computed from it"),
+    PolicyVariant("pose63+rel+rot6d", (1, 2, 3), (), (),
+                  "learned: pose63+rel with the state's quaternions as rotation-matrix columns (continuous)",
+                  rotation_6d_tasks=(1, 2, 3)),
     PolicyVariant("hint", (1,), (1,), (),
                   "helper: Task 1 also sees the IK law's joint velocities toward its goal (the IK hint)"),
     PolicyVariant("residual", (1,), (1, 2), (1, 2),

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+import torch
 
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
+from ms_rcgrasp.rl.policy_inputs import pose_state_6d
 from ms_rcgrasp.rl.variants import LEARNED_VARIANTS, policy_variant, variant_label
+from ms_rcgrasp.rotations import rotate, rotation_6d
 
 
 def test_a_pose63_policy_sees_the_63_numbers_alone():
@@ -18,7 +22,7 @@ def test_a_pose63_policy_sees_the_63_numbers_alone():
 
 
 def test_learned_variants_have_no_controller_and_helpers_say_so():
-    assert set(LEARNED_VARIANTS) == {"pose63", "pose63+rel"}
+    assert set(LEARNED_VARIANTS) == {"pose63", "pose63+rel", "pose63+rel+rot6d"}
     assert not policy_variant("residual").learned and not policy_variant("hint").learned
     assert "helper" in variant_label("residual") and "learned" in variant_label("pose63+rel")
 
@@ -42,3 +46,36 @@ def test_a_variant_with_the_default_cups_grasp_frame_refuses_other_cups():
     with pytest.raises(ValueError, match="pose63"):
         TrainConfig(env=EnvConfig(kwargs={"cup": "train"}), policy_variant="pose63+rel")
     assert TrainConfig(env=EnvConfig(kwargs={"cup": "train"}), policy_variant="pose63").env.kwargs["cup"] == "train"
+
+
+def _yaw_state(yaw_deg: float) -> torch.Tensor:
+    """A pose state whose nine frames are all turned `yaw_deg` about z, canonical (w >= 0) as the env writes it."""
+    half = np.deg2rad(yaw_deg) / 2
+    q = torch.tensor([np.cos(half), 0.0, 0.0, np.sin(half)], dtype=torch.float32)
+    q = -q if q[0] < 0 else q
+    frame = torch.cat([torch.tensor([0.1, -0.2, 0.3]), q])
+    return frame.repeat(9)
+
+
+def test_the_rot6d_variant_sees_rotations_that_do_not_jump_where_the_quaternion_sign_does():
+    config = TrainConfig(policy_variant="pose63+rel+rot6d")
+    policy = RecurrentPolicy(config.policy_for(1))
+    assert policy.inputs.dim == 81 + 15 and policy.lstm.input_size == 96
+    before, after = _yaw_state(179.0), _yaw_state(181.0)
+    assert (before - after).abs().max() > 1.9  # the state itself: z component +1 -> -1
+    with torch.no_grad():
+        jump = (policy.inputs(before[None]) - policy.inputs(after[None])).abs().max()
+    assert jump < 0.05  # a 2-degree turn: the network's inputs move by about 0.035
+    plain = RecurrentPolicy(TrainConfig(policy_variant="pose63+rel").policy_for(1))
+    assert plain.inputs.dim == 78 and plain.config.rotation_6d is False
+
+
+def test_rotation_6d_is_the_matrix_columns_and_the_same_for_q_and_minus_q():
+    q = torch.nn.functional.normalize(torch.randn(5, 4), dim=-1)
+    six = rotation_6d(q)
+    torch.testing.assert_close(six, rotation_6d(-q))
+    x_axis = rotate(q, torch.tensor([1.0, 0.0, 0.0]).expand(5, 3))
+    torch.testing.assert_close(six[:, :3], x_axis, atol=1e-5, rtol=0)
+    state = pose_state_6d(_yaw_state(90.0)[None])
+    assert state.shape == (1, 81)
+    torch.testing.assert_close(state[0, :9], torch.tensor([0.1, -0.2, 0.3, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0]), atol=1e-6, rtol=0)
