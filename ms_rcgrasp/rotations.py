@@ -35,5 +35,7 @@ def rotation_6d(q: torch.Tensor) -> torch.Tensor:
     degrees about z has z components +1 and -1 there."""
     from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 
-    matrix = quaternion_to_matrix(q)
+    identity = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=q.dtype, device=q.device)
+    # all-zero rows (the padding of batched demo segments) would divide by their norm: identity there
+    matrix = quaternion_to_matrix(torch.where((q * q).sum(-1, keepdim=True) > 1e-12, q, identity))
     return torch.cat([matrix[..., :, 0], matrix[..., :, 1]], dim=-1)

@@ -79,3 +79,9 @@ def test_rotation_6d_is_the_matrix_columns_and_the_same_for_q_and_minus_q():
     state = pose_state_6d(_yaw_state(90.0)[None])
     assert state.shape == (1, 81)
     torch.testing.assert_close(state[0, :9], torch.tensor([0.1, -0.2, 0.3, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0]), atol=1e-6, rtol=0)
+
+
+def test_rotation_6d_of_padding_rows_is_finite():
+    """Batched demo segments are padded with zero rows; they must not turn the inputs (and BC's loss) into NaN."""
+    assert torch.isfinite(rotation_6d(torch.zeros(3, 4))).all()
+    assert torch.isfinite(pose_state_6d(torch.zeros(2, 63))).all()
