@@ -169,6 +169,9 @@ class TaskLearner:
             stats = behaviour_cloning(self.policy, self.bc_demos, bc, self.device, self.config.seed + self.task)
         finally:
             torch.set_num_threads(threads)
+        broken = [name for name, t in self.policy.state_dict().items() if t.is_floating_point() and not torch.isfinite(t).all()]
+        if broken:  # caught here, before any worker is sent weights it would refuse
+            raise RuntimeError(f"task {self.task}: behaviour cloning left non-finite weights {broken[:3]} ({stats})")
         self.version += 1
         return stats
 

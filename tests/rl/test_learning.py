@@ -111,6 +111,26 @@ def test_bc_warm_start_fits_the_demo_segments(recorded_demos):
     assert action_error(policy, segments) == pytest.approx(stats["bc/action_error_after"])
 
 
+def test_bc_on_rotation_matrix_inputs_stays_finite_and_a_broken_clone_is_refused(recorded_demos, monkeypatch):
+    """The rot6d variant's inputs of the segments' zero padding once made every BC loss NaN."""
+    from ms_rcgrasp.rl import task_learner
+    from ms_rcgrasp.rl.task_learner import TaskLearner
+
+    demos = DemoSet(recorded_demos[0])
+    config = TrainConfig(policy=PolicyConfig(hidden=32, layers=1), policy_variant="pose63+rel+rot6d",
+                         bc=BCConfig(steps=5, tasks=(1,)))
+    stats = TaskLearner(1, config, demos.segments(0)).warm_start()
+    assert np.isfinite(stats["bc/action_error_before"]) and np.isfinite(stats["bc/action_error_after"])
+
+    def poisoned(policy, *args, **kwargs):
+        with torch.no_grad():
+            policy.mean_head.bias.fill_(float("nan"))
+        return {}
+    monkeypatch.setattr(task_learner, "behaviour_cloning", poisoned)
+    with pytest.raises(RuntimeError, match="non-finite weights"):
+        TaskLearner(1, config, demos.segments(0)).warm_start()
+
+
 def test_bc_warm_starts_only_the_configured_tasks(recorded_demos):
     from ms_rcgrasp.rl.task_learner import TaskLearner
 
