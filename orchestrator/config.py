@@ -57,6 +57,8 @@ class Schedule:
 
 
 SCHEDULE_TRIGGERS = ("task_steps", "first_success", "stage", "success_rate")
+HANDOVER_THRESHOLDS = ("axis_distance", "facing_angle", "roll_angle")
+"""the tolerances only Task 1's success reads (`GraspThresholds`)"""
 SWITCH_SOURCES = ("window", "evaluation")
 
 
@@ -136,6 +138,11 @@ class TaskPlan:
     max_env_steps: int = 500_000
     """the task moves on when its stages have taken this many env steps (logged as 'budget')"""
     schedules: list[Schedule] = field(default_factory=list)
+    handover: dict[str, float] = field(default_factory=dict)
+    """Task 1's own success tolerances for the run (`HANDOVER_THRESHOLDS`, looser or tighter than
+    the env's defaults): where Task 1 hands over to Task 2, whose axis reward closes an offset Task
+    1 leaves. Every env of the run judges Task 1 at them (training, pools, evaluations); the
+    grasp's own criterion (Task 3's success and the hold test) is unchanged (docs/learning.md)"""
     switch_on: str = "window"
     """what the success thresholds and the plateau test read: "window" (the last 100 training
     episodes, acted with exploration noise: the paper's rule) or "evaluation" (the run's progress
@@ -143,6 +150,10 @@ class TaskPlan:
     the plateau test then compares the evaluations' success rate and steps per episode"""
 
     def __post_init__(self):
+        if self.handover and (self.task != 1 or not set(self.handover) <= set(HANDOVER_THRESHOLDS)):
+            raise ValueError(f"task {self.task}: handover sets Task 1's own tolerances {HANDOVER_THRESHOLDS}, got "
+                             f"{sorted(self.handover)} for task {self.task}")
+        updated_thresholds(GraspThresholds(), **self.handover)  # finite and positive
         if self.switch_on not in SWITCH_SOURCES:
             raise ValueError(f"task {self.task}: switch_on must be one of {SWITCH_SOURCES}, got {self.switch_on!r}")
         if self.step_max_std is not None and not self.step_max_std > 0:

@@ -53,10 +53,10 @@ def phase_config(config: OrchestratorConfig, state: RunState, phase: Phase, run_
     kwargs = dict(base.env.kwargs)
     if phase is Phase.WHOLE:  # the paper: step penalty off, next-task reward on, all three policies
         kwargs["reward_weights"] = {str(t): {**reward_weights(config, state, t), "step": 0.0} for t in (1, 2, 3)}
-        _add_trained_thresholds(kwargs, state, (1, 2, 3))
         budget = (state.whole_start_steps or 0) + config.whole.env_steps
     else:
         budget = config.baseline_env_steps
+    _add_trained_thresholds(kwargs, state, (1, 2, 3))  # a baseline's: Task 1's handover, the task the fused run learns
     return replace(base, env=EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs), demos=demos, total_env_steps=budget,
                    single_policy=phase is Phase.BASELINE, seed=seed)
 
@@ -84,14 +84,14 @@ def progress_target(train: TrainConfig, state: RunState, phase: Phase) -> tuple[
     tolerances in force now (a schedule may have tightened them since the phase began), without
     the reward weights, which change nothing an evaluation reads."""
     kwargs = {k: v for k, v in train.env.kwargs.items() if k != "reward_weights"}
-    if phase is not Phase.BASELINE:
-        _add_trained_thresholds(kwargs, state, phase.tasks)
+    _add_trained_thresholds(kwargs, state, phase.tasks)
     return train.env.env_id, kwargs
 
 
 def _add_trained_thresholds(kwargs: dict, state: RunState, tasks: tuple[int, ...]) -> None:
-    """Put `tasks`' tightened tolerances over the preset's into `kwargs` (a copy of the preset's
-    env kwargs) as a new `thresholds` dict: the preset's own must not change."""
+    """Put `tasks`' tolerances in this run (Task 1's handover, what schedules tightened) over the
+    preset's into `kwargs` (a copy of the preset's env kwargs) as a new `thresholds` dict: the
+    preset's own must not change."""
     tightened = state.trained_thresholds(tasks)
     if tightened:
         kwargs["thresholds"] = {**kwargs.get("thresholds", {}), **tightened}

@@ -80,7 +80,7 @@ class RunState:
     reward_weights: dict[str, dict[str, float]] = field(default_factory=dict)
     """per task: the weights the schedules and stages changed (over the preset's)"""
     thresholds: dict[str, dict[str, float]] = field(default_factory=dict)
-    """per task: the tolerances its precision schedules tightened"""
+    """per task: its tolerances in this run (Task 1's `handover`, then what its precision schedules tightened)"""
     evaluation: dict | None = None
     evaluation_before_whole: dict | None = None
     learner_episodes: dict | None = None
@@ -122,8 +122,8 @@ class RunState:
         return {k: v for t in tasks for k, v in self.thresholds.get(str(t), {}).items()}
 
     def evaluation_env_kwargs(self) -> dict:
-        """A run's chained evaluations judge the task it trained: at its tightened tolerances (a
-        schedule only tightens, so this is never easier than the defaults)."""
+        """A run's chained evaluations judge the task it trained: at its tolerances (a schedule only
+        tightens; Task 1's handover moves where Task 2 begins, not what a grasp is)."""
         thresholds = self.trained_thresholds()
         return {"thresholds": thresholds} if thresholds else {}
 

@@ -162,3 +162,29 @@ def test_a_progress_target_is_the_phase_env_at_the_tolerances_in_force_now(tmp_p
     env_id, kwargs = progress_target(train, orchestrator.state, Phase.TASK2)
     assert env_id == train.env.env_id and "reward_weights" not in kwargs
     assert kwargs["thresholds"] == {"grasp_distance": 0.006} and "thresholds" not in train.env.kwargs
+
+
+def test_task1s_handover_is_where_every_env_of_the_run_judges_task1(tmp_path, recorded_demos):
+    """Training, progress targets, the whole stage, a baseline and the final evaluation all end
+    Task 1 at the run's handover tolerance; Task 2's own env never gets it."""
+    data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
+    data["tasks"][0]["handover"] = {"axis_distance": 0.04}
+    orchestrator = Orchestrator(OrchestratorConfig.from_dict(data), tmp_path / "run", demos=recorded_demos[0])
+    assert _config(orchestrator, "task1").env.kwargs["thresholds"] == {"axis_distance": 0.04}
+    assert "thresholds" not in _config(orchestrator, "task2").env.kwargs
+    for phase in ("whole", "baseline"):
+        assert _config(orchestrator, phase).env.kwargs["thresholds"] == {"axis_distance": 0.04}
+        assert progress_target(orchestrator.config.train, orchestrator.state, Phase(phase))[1]["thresholds"] == {
+            "axis_distance": 0.04}
+    assert orchestrator.state.trained_thresholds(range(1, 2)) == {"axis_distance": 0.04}, "Task 2's pool"
+    assert orchestrator.state.evaluation_env_kwargs() == {"thresholds": {"axis_distance": 0.04}}
+
+
+@pytest.mark.parametrize("task, handover, match", [(2, {"axis_distance": 0.04}, "task 2: handover"),
+                                                   (1, {"grasp_distance": 0.04}, "task 1: handover"),
+                                                   (1, {"axis_distance": -1.0}, "finite positive")])
+def test_a_handover_sets_only_task1s_own_tolerances(task, handover, match):
+    from orchestrator.config import TaskPlan
+
+    with pytest.raises(ValueError, match=match):
+        TaskPlan(task, handover=handover)
