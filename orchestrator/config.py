@@ -242,6 +242,10 @@ class OrchestratorConfig:
     def before_whole_episodes(self) -> int:
         return self.eval_episodes if self.eval_before_whole_episodes is None else self.eval_before_whole_episodes
 
+    def handover(self) -> dict[str, dict[str, float]]:
+        """A new run's tolerances per task (as the run state keys them): Task 1's `handover`."""
+        return {str(p.task): dict(p.handover) for p in self.tasks if p.handover}
+
     def plan(self, task: int) -> TaskPlan:
         return next(p for p in self.tasks if p.task == task)
 

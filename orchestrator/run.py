@@ -57,8 +57,7 @@ class Orchestrator:
         self.listen = listen or free_loopback_endpoint()
         self.n_workers = config.workers if workers is None else workers
         self.phases = FUSED_PHASES if config.experiment == "fused" else BASELINE_PHASES
-        self.state = RunState(demos=stored_path(self.run_dir, demos) if demos else None,
-                              thresholds={str(p.task): dict(p.handover) for p in config.tasks if p.handover})
+        self.state = RunState(demos=stored_path(self.run_dir, demos) if demos else None, thresholds=config.handover())
         self.machines = {p.task: StageMachine(p) for p in config.tasks}
         self.task_learners: dict[int, TaskLearner] = {}
         self.next_checkpoint = config.checkpoint_every
