@@ -185,8 +185,7 @@ class WholeMotionPlan:
     chain's training episodes then stray less from the deterministic ones it is judged on"""
     progress_every: int | None = None
     """env steps between the stage's progress evaluations (None: `progress.every`): its chained
-    episodes with the hold test cost about twice a task phase's, and without `patience` they
-    only draw the curve"""
+    episodes with the hold test are the run's dearest, and without `patience` only draw the curve"""
 
     def __post_init__(self):
         if self.max_std is not None and not self.max_std > 0:

@@ -18,6 +18,7 @@ from ms_rcgrasp.rl.config import EnvConfig
 from ms_rcgrasp.rl.evaluation import policy_actor
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 from ms_rcgrasp.rl.rollout import make_env
+from ms_rcgrasp.rl.start_replay import start_state
 from ms_rcgrasp.tasks import CHAINED_ENV_ID
 from ms_rcgrasp.tasks.initial_states import InitialStatePool
 
@@ -59,8 +60,7 @@ def _rollout(env, policies: dict[int, RecurrentPolicy], last_task: int, seed: in
         steps += 1
         next_task = int(info["next_task"])
         if next_task > last_task or (next_task == last_task and bool(info.get("success"))):
-            base = env.unwrapped
-            return (base.agent.robot.get_qpos()[0].cpu().numpy(), base.cup.pose.raw_pose[0].cpu().numpy()), steps
+            return start_state(env), steps
         if terminated or truncated:
             return None, steps
         start = next_task != task

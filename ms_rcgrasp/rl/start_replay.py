@@ -52,7 +52,7 @@ class FailedStartReplay:
 
 
 def start_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
-    """The arm's joints and the cup's pose of `env` now (its episode's start, read after reset)."""
+    """The arm's joints and the cup's pose of `env` now, as an initial-state pool holds them."""
     base = env.unwrapped
     return (base.agent.robot.get_qpos()[0].cpu().numpy().copy(), base.cup.pose.raw_pose[0].cpu().numpy().copy())
 
