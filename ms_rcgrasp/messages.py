@@ -86,6 +86,22 @@ class Stop:
 
 
 @dataclass
+class Pause:
+    """learner -> workers: hold collecting for at most `seconds` (0: go on now). While the learner
+    evaluates it reads no chunks, so what workers collect then is stale when it does, and takes
+    the CPU the evaluation needs; the bound keeps a worker that missed the resume going."""
+
+    seconds: float
+    reason: str = ""
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    kind = "pause"
+
+
+MAX_PAUSE_S = 600.0
+"""the longest one `Pause` holds a worker"""
+
+
+@dataclass
 class SetRewardWeights:
     """learner -> workers: `task`'s env reward weights from the next step on (the orchestrator's
     adaptive schedules; names are the task's reward terms)."""
@@ -136,15 +152,16 @@ TRAJECTORY_ARRAYS = {**{name: 1 for name in TRAJECTORY_STEP_FLOATS + TRAJECTORY_
 last_value (the critic after its last step) are per chunk"""
 SCALARS = {"weights": ("policy_version", "task"), "trajectory": ("worker_id", "policy_version", "task", "episode_stats"),
            "heartbeat": ("worker_id", "env_steps", "versions", "timing"), "stop": ("reason", "restart"),
+           "pause": ("seconds", "reason"),
            "set_reward_weights": ("task", "weights"), "set_thresholds": ("thresholds",),
            "set_start_frontiers": ("task", "frontiers", "solved"), "stats": ("source", "values")}
 REQUIRED = {kind: TRAJECTORY_ARRAYS if kind == "trajectory" else {} for kind in SCALARS}
-KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk, "heartbeat": Heartbeat, "stop": Stop,
+KINDS = {"weights": WeightsMessage, "trajectory": TrajectoryChunk, "heartbeat": Heartbeat, "stop": Stop, "pause": Pause,
          "set_reward_weights": SetRewardWeights, "set_thresholds": SetThresholds, "set_start_frontiers": SetStartFrontiers,
          "stats": Stats}
-CONTROL_KINDS = ("stop", "set_reward_weights", "set_thresholds", "set_start_frontiers")
+CONTROL_KINDS = ("stop", "pause", "set_reward_weights", "set_thresholds", "set_start_frontiers")
 """what the learner publishes on the control key, one kind per command"""
-Control = Stop | SetRewardWeights | SetThresholds | SetStartFrontiers
+Control = Stop | Pause | SetRewardWeights | SetThresholds | SetStartFrontiers
 EnvOverride = SetRewardWeights | SetThresholds
 """the controls that change the workers' envs; the served run config carries them to late joiners"""
 Message = WeightsMessage | TrajectoryChunk | Heartbeat | Control | Stats
@@ -246,6 +263,10 @@ def _control_problem(message: Message) -> str | None:
     """What is wrong with a control's fields, or None (the worker applies them as they are)."""
     if isinstance(message, Stop) and not (isinstance(message.reason, str) and isinstance(message.restart, bool)):
         return "reason must be a string and restart a boolean"
+    if isinstance(message, Pause) and not (isinstance(message.reason, str) and isinstance(message.seconds, (int, float))
+                                           and not isinstance(message.seconds, bool)
+                                           and 0 <= message.seconds <= MAX_PAUSE_S):
+        return f"seconds must be a number in [0, {MAX_PAUSE_S:.0f}] and reason a string"
     if isinstance(message, SetRewardWeights) and not (_is_int(message.task) and _number_map(message.weights)):
         return "task must be an integer and weights a map of term names to numbers"
     if isinstance(message, SetThresholds) and not _number_map(message.thresholds):

@@ -183,6 +183,9 @@ class WholeMotionPlan:
     max_std: float | None = None
     """ceiling on every policy's std in the stage (None: off), as `TaskPlan.step_max_std`: the
     chain's training episodes then stray less from the deterministic ones it is judged on"""
+    step_penalty: float = 0.0
+    """every task's `step` reward weight in the stage (the paper: 0, the step penalty off; the
+    tasks' step stages set theirs): without it only the discount asks the chain to hurry"""
     progress_every: int | None = None
     """env steps between the stage's progress evaluations (None: `progress.every`): its chained
     episodes with the hold test are the run's dearest, and without `patience` only draw the curve"""
@@ -190,6 +193,8 @@ class WholeMotionPlan:
     def __post_init__(self):
         if self.max_std is not None and not self.max_std > 0:
             raise ValueError(f"whole: max_std must be a positive std or null, got {self.max_std}")
+        if not self.step_penalty <= 0:
+            raise ValueError(f"whole: step_penalty must be a penalty (<= 0), got {self.step_penalty}")
         if self.progress_every is not None and self.progress_every < 1:
             raise ValueError(f"whole: progress_every must be a positive number of env steps or null, got {self.progress_every}")
 

@@ -52,7 +52,8 @@ def phase_config(config: OrchestratorConfig, state: RunState, phase: Phase, run_
         return _task_config(config, state, phase.task, run_dir, seed, demos)
     kwargs = dict(base.env.kwargs)
     if phase is Phase.WHOLE:  # the paper: step penalty off, next-task reward on, all three policies
-        kwargs["reward_weights"] = {str(t): {**reward_weights(config, state, t), "step": 0.0} for t in (1, 2, 3)}
+        step = config.whole.step_penalty
+        kwargs["reward_weights"] = {str(t): {**reward_weights(config, state, t), "step": step} for t in (1, 2, 3)}
         budget = (state.whole_start_steps or 0) + config.whole.env_steps
     else:
         budget = config.baseline_env_steps

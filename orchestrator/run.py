@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from contextlib import nullcontext
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 
@@ -99,8 +100,7 @@ class Orchestrator:
         log.info("checkpoint at %d env steps (%s)", self.state.total_steps, self.state.phase)
 
     @property
-    def stats_path(self) -> Path:
-        """the learner's per-update stats (`LearnerNode` appends one line per update)"""
+    def stats_path(self) -> Path:  # the learner's per-update stats (`LearnerNode` appends one line per update)
         return self.run_dir / STATS_FILE
 
     @classmethod
@@ -242,8 +242,9 @@ class Orchestrator:
     def _progress_evaluation(self, phase: Phase, task: int) -> Evaluated:
         target = progress_target(self.train_config, self.state, phase)  # no pool or demo set read again
         tasks = (task,) if phase.task is not None else tuple(self.task_learners)
-        record = self.progress(self.state, phase, task, target, {t: self.task_learners[t].policy for t in tasks},
-                               self.task_learners[task].env_steps)
+        policies = {t: self.task_learners[t].policy for t in tasks}
+        with self.node.workers_paused("progress evaluation") if self.node else nullcontext():  # its CPU, no stale chunks
+            record = self.progress(self.state, phase, task, target, policies, self.task_learners[task].env_steps)
         if phase is Phase.WHOLE and self.config.whole.patience:
             policies = {t: tl.policy for t, tl in self.task_learners.items()}
             if self.selection.observe(self.state, record, policies) and self.node is not None:
@@ -325,8 +326,7 @@ class Orchestrator:
         """The chained grasp from the per-task stages alone, on the first seeds of the final
         evaluation: the whole-motion stage's effect is measured on paired episodes."""
         if self.config.before_whole_episodes > 0:
-            label = "before the whole-motion stage"
-            self.state.evaluation_before_whole = self._chained_evaluation(self.config.before_whole_episodes, label)
+            self.state.evaluation_before_whole = self._chained_evaluation(self.config.before_whole_episodes, "before the whole-motion stage")
 
     def _evaluate(self) -> None:
         self.state.evaluation = self._chained_evaluation(self.config.eval_episodes, "evaluation")

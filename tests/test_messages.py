@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from ms_rcgrasp.messages import (CONTROL_KINDS, Heartbeat, MessageError, SetRewardWeights, SetStartFrontiers,
+from ms_rcgrasp.messages import (CONTROL_KINDS, Heartbeat, MessageError, Pause, SetRewardWeights, SetStartFrontiers,
     SetThresholds, Stats, Stop, TrajectoryChunk, WeightsMessage, decode, encode)
 from ms_rcgrasp.transport import ZenohConfig, open_session
 
@@ -83,6 +83,8 @@ def test_inconsistent_chunks_and_malformed_controls_are_rejected():
     with pytest.raises(MessageError, match="chunk length"):
         decode(encode(short))
     for bad, problem in ((Stop(reason=3), "reason must be a string"),
+                         (Pause(-1.0), "seconds must be a number in"), (Pause(601), "seconds must be a number in"),
+                         (Pause(True), "seconds must be a number in"), (Pause(5, reason=None), "reason a string"),
                          (SetRewardWeights("2", {"step": -0.1}), "task must be an integer"),
                          (SetRewardWeights(2, {"step": "low"}), "task must be an integer and weights a map"),
                          (SetThresholds({"grasp_distance": True}), "thresholds must be a map of tolerance names"),
@@ -98,6 +100,7 @@ def test_inconsistent_chunks_and_malformed_controls_are_rejected():
 
 def test_small_messages_round_trip():
     for message in (Heartbeat("w2", 640, {"1": 3}, {"encode_publish_s": 0.01}), Stop("done", restart=True),
+                    Pause(30.0, "progress evaluation"), Pause(0, "progress evaluation"),
                     SetRewardWeights(2, {"collision_target": -2.0}), SetThresholds({"grasp_distance": 0.006}),
                     SetStartFrontiers(1, [4, 0], [False, True]), Stats("learner", {"update": 4, "policy_loss": -0.01})):
         back = decode(encode(message), expect=message.kind)

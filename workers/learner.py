@@ -18,16 +18,17 @@ import queue
 import threading
 import time
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import zenoh
 
 from ms_rcgrasp.logs import RateLimitedLog
-from ms_rcgrasp.messages import (Control, EnvOverride, Heartbeat, MessageError, SetRewardWeights, SetStartFrontiers,
-    Stats, Stop, TrajectoryChunk, decode, encode)
+from ms_rcgrasp.messages import (MAX_PAUSE_S, Control, EnvOverride, Heartbeat, MessageError, Pause, SetRewardWeights,
+    SetStartFrontiers, Stats, Stop, TrajectoryChunk, decode, encode)
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
@@ -145,6 +146,16 @@ class LearnerNode:
 
     def send_control(self, message: Control) -> None:
         self._control_pub.put(encode(message))
+
+    @contextmanager
+    def workers_paused(self, reason: str, seconds: float = MAX_PAUSE_S) -> Iterator[None]:
+        """Workers stop stepping inside the block (at most `seconds`): for work of the learner's
+        own, such as an evaluation, during which it reads no chunks."""
+        self.send_control(Pause(seconds, reason))
+        try:
+            yield
+        finally:
+            self.send_control(Pause(0.0, reason))
 
     def override_env(self, message: EnvOverride, served: TrainConfig) -> None:
         """Change every worker's env now (`message`: the orchestrator's schedules) and serve

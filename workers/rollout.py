@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import torch
 import zenoh
 
-from ms_rcgrasp.messages import (CONTROL_KINDS, EnvOverride, Heartbeat, MessageError, SetRewardWeights,
+from ms_rcgrasp.messages import (CONTROL_KINDS, EnvOverride, Heartbeat, MessageError, Pause, SetRewardWeights,
     SetStartFrontiers, Stop, WeightsMessage, decode, encode)
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
@@ -44,6 +44,8 @@ update, so a version far ahead is a peer that would otherwise pin the worker to 
 real update after it would look older)"""
 MAX_PENDING_CONTROLS = 256
 """control messages waiting for the main loop; a flood beyond it is dropped and counted"""
+PAUSED_POLL_S = 0.05
+"""how often a paused worker looks for the resume, s"""
 
 
 def default_worker_id() -> str:
@@ -91,6 +93,8 @@ class RolloutWorker:
         self.restart_requested = threading.Event()
         self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
         self.chunks_sent = 0
+        self.paused_until = 0.0
+        """monotonic time until which the learner asked this worker not to step (`Pause`)"""
 
     # ------------------------------------------------------------------ startup queries
     def _query(self, key: str, what: str) -> bytes:
@@ -155,14 +159,18 @@ class RolloutWorker:
         log.info("worker %s: %s, tasks %s, versions %s", self.config.worker_id, run_config.env.env_id, collector.tasks,
                  collector.versions)
         self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
-        self.chunks_sent = 0
+        self.chunks_sent, self.paused_until = 0, 0.0  # a pause ends with its phase
         start = last_beat = time.monotonic()
         try:
             while not self.stop_requested.is_set():
                 self._apply_controls(env, collector)
                 self._apply_weights(collector)
-                collector.step()
-                chunks = collector.take_chunks()
+                if time.monotonic() < self.paused_until:
+                    time.sleep(PAUSED_POLL_S)
+                    chunks = []
+                else:
+                    collector.step()
+                    chunks = collector.take_chunks()
                 if chunks:
                     t0 = time.perf_counter()
                     for chunk in chunks:
@@ -250,6 +258,8 @@ class RolloutWorker:
                 if message.restart:
                     self.restart_requested.set()
                 self.stop_requested.set()
+            elif isinstance(message, Pause):
+                self.paused_until = time.monotonic() + message.seconds
             elif isinstance(message, SetStartFrontiers):
                 self._set_start_frontiers(collector, message)
             else:

@@ -34,6 +34,16 @@ def test_a_schedule_keeps_the_presets_own_reward_weights(tmp_path, recorded_demo
     assert "reward_weights" not in _config(orchestrator, "task3").env.kwargs
 
 
+def test_the_whole_stage_can_keep_a_step_penalty_of_its_own(tmp_path, recorded_demos):
+    orchestrator = _orchestrator(tmp_path, recorded_demos[0])
+    orchestrator.config.whole.step_penalty = -0.3
+    orchestrator._set_reward_weights(1, {"step": -0.1})
+    weights = _config(orchestrator, "whole").env.kwargs["reward_weights"]
+    assert [weights[str(t)]["step"] for t in (1, 2, 3)] == [-0.3, -0.3, -0.3]
+    with pytest.raises(ValueError, match="step_penalty"):
+        OrchestratorConfig.from_dict({"whole": {"step_penalty": 0.1}})
+
+
 def test_a_precision_schedule_tightens_its_tasks_envs_and_the_whole_motions(tmp_path, recorded_demos):
     from ms_rcgrasp.rl.rollout import make_env
 

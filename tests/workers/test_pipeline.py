@@ -77,6 +77,34 @@ def test_two_workers_and_a_learner_over_zenoh(tmp_path, caplog):
     assert (tmp_path / "stats.jsonl").read_text().count("\n") == summary["updates"]
 
 
+def _queued_chunks(node: LearnerNode) -> int:
+    return sum(kind == "trajectory" for kind, _, _ in list(node.inbox.queue))
+
+
+def test_paused_workers_send_no_chunks_and_go_on_after_the_pause(tmp_path):
+    """What the orchestrator does around a progress evaluation: the learner reads nothing then."""
+    endpoint, run = free_endpoint(), "paused"
+    learner = _learner(_config(updates=6), endpoint, run, tmp_path)
+    workers = [start_worker(run, endpoint, "w0")]
+    during: list[int] = []
+
+    def evaluate(task, stats):
+        if stats["version"] == 2:
+            with learner.workers_paused("test"):
+                time.sleep(1.0)  # the pause reaches the worker; what it sent before is queued
+                before = _queued_chunks(learner)
+                time.sleep(2.0)
+                during.append(_queued_chunks(learner) - before)
+
+    try:
+        summary = learner.run(on_update=evaluate, timeout_s=150)
+    finally:
+        stop_processes(workers)
+        learner.close()
+    assert during == [0], "a paused worker sent chunks"
+    assert summary["updates"] >= 6, "the worker did not go on after the pause"
+
+
 def test_a_killed_worker_does_not_stop_the_learner_and_a_restarted_one_rejoins(tmp_path):
     endpoint, run = free_endpoint(), "kill"
     learner = _learner(_config(updates=1000), endpoint, run, tmp_path)
