@@ -210,6 +210,10 @@ class OrchestratorConfig:
     """budget of the gail-only and rl-only experiments (one policy, the undivided motion)"""
     demo_episodes: int = 50
     demo_seed: int = 0
+    demo_pointcloud_every: int | None = None
+    """the demo recording's point-cloud interval (`TeleopConfig.pointcloud_every`; None: the
+    client's default; 0: no clouds or pose estimates, which no training reads: the client then
+    records about a third faster)"""
     pool_episodes: int = 48
     """rollouts of the learned previous-task policies that make the next task's initial states"""
     min_pool_states: int = 8
@@ -223,6 +227,8 @@ class OrchestratorConfig:
     progress: ProgressEvaluation = field(default_factory=ProgressEvaluation)
 
     def __post_init__(self):
+        if self.demo_pointcloud_every is not None and self.demo_pointcloud_every < 0:
+            raise ValueError(f"demo_pointcloud_every must be >= 0 steps or null, got {self.demo_pointcloud_every}")
         if self.experiment not in EXPERIMENTS:
             raise ValueError(f"experiment must be one of {EXPERIMENTS}, got {self.experiment!r}")
         if sorted(p.task for p in self.tasks) != [1, 2, 3]:

@@ -35,6 +35,23 @@ class TaskSegments:
     lengths: list[int]
     """frames per episode"""
 
+    def sped_up(self, factor: int) -> "TaskSegments":
+        """Each segment at `factor` times the operator's pace: every `factor`-th frame, its action
+        the sum of the actions of the frames it stands for, clipped to [-1, 1]. The actions are
+        joint velocities (`pd_joint_vel`), so the sum moves the arm as far in one step as those
+        frames did in `factor`; a clone of the result starts that much faster."""
+        if factor == 1:
+            return self
+        if factor < 1:
+            raise ValueError(f"a demo speed-up must be a whole factor >= 1, got {factor}")
+        frame = np.arange(len(self.obs))
+        segment_start = np.maximum.accumulate(np.where(self.episode_starts, frame, 0))
+        keep = np.flatnonzero((frame - segment_start) % factor == 0)  # every segment's first frame among them
+        actions = np.clip(np.add.reduceat(self.actions, keep, axis=0), -1.0, 1.0)  # blocks end where the next begins
+        episode = np.repeat(np.arange(len(self.lengths)), self.lengths)
+        lengths = np.bincount(episode[keep], minlength=len(self.lengths)).tolist()
+        return TaskSegments(self.task_index, self.obs[keep], actions.astype(np.float32), self.episode_starts[keep], lengths)
+
     def first(self, n: int) -> "TaskSegments":
         """The frames of the first `n` episodes (all of them if there are fewer)."""
         if n >= len(self.lengths):

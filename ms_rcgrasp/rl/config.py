@@ -187,6 +187,9 @@ class TrainConfig:
     mix: RewardMix = field(default_factory=RewardMix)
     demos: str | None = None
     """folder of a demo set (`rcgrasp demos record`); needed when `mix.gail` > 0 or `bc.steps` > 0"""
+    demo_speedup: dict[str, int] = field(default_factory=dict)
+    """per task ("1", "2", "3"), a whole factor its demo segments are sped up by for BC and GAIL
+    (`TaskSegments.sped_up`; absent: 1, the operator's pace)"""
     curriculum: ReverseCurriculumConfig = field(default_factory=ReverseCurriculumConfig)
     start_replay: StartReplayConfig = field(default_factory=StartReplayConfig)
     demo_starts: dict[str, dict] = field(default_factory=dict)
@@ -222,6 +225,8 @@ class TrainConfig:
             raise ValueError(f"policy variant {self.policy_variant!r} computes its inputs with the default cup's grasp "
                              f"frame, so it cannot train on cup={cup!r} (per-episode grasp frames are not built yet, "
                              f"issue 33): use policy_variant 'pose63'")
+        if not (set(self.demo_speedup) <= {"1", "2", "3"} and all(isinstance(f, int) and f >= 1 for f in self.demo_speedup.values())):
+            raise ValueError(f"demo_speedup maps tasks '1'-'3' to whole factors >= 1, got {self.demo_speedup}")
         if not 0 < self.max_sender_share <= 1:
             raise ValueError(f"max_sender_share must be in (0, 1], got {self.max_sender_share}")
         if self.ppo.lr_schedule not in ("linear", "constant"):

@@ -30,20 +30,24 @@ def _operator_process(session: str, episodes: int, seed: int, endpoint: str, tls
 
 
 def record_demos(out: str | Path, episodes: int = 50, seed: int = 0, endpoint: str = "tcp/127.0.0.1:7447",
-                 session: str = "demos", tls: str | None = None, parallel: int = 1, cup: str = "default") -> dict:
+                 session: str = "demos", tls: str | None = None, parallel: int = 1, cup: str = "default",
+                 pointcloud_every: int | None = None) -> dict:
     """Run the teleop client (lockstep) and the scripted operator (its own process) over Zenoh;
     with `tls` (the lab's certificate folder) both join as their roles' certificates. `parallel`
     client-operator pairs record consecutive seed ranges at once (the client is one busy core:
     env, IK, point clouds and pose estimates), numbered as one sequential recording would be.
-    `cup`: the env's `cup=` (a set draws each episode's shape from its seed)."""
+    `cup`: the env's `cup=` (a set draws each episode's shape from its seed). `pointcloud_every`:
+    the client's (`TeleopConfig.pointcloud_every`; None: its default, 0: no clouds and no pose
+    estimates, for a set that only trains policies on the pose state)."""
     if parallel > 1 and episodes > 1:
-        return _record_in_parallel(Path(out), episodes, seed, endpoint, session, tls, min(parallel, episodes), cup)
-    _record_part(Path(out), episodes, seed, endpoint, session, tls, cup, progress=True)
+        return _record_in_parallel(Path(out), episodes, seed, endpoint, session, tls, min(parallel, episodes), cup,
+                                   pointcloud_every)
+    _record_part(Path(out), episodes, seed, endpoint, session, tls, cup, pointcloud_every, progress=True)
     return DemoSet(out).summary()
 
 
 def _record_part(out: Path, episodes: int, seed: int, endpoint: str, session: str, tls: str | None,
-                 cup: str = "default", progress: bool = False) -> None:
+                 cup: str = "default", pointcloud_every: int | None = None, progress: bool = False) -> None:
     """One client-operator pair recording episodes with seeds `seed`.. into `out`."""
     from .client import TeleopClient
     from .config import TeleopConfig
@@ -52,8 +56,9 @@ def _record_part(out: Path, episodes: int, seed: int, endpoint: str, session: st
         for role in ("teleop", "operator"):
             certs.identity(tls, role)
     zenoh = ZenohConfig(listen=[endpoint], tls=TLSConfig(tls, "teleop") if tls else None)
+    clouds = {} if pointcloud_every is None else {"pointcloud_every": pointcloud_every}
     client = TeleopClient(TeleopConfig(session=session, out=out, seed=seed, cup=cup, lockstep=True, max_episodes=episodes,
-                                       zenoh=zenoh, operator_id="scripted"))
+                                       zenoh=zenoh, operator_id="scripted", **clouds))
     operator = mp.get_context("spawn").Process(target=_operator_process, args=(session, episodes, seed, endpoint, tls),
                                                daemon=True)
     operator.start()
@@ -79,7 +84,7 @@ PARTS = ".parts"
 
 
 def _record_in_parallel(out: Path, episodes: int, seed: int, endpoint: str, session: str, tls: str | None,
-                        parallel: int, cup: str) -> dict:
+                        parallel: int, cup: str, pointcloud_every: int | None = None) -> dict:
     """`parallel` recorders on consecutive seed ranges, each into its own folder under `.parts/`
     (this process records the first range, with the progress bar); then their files are renamed
     into `out` in seed order, after any episodes already there (a resumed recording)."""
@@ -91,11 +96,12 @@ def _record_in_parallel(out: Path, episodes: int, seed: int, endpoint: str, sess
     starts = [seed + sum(sizes[:i]) for i in range(parallel)]
     context = mp.get_context("spawn")
     others = [context.Process(target=_record_part, args=(parts / str(i), sizes[i], starts[i], free_loopback_endpoint(),
-                                                          f"{session}-{i}", tls, cup)) for i in range(1, parallel)]
+                                                          f"{session}-{i}", tls, cup, pointcloud_every))
+              for i in range(1, parallel)]
     for process in others:
         process.start()
     try:
-        _record_part(parts / "0", sizes[0], starts[0], endpoint, f"{session}-0", tls, cup, progress=True)
+        _record_part(parts / "0", sizes[0], starts[0], endpoint, f"{session}-0", tls, cup, pointcloud_every, progress=True)
     finally:
         for process in others:
             process.join()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ms_rcgrasp.objects.cup import load_cup_spec
-from ms_rcgrasp.demos.dataset import DemoSet
+from ms_rcgrasp.demos.dataset import DemoSet, TaskSegments
 from ms_rcgrasp.demos.export import export_maniskill
 from ms_rcgrasp.demos.episodes import EpisodeRecorder
 
@@ -116,3 +116,20 @@ def test_start_states_are_the_recorded_joint_positions_of_each_tasks_frames(reco
     np.testing.assert_allclose(starts.qpos[0][0], episode.steps[first]["qpos"], atol=1e-6)
     np.testing.assert_allclose(starts.cup_pose[0][0, 3:], segments.obs[0, 59:63], atol=1e-6)
     np.testing.assert_allclose(starts.cup_pose[0][0, :3] - segments.obs[0, 56:59], [-0.615, 0.0, 0.0], atol=1e-6)
+
+
+def test_sped_up_segments_keep_every_kth_frame_and_move_as_far_per_step():
+    """Two episodes, the first in two segments (its label returned): blocks never cross a segment."""
+    obs = np.arange(9, dtype=np.float32)[:, None].repeat(63, 1)
+    actions = np.full((9, 7), 0.3, dtype=np.float32)
+    starts = np.array([1, 0, 0, 1, 0, 1, 0, 0, 0], dtype=bool)
+    segments = TaskSegments(1, obs, actions, starts, lengths=[5, 4])
+    fast = segments.sped_up(2)
+    assert fast.obs[:, 0].tolist() == [0, 2, 3, 5, 7]
+    assert fast.episode_starts.tolist() == [True, False, True, True, False]
+    assert fast.lengths == [3, 2] and sum(fast.lengths) == len(fast.obs)
+    assert np.allclose(fast.actions[:, 0], [0.6, 0.3, 0.6, 0.6, 0.6])  # a segment's odd last frame stands alone
+    assert np.allclose(TaskSegments(1, obs, actions * 3, starts, [5, 4]).sped_up(2).actions.max(), 1.0)  # clipped
+    assert segments.sped_up(1) is segments
+    with pytest.raises(ValueError, match="whole factor"):
+        segments.sped_up(0)

@@ -102,3 +102,19 @@ def test_copies_are_segments_of_their_own(demos):
         CorrectiveConfig(copies=-1)
     with pytest.raises(ValueError, match="cup_shift"):
         CorrectiveConfig(cup_shift=-0.01)
+
+
+def test_a_demo_speedup_reaches_bc_and_gail_for_its_task_only(recorded_demos):
+    from dataclasses import replace
+
+    from ms_rcgrasp.rl.config import BCConfig, TrainConfig
+    from ms_rcgrasp.rl.learner import load_demo_segments
+
+    bc = BCConfig(steps=10, tasks=(1, 2), corrective=CorrectiveConfig(copies=1, tasks=(1,)))
+    config = TrainConfig(demos=str(recorded_demos[0]), bc=bc)
+    plain, cloned = load_demo_segments(config, (1, 2))
+    fast_plain, fast_cloned = load_demo_segments(replace(config, demo_speedup={"1": 2}), (1, 2))
+    assert len(fast_plain[1].obs) < 0.55 * len(plain[1].obs) and len(fast_cloned[1].obs) < 0.55 * len(cloned[1].obs)
+    assert len(fast_plain[2].obs) == len(plain[2].obs), "task 2 keeps the operator's pace"
+    with pytest.raises(ValueError, match="demo_speedup"):
+        TrainConfig(demo_speedup={"4": 2})

@@ -22,18 +22,22 @@ def test_recording_shows_a_progress_bar_over_the_requested_episodes(tmp_path, ca
 @pytest.mark.slow
 def test_parallel_recorders_make_the_set_one_recorder_would(tmp_path):
     """Two client-operator pairs on consecutive seeds: the files are numbered in seed order after
-    the episodes already there, and the parts' folder is gone."""
+    the episodes already there, and the parts' folder is gone; both pairs follow the recording's
+    point-cloud setting (here none)."""
     from ms_rcgrasp.teleop.record import PARTS, record_demos
 
     from ..net import free_endpoint
 
     folder = tmp_path / "set"
     record_demos(folder, episodes=1, seed=30, endpoint=free_endpoint(), session="first")
-    summary = record_demos(folder, episodes=3, seed=31, endpoint=free_endpoint(), session="par", parallel=2)
+    summary = record_demos(folder, episodes=3, seed=31, endpoint=free_endpoint(), session="par", parallel=2,
+                           pointcloud_every=0)
     assert summary["episodes"] == 4 and summary["successful"] == 4
     files = sorted(folder.glob("episode_*.mcap"))
     assert [f.name for f in files] == [f"episode_{i:04d}.mcap" for i in range(4)]
-    assert [int(e.start["seed"]) for e in DemoSet(folder).episodes] == [30, 31, 32, 33]
+    episodes = DemoSet(folder).episodes
+    assert [int(e.start["seed"]) for e in episodes] == [30, 31, 32, 33]
+    assert episodes[0].pointclouds and not any(e.pointclouds or e.estimates for e in episodes[1:])
     assert not (folder / PARTS).exists()
 
 
