@@ -212,8 +212,7 @@ class OrchestratorConfig:
     demo_seed: int = 0
     demo_pointcloud_every: int | None = None
     """the demo recording's point-cloud interval (`TeleopConfig.pointcloud_every`; None: the
-    client's default; 0: no clouds or pose estimates, which no training reads: the client then
-    records about a third faster)"""
+    client's default; 0: no clouds or pose estimates, which no training reads)"""
     pool_episodes: int = 48
     """rollouts of the learned previous-task policies that make the next task's initial states"""
     min_pool_states: int = 8
