@@ -13,9 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from ..objects.catalog import resolve_cups
-from ..objects.cup import load_cup_spec
+from ..objects.cup import grasp_in_cup_frame, load_cup_spec
+from ..tasks.pose_state import TARGET_FRAMES, with_grasp_target
 from .episodes import Episode, RecordingError, read_episode
 from .starts import DemoStarts
 
@@ -104,14 +106,16 @@ class DemoSet:
     def successful(self) -> list[Episode]:
         return [e for e in self.episodes if e.success]
 
-    def segments(self, task_index: int, successful_only: bool = True) -> TaskSegments:
+    def segments(self, task_index: int, successful_only: bool = True, target_frame: str = "cup") -> TaskSegments:
+        """Frames labelled `task_index`, one segment per run of them; states with `target_frame` in
+        their target slot (recordings hold the cup frame; "grasp": `in_target_frame`)."""
         obs, actions, starts, lengths = [], [], [], []
         for episode in (self.successful() if successful_only else self.episodes):
             labels = episode.array("task_index")
             rows = np.flatnonzero(labels == task_index)
             if len(rows) == 0:
                 continue
-            obs.append(episode.array("pose_state")[rows])
+            obs.append(in_target_frame(episode.array("pose_state")[rows], episode, target_frame))
             actions.append(episode.array("action")[rows])
             start = np.zeros(len(rows), dtype=bool)
             start[0] = True
@@ -123,14 +127,14 @@ class DemoSet:
         return TaskSegments(task_index, np.concatenate(obs).astype(np.float32), np.concatenate(actions).astype(np.float32),
                             np.concatenate(starts), lengths)
 
-    def task_steps(self, task_index: int) -> list[list[dict]]:
+    def task_steps(self, task_index: int) -> list[tuple[Episode, list[dict]]]:
         """The recorded step frames labelled `task_index`, one list per successful episode (all
-        fields: pose state, joint positions, the operator's target, the action)."""
+        fields: pose state, joint positions, the operator's target, the action), with the episode."""
         out = []
         for episode in self.successful():
             rows = np.flatnonzero(episode.array("task_index") == task_index)
             if len(rows):
-                out.append([episode.steps[i] for i in rows])
+                out.append((episode, [episode.steps[i] for i in rows]))
         return out
 
     def start_states(self, task_index: int) -> DemoStarts:
@@ -156,13 +160,13 @@ class DemoSet:
             raise ValueError(f"{self.folder}: no successful episode has frames labelled task {task_index + 1}")
         return DemoStarts(tuple(qpos), tuple(cup))
 
-    def whole_episodes(self) -> TaskSegments:
+    def whole_episodes(self, target_frame: str = "cup") -> TaskSegments:
         """Every frame of the successful episodes, one segment per episode (task_index -1): the
         undivided motion of the paper's gail-only baseline."""
         episodes = self.successful()
         if not episodes:
             raise ValueError(f"{self.folder}: no successful episodes")
-        obs = np.concatenate([e.array("pose_state") for e in episodes]).astype(np.float32)
+        obs = np.concatenate([in_target_frame(e.array("pose_state"), e, target_frame) for e in episodes]).astype(np.float32)
         actions = np.concatenate([e.array("action") for e in episodes]).astype(np.float32)
         starts = np.concatenate([np.arange(len(e.steps)) == 0 for e in episodes])
         return TaskSegments(-1, obs, actions, starts, [len(e.steps) for e in episodes])
@@ -183,6 +187,21 @@ class DemoSet:
             operators=sorted({str(e.start.get("operator")) for e in self.episodes}),
             realigned=sum(e.realigned for e in self.episodes),
         )
+
+
+def in_target_frame(states: np.ndarray, episode: Episode, target_frame: str) -> np.ndarray:
+    """Recorded pose states [N, 63] (the cup frame in the target slot) with `target_frame` there:
+    "grasp" composes the cup pose with the grasp recorded in the episode's metadata, the same
+    routine the envs' `target_frame="grasp"` uses, so demos and rollouts agree."""
+    if target_frame not in TARGET_FRAMES:
+        raise ValueError(f"target_frame must be one of {TARGET_FRAMES}, got {target_frame!r}")
+    if target_frame == "cup":
+        return states
+    if not isinstance(episode.start.get("grasp"), dict):
+        raise ValueError(f"{episode.path}: no grasp in its metadata, so its states cannot hold the grasp frame; "
+                         f"record the set again with `rcgrasp demos record`")
+    state = torch.as_tensor(np.asarray(states, dtype=np.float32))
+    return with_grasp_target(state, *grasp_in_cup_frame(episode.start["grasp"])).numpy()
 
 
 def _same_grasp(recorded: dict | None, grasp: dict[str, list[float]], atol: float) -> bool:

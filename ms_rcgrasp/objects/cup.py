@@ -10,7 +10,7 @@ hard-codes them.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -18,6 +18,7 @@ import numpy as np
 import sapien
 import torch
 from mani_skill.envs.scene import ManiSkillScene
+from mani_skill.utils.geometry.rotation_conversions import matrix_to_quaternion
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
@@ -53,15 +54,36 @@ class CupSpec:
     @property
     def grasp_rotation(self) -> np.ndarray:
         """Rotation matrix of the grasp frame in the cup frame, columns (x, y = closing, z = approach)."""
-        z = self.approach_direction
-        y = self.closing_axis
-        return np.stack([np.cross(y, z), y, z], axis=1)
+        return grasp_rotation(self.approach_direction, self.closing_axis)
 
     def grasp_record(self) -> dict[str, list[float]]:
         """The grasp frame as plain lists: stored with every demo so that a set recorded for
         another grasp (`DemoSet.require_grasp`) is refused rather than cloned into the wrong task."""
         return {"point": self.grasp_point.tolist(), "approach_direction": self.approach_direction.tolist(),
                 "closing_axis": self.closing_axis.tolist()}
+
+
+def grasp_rotation(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """The grasp frame's rotation matrix, columns (x, y = closing axis, z = approach direction)."""
+    return np.stack([np.cross(closing, approach), closing, approach], axis=1)
+
+
+def grasp_in_cup_frame(grasp: dict[str, list[float]]) -> tuple[torch.Tensor, torch.Tensor]:
+    """A grasp record (`CupSpec.grasp_record`, stored with every demo) as the grasp frame's
+    position [3] and wxyz quaternion [4] in the cup frame: what turns a cup pose into the grasp pose."""
+    rotation = grasp_rotation(np.asarray(grasp["approach_direction"], dtype=np.float64),
+                              np.asarray(grasp["closing_axis"], dtype=np.float64))
+    quaternion = matrix_to_quaternion(torch.as_tensor(rotation, dtype=torch.float32))
+    return torch.as_tensor(grasp["point"], dtype=torch.float32), quaternion
+
+
+@lru_cache(maxsize=8)
+def grasp_at_origin(spec: CupSpec) -> CupSpec:
+    """`spec` with its grasp frame at the cup frame's origin: what grasp-relative inputs compose with
+    a target pose that is already the grasp pose (the envs' `target_frame="grasp"`). One object per
+    spec, since specs hash by identity."""
+    return replace(spec, grasp_point=np.zeros(3), approach_direction=np.array([0.0, 0.0, 1.0]),
+                   closing_axis=np.array([0.0, 1.0, 0.0]))
 
 
 def load_cup_spec(folder: Path | str = CUP_DIR) -> CupSpec:

@@ -221,10 +221,10 @@ class TrainConfig:
                              f"{self.chunk_steps}, batch_chunks={self.batch_chunks}, minibatches={self.ppo.minibatches}")
         variant = policy_variant(self.policy_variant)  # an unknown name is an error here, not in a worker
         cup = self.env.kwargs.get("cup", "default")
-        if cup != "default" and (variant.grasp_feature_tasks or variant.ik_hint_tasks):
-            raise ValueError(f"policy variant {self.policy_variant!r} computes its inputs with the default cup's grasp "
-                             f"frame, so it cannot train on cup={cup!r} (per-episode grasp frames are not built yet, "
-                             f"issue 33): use policy_variant 'pose63'")
+        if cup != "default" and self.target_frame == "cup" and (variant.grasp_feature_tasks or variant.ik_hint_tasks):
+            raise ValueError(f"policy variant {self.policy_variant!r} composes the state's cup frame with the default "
+                             f"cup's grasp, so it cannot train on cup={cup!r}: set env.kwargs.target_frame 'grasp' "
+                             f"(the state then carries each shape's grasp frame)")
         if not (set(self.demo_speedup) <= {"1", "2", "3"} and all(isinstance(f, int) and f >= 1 for f in self.demo_speedup.values())):
             raise ValueError(f"demo_speedup maps tasks '1'-'3' to whole factors >= 1, got {self.demo_speedup}")
         if not 0 < self.max_sender_share <= 1:
@@ -247,6 +247,11 @@ class TrainConfig:
                                           **{str(t): demos.start_states(t - 1).to_dict() for t in wanted}})
 
     @property
+    def target_frame(self) -> str:
+        """what the training env's pose state holds in its target slot (`target_frame`: cup or grasp)"""
+        return self.env.kwargs.get("target_frame", "cup")
+
+    @property
     def absorbing_horizon(self) -> float:
         """How many steps of its reward a GAIL absorbing state is worth (`GAILConfig.absorbing_steps`)."""
         steps = self.gail.absorbing_steps
@@ -260,7 +265,8 @@ class TrainConfig:
         return replace(self.policy, grasp_features=task in variant.grasp_feature_tasks,
                        rotation_6d=task in variant.rotation_6d_tasks,
                        ik_hint=IK_HINT_GOALS[task] if task in variant.ik_hint_tasks else None,
-                       hint_residual=task in variant.hint_residual_tasks and not self.single_policy)
+                       hint_residual=task in variant.hint_residual_tasks and not self.single_policy,
+                       target_frame=self.target_frame)
 
     @property
     def batch_steps(self) -> int:

@@ -162,19 +162,21 @@ def corrective_copies(steps: list[dict], config: CorrectiveConfig, rng: np.rando
     return copies
 
 
-def with_corrective_copies(demos: "DemoSet", task_index: int, config: CorrectiveConfig, seed: int = 0) -> "TaskSegments":
+def with_corrective_copies(demos: "DemoSet", task_index: int, config: CorrectiveConfig, seed: int = 0,
+                           target_frame: str = "cup") -> "TaskSegments":
     """The task's demo segments followed by `config.copies` corrective copies of each (every copy
-    a segment of its own: the LSTM's state resets at its start)."""
-    from ..demos.dataset import TaskSegments
+    a segment of its own: the LSTM's state resets at its start), states with `target_frame` in
+    their target slot (`demos.dataset.in_target_frame`)."""
+    from ..demos.dataset import TaskSegments, in_target_frame
 
-    plain = demos.segments(task_index)
+    plain = demos.segments(task_index, target_frame=target_frame)
     if config.copies <= 0:
         return plain
     rng = np.random.default_rng(seed)
     obs, actions, starts, lengths = [plain.obs], [plain.actions], [plain.episode_starts], list(plain.lengths)
-    for steps in demos.task_steps(task_index):
+    for episode, steps in demos.task_steps(task_index):
         for copy_obs, copy_actions in corrective_copies(steps, config, rng):
-            obs.append(copy_obs)
+            obs.append(in_target_frame(copy_obs, episode, target_frame))
             actions.append(copy_actions)
             starts.append(np.arange(len(copy_obs)) == 0)
             lengths.append(len(copy_obs))

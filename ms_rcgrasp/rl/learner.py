@@ -36,10 +36,11 @@ def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> tuple[dic
     demos = DemoSet(Path(config.demos))
     demos.require_grasp(cup=config.env.kwargs.get("cup", "default"))
     if config.single_policy:
-        return {1: demos.whole_episodes()}, {}
+        return {1: demos.whole_episodes(config.target_frame)}, {}
     pace = {task: config.demo_speedup.get(str(task), 1) for task in tasks}
-    plain = {task: demos.segments(task - 1).sped_up(pace[task]) for task in tasks}
-    cloned = {task: with_corrective_copies(demos, task - 1, config.bc.corrective, config.seed + task).sped_up(pace[task])
+    plain = {task: demos.segments(task - 1, target_frame=config.target_frame).sped_up(pace[task]) for task in tasks}
+    cloned = {task: with_corrective_copies(demos, task - 1, config.bc.corrective, config.seed + task,
+                                           config.target_frame).sped_up(pace[task])
               for task in tasks if config.bc.corrective.copies > 0 and task in config.bc.tasks and config.bc.steps > 0
               and task in config.bc.corrective.tasks}
     return plain, cloned

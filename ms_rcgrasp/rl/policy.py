@@ -15,6 +15,7 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
+from ..tasks.pose_state import TARGET_FRAMES
 from .policy_inputs import PolicyInputs
 
 
@@ -42,6 +43,10 @@ class PolicyConfig:
     rotation_6d: bool = False
     """the pose state's nine quaternions enter the network as `rotations.rotation_6d` (continuous)
     instead of as they are; which tasks' policies get it is their `TrainConfig.policy_variant`'s"""
+    target_frame: str = "cup"
+    """what the pose state's target slot holds (the env's `target_frame`, set from the training
+    env's by `TrainConfig.policy_for`): derived inputs compose the cup frame with the default cup's
+    grasp, or take the grasp frame as it is"""
     hint_residual: bool = False
     """add the IK hint to the action mean's arm joints, so the network learns a correction to the
     IK controller (residual policy learning, Silver et al. 2018) instead of reproducing it
@@ -50,6 +55,8 @@ class PolicyConfig:
     def __post_init__(self):
         if self.hint_residual and not self.ik_hint:
             raise ValueError("hint_residual needs an IK hint (ik_hint 'pregrasp' or 'grasp')")
+        if self.target_frame not in TARGET_FRAMES:
+            raise ValueError(f"target_frame must be one of {TARGET_FRAMES}, got {self.target_frame!r}")
 
 
 class RunningNorm(nn.Module):

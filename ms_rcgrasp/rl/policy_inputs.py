@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
-from ..objects.cup import load_cup_spec
+from ..objects.cup import grasp_at_origin, load_cup_spec
 from ..rotations import rotation_6d
 from ..tasks.pose_state import FRAME_DIM, FRAME_NAMES, POSE_STATE_DIM
 from .grasp_features import GRASP_FEATURE_DIM, GraspFeatures
@@ -43,7 +43,9 @@ class PolicyInputs(nn.Module):
         if (derived or config.rotation_6d) and config.obs_dim != POSE_STATE_DIM:
             raise ValueError(f"grasp features, rotation matrices and the IK hint need obs_dim {POSE_STATE_DIM} (the pose "
                              f"state), got {config.obs_dim}; use TrainConfig.policy_variant 'pose63' for other observations")
-        spec = load_cup_spec() if derived else None
+        spec = None
+        if derived:  # the grasp the inputs compose with the target slot: none left to compose with the grasp frame
+            spec = load_cup_spec() if config.target_frame == "cup" else grasp_at_origin(load_cup_spec())
         self.blocks = nn.ModuleList([*([GraspFeatures(spec)] if config.grasp_features else []),
                                      *([IKHint(spec, config.ik_hint)] if config.ik_hint else [])])
         self.rotation_6d = config.rotation_6d

@@ -18,26 +18,17 @@ from mani_skill.utils.structs.pose import Pose
 from ..agents.rcgrasp_arm import HAND_AXES
 from ..config_dicts import config_argument
 from ..ik import ArmKinematics
-from ..objects.cup import grasp_frame_world
+from ..objects.cup import grasp_frame_world, grasp_in_cup_frame
 from ..perception.config import TARGET_SOURCES, perception_config
 from ..rotations import rotate_vectors
 from ..scripted import IKExpert
 from .base_env import RCGraspBaseEnv
 from .contacts import ContactMonitor
-from .geometry import (
-    GraspGeometry,
-    GraspThresholds,
-    at_grasp_point,
-    at_pregrasp,
-    faces_grasp_direction,
-    grasp_geometry,
-    grasp_thresholds,
-    keeps_facing,
-    updated_thresholds,
-)
+from .geometry import (GraspGeometry, GraspThresholds, at_grasp_point, at_pregrasp, faces_grasp_direction,
+                       grasp_geometry, grasp_thresholds, keeps_facing, updated_thresholds)
 from .hold_check import HoldTest, lift
 from .initial_states import InitialStatePool, ScriptedStartNoise, scripted_start
-from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, pose_state
+from .pose_state import ARM_FRAME_LINKS, HAND_FRAME_LINK, TARGET_FRAMES, pose_state, with_grasp_target
 from .rewards import TASK_REWARDS, StepEvents, TaskRewards, as_dict, sequence_reward, updated_weights
 
 TASK_FAILURES = {1: ("collided_target", "collided_env", "too_far"),
@@ -55,10 +46,12 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
                  reward_weights: dict[int, TaskRewards | dict] | None = None,
                  initial_state_pool=None, start_noise: ScriptedStartNoise | None = None,
                  terminate_on_failure: bool = True, step_limit: int | None = None,
-                 target_source: str = "sim", perception=None, hold_test: HoldTest | dict | None = None, **kwargs):
-        if target_source not in TARGET_SOURCES:
-            raise ValueError(f"target_source must be one of {TARGET_SOURCES}, got {target_source!r}")
-        self.target_source = target_source
+                 target_source: str = "sim", target_frame: str = "cup", perception=None,
+                 hold_test: HoldTest | dict | None = None, **kwargs):
+        if target_source not in TARGET_SOURCES or target_frame not in TARGET_FRAMES:
+            raise ValueError(f"target_source must be one of {TARGET_SOURCES} and target_frame one of {TARGET_FRAMES}, "
+                             f"got {target_source!r} and {target_frame!r}")
+        self.target_source, self.target_frame = target_source, target_frame
         self.perception_config = perception_config(perception)
         self.thresholds = grasp_thresholds(thresholds)
         self.reward_weights: dict[int, TaskRewards] = {t: TASK_REWARDS[t]() for t in self.task_sequence}
@@ -329,10 +322,13 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
     # ------------------------------------------------------------------ observations
     def pose_state(self) -> torch.Tensor:
         """The paper's 63-dim state (layout in `pose_state.py`); the target frame is the perceived
-        cup pose under `target_source="perceived"`."""
+        cup pose under `target_source="perceived"`, and that pose composed with the grasp under
+        `target_frame="grasp"`."""
         target = self.cup.pose if self.perceived_target is None else self.perceived_target.as_pose(self.device)
-        frames = [link.pose for link in self._frame_links] + [self.agent.tcp_pose, target]
-        return pose_state(self.agent.robot.pose, frames)
+        state = pose_state(self.agent.robot.pose, [link.pose for link in self._frame_links] + [self.agent.tcp_pose, target])
+        if self.target_frame == "grasp":
+            state = with_grasp_target(state, *grasp_in_cup_frame(self.cup_spec.grasp_record()))
+        return state
 
     def _get_obs_state_dict(self, info: dict):
         if self.obs_mode == "state":

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ms_rcgrasp.objects.cup import load_cup_spec
-from ms_rcgrasp.demos.dataset import DemoSet, TaskSegments
+from ms_rcgrasp.demos.dataset import DemoSet, TaskSegments, in_target_frame
 from ms_rcgrasp.demos.export import export_maniskill
 from ms_rcgrasp.demos.episodes import EpisodeRecorder
 
@@ -133,3 +133,26 @@ def test_sped_up_segments_keep_every_kth_frame_and_move_as_far_per_step():
     assert segments.sped_up(1) is segments
     with pytest.raises(ValueError, match="whole factor"):
         segments.sped_up(0)
+
+
+@pytest.mark.slow
+def test_demo_states_with_the_grasp_frame_compose_each_episodes_recorded_grasp(recorded):
+    """The same composition as the envs' `target_frame="grasp"`, checked against ManiSkill's own
+    pose product; the arm's and the hand's columns stay as recorded."""
+    import torch
+    from mani_skill.utils.structs.pose import Pose
+
+    from ms_rcgrasp.objects.cup import grasp_pose_world
+    from ms_rcgrasp.tasks.pose_state import frame_slice
+
+    demos = DemoSet(recorded[0])
+    plain, grasp = demos.segments(1), demos.segments(1, target_frame="grasp")
+    np.testing.assert_array_equal(grasp.obs[:, :56], plain.obs[:, :56])
+    target = frame_slice("target")
+    cup = torch.as_tensor(plain.obs[:, target])
+    expected = grasp_pose_world(Pose.create_from_pq(cup[:, :3], cup[:, 3:]), load_cup_spec())
+    np.testing.assert_allclose(grasp.obs[:, target][:, :3], expected.p.numpy(), atol=1e-5)
+    np.testing.assert_allclose(np.abs((grasp.obs[:, target][:, 3:] * expected.q.numpy()).sum(1)), 1.0, atol=1e-5)
+    assert demos.whole_episodes("grasp").obs.shape == demos.whole_episodes().obs.shape
+    with pytest.raises(ValueError, match="target_frame must be one of"):
+        in_target_frame(plain.obs, demos.episodes[0], "handle")

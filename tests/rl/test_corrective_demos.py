@@ -19,7 +19,7 @@ def demos(recorded_demos):
 
 def test_the_arm_model_reproduces_the_recorded_states_and_actions(demos):
     model = arm_model()
-    steps = demos.task_steps(0)[0]
+    _, steps = demos.task_steps(0)[0]
     state_error = max(np.abs(model.frames(s["qpos"]) - np.asarray(s["pose_state"])[:56]).max() for s in steps)
     assert state_error < 1e-5, "forward kinematics of the recorded joints is the recorded pose state"
     copy_obs, copy_actions = corrective_copies(steps, CorrectiveConfig(copies=1, joint_noise=0.0),
@@ -35,7 +35,7 @@ def test_the_arm_model_reproduces_the_recorded_states_and_actions(demos):
 
 def test_a_moved_arm_is_labelled_with_the_way_back_to_the_operators_target(demos):
     model = arm_model()
-    steps = demos.task_steps(0)[0]
+    _, steps = demos.task_steps(0)[0]
     rng = np.random.default_rng(3)
     (obs, actions), = corrective_copies(steps, CorrectiveConfig(copies=1, joint_noise=0.1), rng)
     plain = np.asarray([s["pose_state"] for s in steps])
@@ -63,7 +63,7 @@ def test_a_moved_cup_carries_the_operators_target_with_it(demos):
     had aimed at the moved cup: the label equals the IK toward the target carried by the same
     motion, and the copy's cup is the recorded one moved rigidly (distances to the target kept)."""
     model = arm_model()
-    steps = demos.task_steps(0)[0]
+    _, steps = demos.task_steps(0)[0]
     config = CorrectiveConfig(copies=1, joint_noise=0.0, cup_shift=0.04, cup_yaw=0.3)
     (obs, actions), = corrective_copies(steps, config, np.random.default_rng(5))
     plain = np.asarray([s["pose_state"] for s in steps])
@@ -118,3 +118,21 @@ def test_a_demo_speedup_reaches_bc_and_gail_for_its_task_only(recorded_demos):
     assert len(fast_plain[2].obs) == len(plain[2].obs), "task 2 keeps the operator's pace"
     with pytest.raises(ValueError, match="demo_speedup"):
         TrainConfig(demo_speedup={"4": 2})
+
+
+def test_bc_and_gail_see_the_grasp_frame_when_the_training_env_puts_it_in_the_state(recorded_demos):
+    """Demos hold the cup frame; a run with `target_frame="grasp"` converts every segment, the
+    corrective copies included, so that BC and GAIL see what its workers' envs emit."""
+    from ms_rcgrasp.demos.dataset import DemoSet, in_target_frame
+    from ms_rcgrasp.rl.config import BCConfig, EnvConfig, TrainConfig
+    from ms_rcgrasp.rl.learner import load_demo_segments
+
+    bc = BCConfig(steps=10, tasks=(1,), corrective=CorrectiveConfig(copies=1, tasks=(1,)))
+    cup_config = TrainConfig(demos=str(recorded_demos[0]), bc=bc)
+    grasp_config = TrainConfig(demos=str(recorded_demos[0]), bc=bc, env=EnvConfig(kwargs={"target_frame": "grasp"}))
+    (cup_plain, cup_cloned), (plain, cloned) = (load_demo_segments(c, (1,)) for c in (cup_config, grasp_config))
+    episode = DemoSet(recorded_demos[0]).successful()[0]  # one cup: every episode has the same grasp
+    np.testing.assert_allclose(plain[1].obs, in_target_frame(cup_plain[1].obs, episode, "grasp"), atol=1e-6)
+    np.testing.assert_allclose(cloned[1].obs, in_target_frame(cup_cloned[1].obs, episode, "grasp"), atol=1e-6)
+    assert len(cloned[1].obs) > len(plain[1].obs), "the corrective copies are there"
+    assert not np.allclose(cloned[1].obs[:, 56:], cup_cloned[1].obs[:, 56:])

@@ -43,9 +43,20 @@ def test_a_variant_with_the_default_cups_grasp_frame_refuses_other_cups():
     would point at the wrong handle, so such a config is an error naming the way out."""
     from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
 
-    with pytest.raises(ValueError, match="pose63"):
+    with pytest.raises(ValueError, match="target_frame 'grasp'"):
         TrainConfig(env=EnvConfig(kwargs={"cup": "train"}), policy_variant="pose63+rel")
     assert TrainConfig(env=EnvConfig(kwargs={"cup": "train"}), policy_variant="pose63").env.kwargs["cup"] == "train"
+
+
+def test_with_the_grasp_frame_in_the_state_every_variant_trains_on_the_family_and_its_networks_know_it():
+    from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
+    from ms_rcgrasp.rl.policy import PolicyConfig
+
+    config = TrainConfig(env=EnvConfig(kwargs={"cup": "train", "target_frame": "grasp"}), policy_variant="pose63+rel")
+    assert [config.policy_for(t).target_frame for t in (1, 2, 3)] == ["grasp"] * 3
+    assert TrainConfig().policy_for(1).target_frame == "cup"
+    with pytest.raises(ValueError, match="target_frame must be one of"):
+        PolicyConfig(target_frame="handle")
 
 
 def _yaw_state(yaw_deg: float) -> torch.Tensor:

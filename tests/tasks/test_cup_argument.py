@@ -12,6 +12,7 @@ from ms_rcgrasp.objects.catalog import resolve_cups
 from ms_rcgrasp.objects.cup import load_cup_spec
 from ms_rcgrasp.objects.mug_family import family
 from ms_rcgrasp.scripted import IKExpert
+from ms_rcgrasp.tasks.pose_state import frame_slice
 
 
 @pytest.fixture(autouse=True)
@@ -74,3 +75,27 @@ def test_the_scripted_expert_grasps_a_held_out_mug():
         assert bool(info["success"]), {k: info[k] for k in ("task", "fail", "elapsed_steps")}
     finally:
         env.close()
+
+
+def test_target_frame_grasp_puts_each_shapes_grasp_frame_in_the_state():
+    """The state's target slot holds the grasp frame (the simulator's grasp pose in the base frame),
+    a different one per mug; every other column is the paper's state unchanged."""
+    targets = {}
+    for cup in ("default", family("test")[1].name):
+        grasp_env, cup_env = _env(cup=cup, target_frame="grasp"), _env(cup=cup)
+        try:
+            grasp_obs, cup_obs = grasp_env.reset(seed=2)[0][0], cup_env.reset(seed=2)[0][0]
+            raw = grasp_env.unwrapped
+            grasp = raw.agent.robot.pose.inv() * raw.grasp_pose()
+            target = grasp_obs[frame_slice("target")]
+            torch.testing.assert_close(target[:3], grasp.p[0], atol=1e-5, rtol=0)
+            assert abs(float(target[3:] @ grasp.q[0])) == pytest.approx(1.0, abs=1e-5)  # the same rotation (q or -q)
+            torch.testing.assert_close(grasp_obs[:56], cup_obs[:56])
+            assert not torch.allclose(target, cup_obs[frame_slice("target")])
+            targets[cup] = target
+        finally:
+            grasp_env.close()
+            cup_env.close()
+    assert not torch.allclose(*targets.values(), atol=1e-3)
+    with pytest.raises(ValueError, match="target_frame one of"):
+        _env(target_frame="handle")
