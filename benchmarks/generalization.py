@@ -35,14 +35,14 @@ def _figures(e: dict) -> dict:
 
 def run_row(run_dir: Path, episodes: int) -> dict:
     config, state, policies = learned_policies(run_dir)
-    kwargs = state.evaluation_env_kwargs()
+    kwargs = state.evaluation_env_kwargs(config.train)
     on = {cup: _figures(evaluate(policies, episodes, single_policy=config.experiment != "fused",
                                  env_kwargs={**kwargs, "cup": cup}, seeds=TEST)) for cup in CUPS}
     for cup, figures in on.items():
         print(f"  {run_dir} on cup={cup}: {figures['success_rate']:.0%} success, hold {figures['hold_rate']}", flush=True)
     return dict(kind="learned policy", run_dir=str(run_dir), experiment=config.experiment, preset=config.preset,
                 policy_variant=config.train.policy_variant, variant_label=variant_label(config.train.policy_variant),
-                seed=config.train.seed, demos=state.demos, trained_on="default", commit=commits_label(state.commits),
+                seed=config.train.seed, demos=state.demos, trained_on=config.train.env.kwargs.get("cup", "default"), commit=commits_label(state.commits),
                 env_steps=state.total_steps, cups=on)
 
 

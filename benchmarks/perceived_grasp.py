@@ -38,7 +38,7 @@ FIGURES = ("episodes", "success_rate", "hold_rate", "held", "hold_tested", "mean
 
 def run_row(run_dir: Path, episodes: int, cameras: int, every: int, commit: str) -> dict:
     config, state, policies = learned_policies(run_dir)
-    kwargs = state.evaluation_env_kwargs()
+    kwargs = state.evaluation_env_kwargs(config.train)
     sources = {"sim": kwargs, "perceived": {**kwargs, **perceived_env_kwargs(cameras, every)}}
     figures, seconds = {}, {}
     for source, env_kwargs in sources.items():

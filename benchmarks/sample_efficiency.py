@@ -103,7 +103,7 @@ def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
     chained = {"whole"} if config.experiment == "fused" else {"baseline"}  # where the chained grasp is trained
     policies = {t: tl.policy for t, tl in orchestrator.task_learners.items()}
     test = evaluate(policies, TEST_EPISODES, single_policy=config.experiment != "fused",
-                    demo_mean_steps=state.demo_mean_steps, seeds=TEST, env_kwargs=state.evaluation_env_kwargs())
+                    demo_mean_steps=state.demo_mean_steps, seeds=TEST, env_kwargs=state.evaluation_env_kwargs(config.train))
     variant = config.train.policy_variant
     wall = state.wall_s
     curve = learning_curve(state.progress, CHAINED_ENV_ID)

@@ -90,7 +90,7 @@ def _eval(args: argparse.Namespace) -> int:
         raise SystemExit(f"rcgrasp eval: {exc}") from None
     seeds = EVALUATION if args.seed_base is None else SeedRange(f"from {args.seed_base}", args.seed_base, args.episodes)
     out = Path(args.out) if args.out else run_dir / ("eval.json" if args.seed_base is None else f"eval_seed{args.seed_base}.json")
-    env_kwargs = state.evaluation_env_kwargs()
+    env_kwargs = state.evaluation_env_kwargs(config.train)
     if args.perceived:
         try:
             env_kwargs.update(perceived_env_kwargs(args.cameras, args.every))

@@ -30,7 +30,8 @@ def prepare_demo_set(run_dir: Path, state: RunState, config: OrchestratorConfig,
             log.info("recording %d demonstrations with the scripted operator -> %s%s", missing, folder,
                      f" ({have} recorded before the restart)" if have else "")
             record_demos(folder, episodes=missing, seed=config.demo_seed + have, endpoint=free_loopback_endpoint(),
-                         parallel=max(1, recorders), pointcloud_every=config.demo_pointcloud_every)
+                         parallel=max(1, recorders), pointcloud_every=config.demo_pointcloud_every,
+                         cup=config.train.env.kwargs.get("cup", "default"))
         state.demos = stored_path(run_dir, folder)
     demos = DemoSet(resolved_path(run_dir, state.demos))
     demos.require_grasp(cup=config.train.env.kwargs.get("cup", "default"))  # a set for another grasp fails here

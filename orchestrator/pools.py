@@ -27,12 +27,13 @@ if TYPE_CHECKING:
 
 
 def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: int, seed: int,
-               step_limit: int = 400, thresholds: dict[str, float] | None = None) -> tuple[InitialStatePool | None, int, int]:
+               step_limit: int = 400, thresholds: dict[str, float] | None = None,
+               scene: dict | None = None) -> tuple[InitialStatePool | None, int, int]:
     """Roll out tasks 1..`last_task`; returns (pool of states where `last_task` completed or None,
     number of episodes that got there, env steps taken). `thresholds`: the tolerances the tasks were trained to (a
     precision curriculum's), so a task hands over where its training taught it to, not at the
-    env's looser default."""
-    kwargs = {"step_limit": step_limit, **({"thresholds": thresholds} if thresholds else {})}
+    env's looser default; `scene`: the training env's object and target frame (`TrainConfig.scene_kwargs`)."""
+    kwargs = {"step_limit": step_limit, **(scene or {}), **({"thresholds": thresholds} if thresholds else {})}
     env = make_env(EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs))
     qpos, cup, steps = [], [], 0
     try:
@@ -73,7 +74,7 @@ def next_task_pool(policies: dict[int, RecurrentPolicy], task: int, config: Orch
     file (None when too few rollouts reached the end of `task`), the note that says so, and the env
     steps it took."""
     pool, reached, steps = end_states(policies, task, config.pool_episodes, seed=50_000 + 1000 * task,
-                                      thresholds=thresholds)
+                                      thresholds=thresholds, scene=config.train.scene_kwargs)
     if pool is None or reached < config.min_pool_states:
         return None, (f"task {task + 1} initial states: the learned policies reached the end of task {task} in "
                       f"{reached} of {config.pool_episodes} rollouts (< {config.min_pool_states}); "

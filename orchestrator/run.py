@@ -334,7 +334,7 @@ class Orchestrator:
     def _chained_evaluation(self, episodes: int, label: str) -> dict:
         e = evaluate({t: tl.policy for t, tl in self.task_learners.items()}, episodes,
                      single_policy=self.config.experiment != "fused", demo_mean_steps=self.state.demo_mean_steps,
-                     env_kwargs=self.state.evaluation_env_kwargs())
+                     env_kwargs=self.state.evaluation_env_kwargs(self.config.train))
         self._note(f"{label}: {e['success_rate']:.1%} success over {e['episodes']} seeded episodes, "
                    f"{e['mean_steps']:.1f} steps per episode (demos: {e['demo_mean_steps']:.1f})")
         return e

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from enum import StrEnum
 from pathlib import Path
 
+from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 
 from . import checkpoints
@@ -121,11 +122,12 @@ class RunState:
         later task's value wins where two set the same one); {} without schedules."""
         return {k: v for t in tasks for k, v in self.thresholds.get(str(t), {}).items()}
 
-    def evaluation_env_kwargs(self) -> dict:
-        """A run's chained evaluations judge the task it trained: at its tolerances (a schedule only
-        tightens; Task 1's handover moves where Task 2 begins, not what a grasp is)."""
+    def evaluation_env_kwargs(self, train: TrainConfig) -> dict:
+        """A run's chained evaluations judge the task it trained: on its object with its state
+        (`TrainConfig.scene_kwargs`), at its tolerances (a schedule only tightens; Task 1's handover
+        moves where Task 2 begins, not what a grasp is)."""
         thresholds = self.trained_thresholds()
-        return {"thresholds": thresholds} if thresholds else {}
+        return {**train.scene_kwargs, **({"thresholds": thresholds} if thresholds else {})}
 
 
 def migrate(data: dict) -> dict:

@@ -177,6 +177,9 @@ class RewardMix:
     """env rewards are multiplied by this before mixing (Task 3's success bonus is 100)"""
 
 
+SCENE_KWARGS = ("cup", "target_frame")
+
+
 @dataclass
 class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -250,6 +253,12 @@ class TrainConfig:
     def target_frame(self) -> str:
         """what the training env's pose state holds in its target slot (`target_frame`: cup or grasp)"""
         return self.env.kwargs.get("target_frame", "cup")
+
+    @property
+    def scene_kwargs(self) -> dict:
+        """the training env's kwargs that say what is grasped and how the state shows it: every env
+        that rolls out this run's policies (pools, evaluations) must take them"""
+        return {k: self.env.kwargs[k] for k in SCENE_KWARGS if k in self.env.kwargs}
 
     @property
     def absorbing_horizon(self) -> float:

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from ms_rcgrasp.rl.config import EnvConfig, TrainConfig
 from orchestrator.config import OrchestratorConfig, Schedule
 from orchestrator.phases import phase_config, progress_target
 from orchestrator.run import Orchestrator
@@ -64,8 +65,11 @@ def test_a_precision_schedule_tightens_its_tasks_envs_and_the_whole_motions(tmp_
     assert orchestrator.state.trained_thresholds(range(1, 3)) == {"grasp_distance": 0.006}, "Task 3's pool"
     assert orchestrator.state.trained_thresholds((1,)) == {}
     # the run is judged where its Task 2 learned to hand over
-    assert orchestrator.state.evaluation_env_kwargs() == {"thresholds": {"grasp_distance": 0.006}}
-    assert RunState(thresholds={"2": {}}).evaluation_env_kwargs() == {} and RunState().evaluation_env_kwargs() == {}
+    assert orchestrator.state.evaluation_env_kwargs(orchestrator.config.train) == {"thresholds": {"grasp_distance": 0.006}}
+    assert RunState(thresholds={"2": {}}).evaluation_env_kwargs(TrainConfig()) == {}
+    scene = TrainConfig(env=EnvConfig(kwargs={"cup": "mug-a49c0ad7", "target_frame": "grasp", "hold_test": {}}))
+    assert RunState().evaluation_env_kwargs(scene) == {"cup": "mug-a49c0ad7", "target_frame": "grasp"}, \
+        "judged on its object with its state, the training env's reward machinery left out"
     assert orchestrator.config.train.env.kwargs.get("thresholds") is None, "the preset itself is unchanged"
 
 
@@ -160,6 +164,27 @@ def test_a_pool_is_rolled_out_at_the_tolerances_its_tasks_learned(monkeypatch):
         with pytest.raises(RuntimeError, match="stop here"):
             pools.end_states({}, 2, episodes=1, seed=0, thresholds=thresholds)
         assert made[-1] == expected
+    scene = {"cup": "mug-a49c0ad7", "target_frame": "grasp"}
+    with pytest.raises(RuntimeError, match="stop here"):
+        pools.end_states({}, 2, episodes=1, seed=0, scene=scene)
+    assert made[-1] == {"step_limit": 400, **scene}, "the pool's rollouts grasp the run's object with its state"
+
+
+def test_a_run_on_another_object_records_its_demos_on_it(tmp_path, monkeypatch):
+    from orchestrator import demo_set
+
+    asked = {}
+
+    def record_demos(folder, **kwargs):
+        asked.update(kwargs)
+        raise RuntimeError("stop here: only what is asked for is tested")
+
+    monkeypatch.setattr(demo_set, "record_demos", record_demos)
+    data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
+    data["train"]["env"]["kwargs"].update(cup="mug-a49c0ad7", target_frame="grasp")
+    with pytest.raises(RuntimeError, match="stop here"):
+        demo_set.prepare_demo_set(tmp_path, RunState(), OrchestratorConfig.from_dict(data), recorders=1)
+    assert asked["cup"] == "mug-a49c0ad7"
 
 
 def test_a_progress_target_is_the_phase_env_at_the_tolerances_in_force_now(tmp_path, recorded_demos):
@@ -187,7 +212,7 @@ def test_task1s_handover_is_where_every_env_of_the_run_judges_task1(tmp_path, re
         assert progress_target(orchestrator.config.train, orchestrator.state, Phase(phase))[1]["thresholds"] == {
             "axis_distance": 0.04}
     assert orchestrator.state.trained_thresholds(range(1, 2)) == {"axis_distance": 0.04}, "Task 2's pool"
-    assert orchestrator.state.evaluation_env_kwargs() == {"thresholds": {"axis_distance": 0.04}}
+    assert orchestrator.state.evaluation_env_kwargs(orchestrator.config.train) == {"thresholds": {"axis_distance": 0.04}}
 
 
 @pytest.mark.parametrize("task, handover, match", [(2, {"axis_distance": 0.04}, "task 2: handover"),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from ms_rcgrasp.rl.variants import policy_variant
@@ -36,3 +38,12 @@ def test_the_precision_preset_is_the_goal_preset_plus_tightenings():
     assert added and all(s.thresholds and not s.weights for s in added)
     precision.preset = goal.preset
     assert precision == goal
+
+
+def test_a_fused_run_over_a_cup_set_is_refused_until_its_pools_carry_shapes():
+    data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
+    data["train"]["env"]["kwargs"].update(cup="train", target_frame="grasp")
+    with pytest.raises(ValueError, match="over the cup set 'train' is not built yet"):
+        OrchestratorConfig.from_dict(data)
+    data["train"]["env"]["kwargs"]["cup"] = "mug-a49c0ad7"  # one shape: the whole pipeline takes it
+    assert OrchestratorConfig.from_dict(data).train.scene_kwargs == {"cup": "mug-a49c0ad7", "target_frame": "grasp"}
