@@ -10,7 +10,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ms_rcgrasp.config_dicts import strict_from_dict
-from ms_rcgrasp.objects.mug_family import FAMILY_SIZES
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.tasks.geometry import GraspThresholds, updated_thresholds
 
@@ -238,11 +237,6 @@ class OrchestratorConfig:
         if (evaluated or self.whole.patience) and not self.progress.every:
             raise ValueError(f"tasks {evaluated} switch on the progress evaluation (or whole.patience is set) but "
                              "progress.every is 0: give it an interval in env steps")
-        cup = self.train.env.kwargs.get("cup", "default")
-        if self.experiment == "fused" and cup in FAMILY_SIZES:
-            raise ValueError(f"a fused run over the cup set {cup!r} is not built yet (issue 33): Tasks 2-3 start from "
-                             "the previous tasks' end states, which would need each state's shape; train on one shape "
-                             "(a family mug's name or a cup folder) or run a single-policy experiment over the set")
         for p in self.tasks:
             if isinstance(p.step_min_std, list) and len(p.step_min_std) != actions:
                 raise ValueError(f"task {p.task}: step_min_std lists {len(p.step_min_std)} stds for {actions} actions")

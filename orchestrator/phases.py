@@ -68,7 +68,7 @@ def _task_config(config: OrchestratorConfig, state: RunState, task: int, run_dir
     kwargs = dict(base.env.kwargs)
     if state.pools.get(str(task)):  # inlined: the config reaches remote workers, files do not
         pool = InitialStatePool.load(resolved_path(run_dir, state.pools[str(task)]))
-        kwargs["initial_state_pool"] = {"qpos": pool.qpos.tolist(), "cup_pose": pool.cup_pose.tolist()}
+        kwargs["initial_state_pool"] = pool.to_dict()
     _add_trained_thresholds(kwargs, state, (task,))
     weights = reward_weights(config, state, task)  # this task's only: a one-task env refuses the others'
     kwargs.pop("reward_weights", None)

@@ -35,7 +35,7 @@ def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: i
     env's looser default; `scene`: the training env's object and target frame (`TrainConfig.scene_kwargs`)."""
     kwargs = {"step_limit": step_limit, **(scene or {}), **({"thresholds": thresholds} if thresholds else {})}
     env = make_env(EnvConfig(env_id=CHAINED_ENV_ID, kwargs=kwargs))
-    qpos, cup, steps = [], [], 0
+    qpos, cup, names, steps = [], [], [], 0
     try:
         for episode in range(episodes):
             state, taken = _rollout(env, policies, last_task, seed + episode)
@@ -43,11 +43,14 @@ def end_states(policies: dict[int, RecurrentPolicy], last_task: int, episodes: i
             if state is not None:
                 qpos.append(state[0])
                 cup.append(state[1])
+                names.append(env.unwrapped.cup_spec.name)
     finally:
         env.close()
     if not qpos:
         return None, 0, steps
-    return InitialStatePool(qpos=np.stack(qpos), cup_pose=np.stack(cup)), len(qpos), steps
+    over_a_set = len(env.unwrapped.cups) > 1  # each state then starts only episodes on its own shape
+    pool = InitialStatePool(qpos=np.stack(qpos), cup_pose=np.stack(cup), cups=tuple(names) if over_a_set else None)
+    return pool, len(qpos), steps
 
 
 def _rollout(env, policies: dict[int, RecurrentPolicy], last_task: int, seed: int):

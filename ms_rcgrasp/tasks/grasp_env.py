@@ -132,8 +132,10 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         with torch.device(self.device):
             first = self.task_sequence[0]
             pool = options.get("initial_states", self.initial_state_pool)
+            if pool is not None:  # the drawn shape's states only (a pool over a set names each state's cup)
+                pool = InitialStatePool.coerce(pool).for_cup(self.cup_spec.name)
             if pool is not None:  # any task: Tasks 2-3 from the previous ones' ends, Task 1 from demo frames too
-                self._start_from_pool(env_idx, InitialStatePool.coerce(pool))
+                self._start_from_pool(env_idx, pool)
             elif first > 1:
                 self._start_scripted(env_idx, first)
             if pool is not None or first > 1:

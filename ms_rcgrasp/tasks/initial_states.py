@@ -7,7 +7,9 @@ exists, `scripted_start` provides the same kind of state: it solves IK for the p
 goal pose with noise, so every task trains standalone.
 
 Pool file format (`.npz`, written by `InitialStatePool.save`): `qpos` float [N, 8] (6 arm joints
-then the two finger joints) and `cup_pose` float [N, 7] (position xyz, quaternion wxyz, world frame).
+then the two finger joints), `cup_pose` float [N, 7] (position xyz, quaternion wxyz, world frame)
+and, for pools rolled out over a set of cups, `cups` str [N] (the shape each state was reached on:
+an env starts an episode only from its drawn shape's states).
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ QPOS_DIM, POSE_DIM = 8, 7
 class InitialStatePool:
     qpos: np.ndarray
     cup_pose: np.ndarray
+    cups: tuple[str, ...] | None = None
+    """the cup (`CupSpec.name`) each state was reached on; None: the env's one cup"""
 
     def __post_init__(self):
         qpos, cup = np.asarray(self.qpos, dtype=np.float32), np.asarray(self.cup_pose, dtype=np.float32)
@@ -43,11 +47,30 @@ class InitialStatePool:
         norms = np.linalg.norm(cup[:, 3:], axis=1)
         if np.any(np.abs(norms - 1) > 1e-3):
             raise ValueError(f"initial state pool: cup quaternions must be unit, worst norm {norms[np.argmax(np.abs(norms - 1))]:.4f}")
+        if self.cups is not None:
+            cups = tuple(self.cups) if isinstance(self.cups, (tuple, list)) else ()
+            if len(cups) != len(qpos) or not all(isinstance(c, str) and c for c in cups):
+                raise ValueError(f"initial state pool: cups must name the cup of each of the {len(qpos)} states")
+            object.__setattr__(self, "cups", cups)
         object.__setattr__(self, "qpos", qpos)
         object.__setattr__(self, "cup_pose", cup)
 
     def __len__(self) -> int:
         return len(self.qpos)
+
+    def for_cup(self, name: str) -> "InitialStatePool | None":
+        """The states reached on cup `name` (all of them when the pool names no cups); None if none."""
+        if self.cups is None:
+            return self
+        rows = [i for i, cup in enumerate(self.cups) if cup == name]
+        if not rows:
+            return None
+        return InitialStatePool(self.qpos[rows], self.cup_pose[rows], tuple(self.cups[i] for i in rows))
+
+    def to_dict(self) -> dict:
+        """Plain lists, the form a config inlines for remote workers (`coerce` reads it back)."""
+        return {"qpos": self.qpos.tolist(), "cup_pose": self.cup_pose.tolist(),
+                **({"cups": list(self.cups)} if self.cups is not None else {})}
 
     @classmethod
     def load(cls, path: str | Path) -> "InitialStatePool":
@@ -60,7 +83,8 @@ class InitialStatePool:
             raise ValueError(f"{path}: not an initial state pool (a single array, not an .npz archive)")
         with data:
             try:
-                return cls(qpos=data["qpos"], cup_pose=data["cup_pose"])
+                cups = tuple(str(c) for c in data["cups"]) if "cups" in data.files else None
+                return cls(qpos=data["qpos"], cup_pose=data["cup_pose"], cups=cups)
             except KeyError as exc:
                 raise ValueError(f"{path}: not an initial state pool (missing array {exc})") from None
             # a member cut short or corrupt, or flagged encrypted (zipfile: RuntimeError, a password is required)
@@ -75,14 +99,14 @@ class InitialStatePool:
         if isinstance(value, (str, Path)):
             return cls.load(value)
         if isinstance(value, dict):
-            return cls(qpos=np.asarray(value["qpos"]), cup_pose=np.asarray(value["cup_pose"]))
+            return cls(qpos=np.asarray(value["qpos"]), cup_pose=np.asarray(value["cup_pose"]), cups=value.get("cups"))
         raise TypeError(f"initial states must be an InitialStatePool, a .npz path or a dict, got {type(value).__name__}")
 
     def save(self, path: str | Path) -> None:
         """Write atomically so an interrupted save never leaves a half-written pool behind."""
         path = Path(path)
         tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, qpos=self.qpos, cup_pose=self.cup_pose)
+        np.savez(tmp, qpos=self.qpos, cup_pose=self.cup_pose, **({"cups": np.asarray(self.cups)} if self.cups else {}))
         tmp.replace(path)
 
 

@@ -40,10 +40,8 @@ def test_the_precision_preset_is_the_goal_preset_plus_tightenings():
     assert precision == goal
 
 
-def test_a_fused_run_over_a_cup_set_is_refused_until_its_pools_carry_shapes():
+
+def test_a_run_on_one_other_shape_carries_it_to_every_env_that_rolls_its_policies_out():
     data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
-    data["train"]["env"]["kwargs"].update(cup="train", target_frame="grasp")
-    with pytest.raises(ValueError, match="over the cup set 'train' is not built yet"):
-        OrchestratorConfig.from_dict(data)
-    data["train"]["env"]["kwargs"]["cup"] = "mug-a49c0ad7"  # one shape: the whole pipeline takes it
+    data["train"]["env"]["kwargs"].update(cup="mug-a49c0ad7", target_frame="grasp")
     assert OrchestratorConfig.from_dict(data).train.scene_kwargs == {"cup": "mug-a49c0ad7", "target_frame": "grasp"}

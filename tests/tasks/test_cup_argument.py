@@ -99,3 +99,29 @@ def test_target_frame_grasp_puts_each_shapes_grasp_frame_in_the_state():
     assert not torch.allclose(*targets.values(), atol=1e-3)
     with pytest.raises(ValueError, match="target_frame one of"):
         _env(target_frame="handle")
+
+
+def test_over_a_set_an_episode_starts_only_from_pool_states_of_its_own_shape():
+    """A pool rolled out over a set names each state's cup: Task 2 on the drawn mug starts from
+    that mug's states, and with none of them from the env's scripted start."""
+    from ms_rcgrasp.tasks.initial_states import InitialStatePool
+
+    env = _env("RCGrasp-ApproachGraspPoint-v1", cup="test")
+    try:
+        env.reset(seed=5)
+        raw = env.unwrapped
+        drawn, scripted = raw.cup_spec.name, raw.agent.robot.get_qpos()[0].numpy().copy()
+        cup_pose = raw.cup.pose.raw_pose[0].numpy()
+        mine, other = scripted.copy(), scripted.copy()
+        mine[:6] += 0.05
+        other[:6] -= 0.05
+        pool = InitialStatePool(np.stack([other, mine]), np.stack([cup_pose, cup_pose]), cups=("elsewhere", drawn))
+        env.reset(seed=5, options={"initial_states": pool.to_dict()})
+        assert raw.cup_spec.name == drawn
+        np.testing.assert_allclose(raw.agent.robot.get_qpos()[0].numpy(), mine, atol=1e-5)
+        env.reset(seed=5, options={"initial_states": InitialStatePool(other[None], cup_pose[None], cups=("elsewhere",))})
+        np.testing.assert_allclose(raw.agent.robot.get_qpos()[0].numpy(), scripted, atol=1e-5)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="cups must name the cup of each"):
+        InitialStatePool(mine[None], cup_pose[None], cups=("a", "b"))

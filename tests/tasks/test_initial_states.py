@@ -95,3 +95,17 @@ def test_a_pool_whose_member_is_flagged_encrypted_is_not_a_pool(tmp_path):
     (tmp_path / "locked.npz").write_bytes(bytes(data))
     with pytest.raises(ValueError, match="not an initial state pool.*RuntimeError"):
         InitialStatePool.load(tmp_path / "locked.npz")
+
+
+def test_a_pool_over_a_set_keeps_each_states_cup_through_its_file_and_its_inlined_form(tmp_path):
+    qpos, cup = np.zeros((3, 8), np.float32), np.tile(np.array([0.5, 0, 0, 1, 0, 0, 0], np.float32), (3, 1))
+    pool = InitialStatePool(qpos, cup, cups=("mug-a", "mug-b", "mug-a"))
+    pool.save(tmp_path / "pool.npz")
+    for again in (InitialStatePool.load(tmp_path / "pool.npz"), InitialStatePool.coerce(pool.to_dict())):
+        assert again.cups == ("mug-a", "mug-b", "mug-a")
+        assert len(again.for_cup("mug-a")) == 2 and again.for_cup("mug-c") is None
+    plain = InitialStatePool(qpos, cup)
+    plain.save(tmp_path / "plain.npz")
+    assert InitialStatePool.load(tmp_path / "plain.npz").cups is None and plain.for_cup("anything") is plain
+    with pytest.raises(ValueError, match="cups must name"):
+        InitialStatePool.coerce({**pool.to_dict(), "cups": "mug-a"})
