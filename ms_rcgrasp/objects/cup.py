@@ -77,6 +77,12 @@ def grasp_in_cup_frame(grasp: dict[str, list[float]]) -> tuple[torch.Tensor, tor
     return torch.as_tensor(grasp["point"], dtype=torch.float32), quaternion
 
 
+@lru_cache(maxsize=256)
+def spec_grasp_in_cup_frame(spec: CupSpec) -> tuple[torch.Tensor, torch.Tensor]:
+    """`grasp_in_cup_frame` of a spec's own grasp, computed once per spec (the envs' per-step state)."""
+    return grasp_in_cup_frame(spec.grasp_record())
+
+
 @lru_cache(maxsize=8)
 def grasp_at_origin(spec: CupSpec) -> CupSpec:
     """`spec` with its grasp frame at the cup frame's origin: what grasp-relative inputs compose with

@@ -18,7 +18,7 @@ from mani_skill.utils.structs.pose import Pose
 from ..agents.rcgrasp_arm import HAND_AXES
 from ..config_dicts import config_argument
 from ..ik import ArmKinematics
-from ..objects.cup import grasp_frame_world, grasp_in_cup_frame
+from ..objects.cup import grasp_frame_world, spec_grasp_in_cup_frame
 from ..perception.config import TARGET_SOURCES, perception_config
 from ..rotations import rotate_vectors
 from ..scripted import IKExpert
@@ -329,7 +329,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
         target = self.cup.pose if self.perceived_target is None else self.perceived_target.as_pose(self.device)
         state = pose_state(self.agent.robot.pose, [link.pose for link in self._frame_links] + [self.agent.tcp_pose, target])
         if self.target_frame == "grasp":
-            state = with_grasp_target(state, *grasp_in_cup_frame(self.cup_spec.grasp_record()))
+            state = with_grasp_target(state, *spec_grasp_in_cup_frame(self.cup_spec))
         return state
 
     def _get_obs_state_dict(self, info: dict):
