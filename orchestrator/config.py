@@ -1,6 +1,6 @@
 """The curriculum's configuration: per-task stage thresholds, the paper's adaptive reward
 schedules, the whole-motion stage, budgets and intervals. Presets are JSON files in
-`orchestrator/presets/` (`smoke`, `quick`, `goal`, `goal-precision`, `paper`) read into these
+`orchestrator/presets/` (`smoke`, `quick`, `family`, `goal`, `goal-precision`, `paper`) read into these
 dataclasses; unknown keys are errors, like the training config they embed."""
 
 from __future__ import annotations

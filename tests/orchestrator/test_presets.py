@@ -10,7 +10,7 @@ from ms_rcgrasp.rl.variants import policy_variant
 from orchestrator.config import OrchestratorConfig
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "goal", "goal-precision", "paper"])
+@pytest.mark.parametrize("name", ["smoke", "quick", "family", "goal", "goal-precision", "paper"])
 def test_every_shipped_preset_runs_a_learned_policy(name):
     """The IK hint and the residual are options a user names (`--policy`), never a preset's default."""
     assert policy_variant(OrchestratorConfig.preset_config(name).train.policy_variant).learned
@@ -45,3 +45,15 @@ def test_a_run_on_one_other_shape_carries_it_to_every_env_that_rolls_its_policie
     data = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
     data["train"]["env"]["kwargs"].update(cup="mug-a49c0ad7", target_frame="grasp")
     assert OrchestratorConfig.from_dict(data).train.scene_kwargs == {"cup": "mug-a49c0ad7", "target_frame": "grasp"}
+
+
+def test_the_family_preset_is_the_quick_preset_over_the_training_mugs():
+    """Its row (issue 33 b) measures one change against the main job: the object set, the target
+    frame its grasp features need, and how often a training env redraws its mug."""
+    quick, family = (OrchestratorConfig.preset_config(n) for n in ("quick", "family"))
+    assert family.train.scene_kwargs == {"cup": "train", "target_frame": "grasp"}
+    assert family.train.policy_for(1).target_frame == "grasp"
+    extra = {k: family.train.env.kwargs.pop(k) for k in ("cup", "target_frame", "reconfiguration_freq")}
+    assert extra["reconfiguration_freq"] > 1
+    family.preset = quick.preset
+    assert family == quick
