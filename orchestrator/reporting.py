@@ -163,6 +163,12 @@ def plot_curves(curves: dict[str, list[list[float | None]]], path: Path, title: 
     return path
 
 
+def _per_task(evaluation: dict) -> str:
+    """`; per task 50.1 / 25.3 / 13.0` for a chained evaluation (older ones have no per-task steps)."""
+    steps = evaluation.get("mean_success_task_steps")
+    return f"; per task {' / '.join(f'{s:.1f}' for s in steps)}" if steps and len(steps) > 1 else ""
+
+
 def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: dict | None, notes: list[str],
                  plots: list[Path], before_whole: dict | None = None, variant: str | None = None) -> Path:
     lines = [f"# {title}", ""]
@@ -178,7 +184,8 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
         lines += [f"- episodes: {evaluation['episodes']} seeded episodes of `{evaluation['env']}`",
                   f"- success rate: **{evaluation['success_rate']:.1%}**",
                   f"- mean steps per episode: {evaluation['mean_steps']:.1f} (successful: "
-                  f"{evaluation['mean_success_steps']:.1f}); the demos' mean: {evaluation['demo_mean_steps']:.1f}",
+                  f"{evaluation['mean_success_steps']:.1f}{_per_task(evaluation)}); the demos' mean: "
+                  f"{evaluation['demo_mean_steps']:.1f}",
                   f"- tasks completed per episode: {evaluation['mean_tasks_completed']:.2f} of 3"]
         if evaluation.get("hold_rate") is not None:  # the lift after each success (runs before it have none)
             lines.append(f"- hold rate: {evaluation['hold_rate']:.1%} of the successful grasps carried the cup through "

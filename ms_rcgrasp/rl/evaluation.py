@@ -72,13 +72,20 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
         completed += int(bool(info.get("task_success", False)))
         if terminated or truncated:
             result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
-                          seed=seed)
+                          seed=seed, task_steps=_task_steps(info))
             if perceived:
                 result.update(unestimated_steps=unestimated, started_unestimated=started_unestimated)
             if hold is not None and result["success"] and env.unwrapped.task_sequence[-1] == 3:
                 result["hold"] = lift_and_check(env, hold)
             return result
         start, task = next_task != task, next_task
+
+
+def _task_steps(info: dict) -> list[int]:
+    """Steps each completed task of the episode took (its completion step less the previous one's):
+    where a chain's length goes, which one success count cannot say."""
+    done = [int(c) for c in np.asarray(info.get("task_completion_step", [[]])).reshape(-1) if c >= 0]
+    return np.diff([0, *done]).astype(int).tolist()
 
 
 def policy_actor(policies: dict[int, RecurrentPolicy]) -> Actor:
@@ -167,8 +174,17 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
                 outcomes=outcomes, mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
+                mean_success_task_steps=_mean_task_steps(successes),
                 env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps,
                 **_perceived_counts(results))
+
+
+def _mean_task_steps(successes: list[dict]) -> list[float] | None:
+    """Per task of the sequence, its mean steps over the successful episodes (None without any)."""
+    steps = [r["task_steps"] for r in successes]
+    if not steps or len({len(s) for s in steps}) != 1:
+        return None
+    return np.mean(steps, axis=0).round(2).tolist()
 
 
 def _perceived_counts(results: list[dict]) -> dict:

@@ -38,3 +38,12 @@ def test_the_report_links_each_plot_with_what_it_shows(tmp_path):
     assert {p.name for p in plots} == {"reward.png", "steps.png", "success.png"}
     assert "- [steps.png](steps.png): average steps per episode" in report
     assert "Policy variant: **pose63+rel (learned" in report
+
+
+def test_the_report_gives_each_tasks_share_of_a_chained_success(tmp_path):
+    evaluation = dict(env="RCGrasp-Grasp-v1", episodes=2, success_rate=0.5, mean_steps=150.0, mean_success_steps=90.0,
+                      demo_mean_steps=240.0, mean_tasks_completed=2.0, mean_success_task_steps=[50.0, 27.5, 12.5])
+    report = write_report(tmp_path, "run", [], evaluation, [], []).read_text()
+    assert "(successful: 90.0; per task 50.0 / 27.5 / 12.5)" in report
+    older = write_report(tmp_path, "run", [], {**evaluation, "mean_success_task_steps": None}, [], []).read_text()
+    assert "(successful: 90.0);" in older

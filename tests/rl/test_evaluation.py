@@ -82,3 +82,14 @@ def test_a_perceived_evaluation_counts_the_steps_without_an_estimate():
     assert result["unestimated_steps"] == result["env_steps"] == 6 and result["episodes_started_unestimated"] == 1
     plain = evaluate({1: policy}, episodes=1, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs={"max_episode_steps": 6})
     assert "unestimated_steps" not in plain, "a simulator target has nothing to count"
+
+
+def test_a_chained_evaluation_says_how_many_steps_each_task_took():
+    """Where a chain's length goes: each success's per-task steps add up to its episode."""
+    result = evaluate_expert(episodes=1, hold=None)
+    task_steps = result["mean_success_task_steps"]
+    assert result["success_rate"] == 1.0 and len(task_steps) == 3 and min(task_steps) > 0
+    assert sum(task_steps) == result["mean_success_steps"]
+    none = evaluate({1: RecurrentPolicy(PolicyConfig(hidden=16, layers=1))}, episodes=1,
+                    env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs={"max_episode_steps": 2})
+    assert none["success_rate"] == 0 and none["mean_success_task_steps"] is None
