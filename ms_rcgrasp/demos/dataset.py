@@ -145,11 +145,12 @@ class DemoSet:
         from ..tasks.pose_state import frame_slice
 
         base = np.asarray(Workspace().robot_base, dtype=np.float32)
-        qpos, cup = [], []
+        qpos, cup, shapes = [], [], []
         for episode in self.successful():
             rows = np.flatnonzero(episode.array("task_index") == task_index)
             if len(rows) == 0:
                 continue
+            shapes.append(str(episode.start.get("cup", "default")))
             steps = [episode.steps[i] for i in rows]
             if any("qpos" not in step for step in steps):
                 raise ValueError(f"{episode.path}: frames without joint positions; record the set again")
@@ -158,7 +159,7 @@ class DemoSet:
             cup.append(np.concatenate([target[:, :3] + base, target[:, 3:]], axis=1))
         if not qpos:
             raise ValueError(f"{self.folder}: no successful episode has frames labelled task {task_index + 1}")
-        return DemoStarts(tuple(qpos), tuple(cup))
+        return DemoStarts(tuple(qpos), tuple(cup), tuple(shapes) if len(set(shapes)) > 1 else None)
 
     def whole_episodes(self, target_frame: str = "cup") -> TaskSegments:
         """Every frame of the successful episodes, one segment per episode (task_index -1): the

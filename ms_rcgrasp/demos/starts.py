@@ -21,11 +21,15 @@ class DemoStarts:
 
     qpos: tuple[np.ndarray, ...]
     cup_pose: tuple[np.ndarray, ...]
+    cups: tuple[str, ...] | None = None
+    """each segment's shape, for a demo set recorded over several (an env rebuilds its scene on it)"""
 
     def __post_init__(self):
         if not self.qpos or len(self.qpos) != len(self.cup_pose):
             raise ValueError(f"demo starts: need as many qpos as cup_pose segments (at least one), got "
                              f"{len(self.qpos)} and {len(self.cup_pose)}")
+        if self.cups is not None and (len(self.cups) != len(self.qpos) or not all(isinstance(c, str) for c in self.cups)):
+            raise ValueError(f"demo starts: cups must name each of the {len(self.qpos)} segments' shape, got {self.cups!r}")
         for i, (q, c) in enumerate(zip(self.qpos, self.cup_pose)):
             InitialStatePool(q, c)  # shapes, finiteness, unit quaternions: the pool's own checks
             if q.shape[1] != QPOS_DIM or c.shape[1] != POSE_DIM:
@@ -39,7 +43,8 @@ class DemoStarts:
         """JSON-able, for the run config that carries it to workers: each segment's array as
         base64 of little-endian float32 rows (`ENCODING`), a few hundred kB for 50 demos."""
         pack = lambda a: base64.b64encode(np.ascontiguousarray(a, dtype="<f4").tobytes()).decode()  # noqa: E731
-        return {"encoding": ENCODING, "qpos": [pack(q) for q in self.qpos], "cup_pose": [pack(c) for c in self.cup_pose]}
+        return {"encoding": ENCODING, "qpos": [pack(q) for q in self.qpos], "cup_pose": [pack(c) for c in self.cup_pose],
+                **({"cups": list(self.cups)} if self.cups is not None else {})}
 
     @classmethod
     def from_dict(cls, data: dict) -> "DemoStarts":
@@ -56,6 +61,13 @@ class DemoStarts:
         try:
             qpos = tuple(unpack(q, QPOS_DIM) for q in data["qpos"])
             cup = tuple(unpack(c, POSE_DIM) for c in data["cup_pose"])
+            cups = None if data.get("cups") is None else tuple(data["cups"])
         except (KeyError, TypeError, ValueError, binascii.Error) as exc:
             raise ValueError(f"demo starts: malformed ({exc})") from None
-        return cls(qpos, cup)
+        return cls(qpos, cup, cups)
+
+    def start(self, demo: int, step: int) -> dict:
+        """The `initial_states` reset option of frame `step` of segment `demo` (its shape named
+        when the set has several)."""
+        states = {"qpos": self.qpos[demo][step][None].copy(), "cup_pose": self.cup_pose[demo][step][None]}
+        return states | ({"cups": [self.cups[demo]]} if self.cups is not None else {})

@@ -137,10 +137,10 @@ class StartSampler:
         offsets = np.arange(length - frontier)
         weights = self.config.decay ** offsets
         step = frontier + int(self.rng.choice(offsets, p=weights / weights.sum()))
-        qpos = self.starts.qpos[demo][step].copy()
-        qpos[:6] += self.rng.normal(0.0, self.config.qpos_noise, 6)
+        states = self.starts.start(demo, step)
+        states["qpos"][0, :6] += self.rng.normal(0.0, self.config.qpos_noise, 6)
         limit = self.config.time_limit_base + int(np.ceil(self.config.time_limit_ratio * (length - step)))
-        options = {"initial_states": {"qpos": qpos[None], "cup_pose": self.starts.cup_pose[demo][step][None]}}
+        options = {"initial_states": states}
         return Start(self.task, demo, step, options, limit)
 
 

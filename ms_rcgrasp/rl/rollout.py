@@ -22,7 +22,7 @@ from ..seeds import training_seed
 from .config import EnvConfig
 from .policy import RecurrentPolicy
 from .reverse_curriculum import Start, StartSampler
-from .start_replay import FailedStartReplay, start_state
+from .start_replay import FailedStartReplay, Start, replay_start
 
 STEP_ARRAYS = TRAJECTORY_STEP_FLOATS + TRAJECTORY_STEP_FLAGS
 
@@ -104,7 +104,7 @@ class RolloutCollector:
         self.start_sampler = start_sampler
         self.start_replay = start_replay
         self._replayed = False
-        self._start_state: tuple[np.ndarray, np.ndarray] | None = None
+        self._start_state: Start | None = None
         self.single_policy = single_policy
         self.tasks = env_tasks(env, single_policy)
         if set(self.tasks) != set(policies):
@@ -155,7 +155,7 @@ class RolloutCollector:
         self._replayed = replay is not None
         self.obs, info = self.env.reset(seed=seed, options=self._start.options if self._start else replay)
         if self.start_replay is not None and self._start is None:
-            self._start_state = start_state(self.env)
+            self._start_state = replay_start(self.env)
         self.task = self._acting(info)
         self._episode = dict(ret=0.0, length=0, completed=0)
         for stream in self.streams.values():

@@ -21,6 +21,9 @@ if TYPE_CHECKING:
 
     from .config import StartReplayConfig, TrainConfig
 
+Start = tuple[np.ndarray, np.ndarray, "str | None"]
+"""(qpos [8], cup_pose [7], the shape it was reached on when the env draws from a set, else None)"""
+
 
 class FailedStartReplay:
     """The failed starts of one worker's episodes and the choice of which reset replays one."""
@@ -28,8 +31,8 @@ class FailedStartReplay:
     def __init__(self, config: StartReplayConfig, seed: int):
         self.config = config
         self.rng = np.random.default_rng(seed)
-        self.starts: list[tuple[np.ndarray, np.ndarray]] = []
-        """(qpos [8], cup_pose [7]) of failed episodes, oldest first"""
+        self.starts: list[Start] = []
+        """the failed episodes' starts, oldest first"""
 
     def __len__(self) -> int:
         return len(self.starts)
@@ -39,10 +42,13 @@ class FailedStartReplay:
         if it fails again), or None for a reset from the env's own distribution."""
         if not self.starts or self.rng.random() >= self.config.share:
             return None
-        qpos, cup = self.starts.pop(int(self.rng.integers(len(self.starts))))
-        return {"initial_states": {"qpos": qpos[None], "cup_pose": cup[None]}}
+        qpos, cup, shape = self.starts.pop(int(self.rng.integers(len(self.starts))))
+        states = {"qpos": qpos[None], "cup_pose": cup[None]}
+        if shape is not None:  # the env rebuilds its scene on that shape (`RCGraspBaseEnv.reset`)
+            states["cups"] = [shape]
+        return {"initial_states": states}
 
-    def record(self, start: tuple[np.ndarray, np.ndarray], success: bool) -> None:
+    def record(self, start: Start, success: bool) -> None:
         """A finished episode that began at `start`: kept if it failed (the oldest kept start goes
         once the memory is full)."""
         if success:
@@ -55,6 +61,12 @@ def start_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
     """The arm's joints and the cup's pose of `env` now, as an initial-state pool holds them."""
     base = env.unwrapped
     return (base.agent.robot.get_qpos()[0].cpu().numpy().copy(), base.cup.pose.raw_pose[0].cpu().numpy().copy())
+
+
+def replay_start(env: gym.Env) -> Start:
+    """`start_state` with the shape it is on, when the env draws its mug from a set."""
+    base = env.unwrapped
+    return (*start_state(env), base.cup_spec.name if len(getattr(base, "cups", ())) > 1 else None)
 
 
 def replay_for(config: TrainConfig, env: gym.Env, seed: int) -> FailedStartReplay | None:

@@ -118,14 +118,34 @@ class RCGraspBaseEnv(BaseEnv):
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=self.workspace.robot_init_qpos_noise)
         self.table_scene.build()
-        self.cup_spec = load_cup_spec(self._drawn_cup())
+        self.cup_spec = load_cup_spec(self._drawn_cup(options))
         self.cup = build_cup(self.scene, self.cup_spec, initial_pose=sapien.Pose(p=[*self.workspace.cup_center, 0.0]))
         self.grasp_marker = self._build_grasp_marker()
         self._hidden_objects.append(self.grasp_marker)
 
-    def _drawn_cup(self):
-        """The cup folder of this reconfiguration: a draw of the episode's seeded RNG (the first
-        sub-scene's) from the set, the one cup otherwise."""
+    def reset(self, seed=None, options=None):
+        """ManiSkill's reset. A single start that names the shape of this env's set it was reached
+        on (`initial_states` of one state with `cups`: a replayed failure, a demo frame) rebuilds the
+        scene on that shape when the set drew another: a start only makes sense on its own mug. (A
+        pool of many states instead serves the drawn shape's, `InitialStatePool.for_cup`.)"""
+        options = dict(options or {})
+        shape = self._start_shape(options.get("initial_states"))
+        if shape is not None and shape != self.cup_spec.name:
+            options.update(reconfigure=True, cup=shape)
+        return super().reset(seed=seed, options=options)
+
+    def _start_shape(self, states) -> str | None:
+        """The shape of this env's set that a single requested start names, else None."""
+        cups = states.get("cups") if isinstance(states, dict) else getattr(states, "cups", None)
+        if len(self.cups) == 1 or cups is None or len(cups) != 1:
+            return None
+        return cups[0] if cups[0] in {folder.name for folder in self.cups} else None
+
+    def _drawn_cup(self, options: dict):
+        """The cup folder of this reconfiguration: the one a start asks for (`reset`), else a draw
+        of the episode's seeded RNG (the first sub-scene's) from the set, the one cup otherwise."""
+        if options.get("cup") is not None:
+            return next(folder for folder in self.cups if folder.name == options["cup"])
         rng = getattr(self, "_batched_episode_rng", None)
         if len(self.cups) == 1 or rng is None:  # the constructor's first build comes before any seed
             return self.cups[0]

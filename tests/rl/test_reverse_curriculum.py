@@ -129,3 +129,21 @@ def test_a_curriculum_task_needs_its_demo_frames_and_workers_build_the_same_samp
     assert sampler is not None and sampler.starts.lengths == [20, 12]
     assert sampler_for(_config(), (2,), seed=3) is None
     assert sampler_for(_config(single_policy=True), (1,), seed=3) is None
+
+
+def test_demo_starts_over_several_shapes_name_each_segments_mug_in_their_starts():
+    """A demo set recorded over a set of mugs: each start names its segment's mug (the env then
+    rebuilds on it), and the names travel with the config."""
+    plain = _starts()
+    starts = DemoStarts(plain.qpos, plain.cup_pose, cups=("mug-a", "mug-b"))
+    back = DemoStarts.from_dict(json.loads(json.dumps(starts.to_dict())))
+    assert back.cups == ("mug-a", "mug-b") and DemoStarts.from_dict(plain.to_dict()).cups is None
+    sampler = StartSampler(1, back, ReverseCurriculumConfig(tasks=(1,), ordinary_share=0.0), seed=0)
+    pick = sampler.sample()
+    assert pick.options["initial_states"]["cups"] == [("mug-a", "mug-b")[pick.demo]]
+    assert "cups" not in StartSampler(1, plain, ReverseCurriculumConfig(tasks=(1,), ordinary_share=0.0),
+                                      seed=0).sample().options["initial_states"]
+    with pytest.raises(ValueError, match="cups must name each of the 2"):
+        DemoStarts(plain.qpos, plain.cup_pose, cups=("mug-a",))
+    with pytest.raises(ValueError, match="cups must name"):
+        DemoStarts.from_dict({**starts.to_dict(), "cups": [1, 2]})

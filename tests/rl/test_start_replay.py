@@ -12,8 +12,8 @@ from ms_rcgrasp.rl.rollout import RolloutCollector, make_env
 from ms_rcgrasp.rl.start_replay import FailedStartReplay, replay_for, start_state
 
 
-def _start(i: float) -> tuple[np.ndarray, np.ndarray]:
-    return np.full(8, i, np.float32), np.array([i, 0, 0, 1, 0, 0, 0], np.float32)
+def _start(i: float, shape: str | None = None) -> tuple[np.ndarray, np.ndarray, str | None]:
+    return np.full(8, i, np.float32), np.array([i, 0, 0, 1, 0, 0, 0], np.float32), shape
 
 
 def test_failures_are_kept_successes_are_not_and_the_oldest_go_first():
@@ -22,7 +22,7 @@ def test_failures_are_kept_successes_are_not_and_the_oldest_go_first():
     assert len(replay) == 0
     for i in (2, 3, 4):
         replay.record(_start(i), success=False)
-    assert [float(q[0]) for q, _ in replay.starts] == [3.0, 4.0]
+    assert [float(q[0]) for q, _, _ in replay.starts] == [3.0, 4.0]
 
 
 def test_a_replay_takes_its_start_out_until_it_fails_again():
@@ -32,6 +32,9 @@ def test_a_replay_takes_its_start_out_until_it_fails_again():
     options = replay.sample()
     assert options["initial_states"]["qpos"].shape == (1, 8) and options["initial_states"]["qpos"][0, 0] == 5
     assert options["initial_states"]["cup_pose"][0, 0] == 5 and len(replay) == 0
+    assert "cups" not in options["initial_states"], "one cup: nothing to rebuild"
+    replay.record(_start(6, "mug-a49c0ad7"), success=False)
+    assert replay.sample()["initial_states"]["cups"] == ["mug-a49c0ad7"], "over a set, a start names its shape"
 
 
 def test_the_share_of_replayed_resets():

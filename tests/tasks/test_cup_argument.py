@@ -101,6 +101,13 @@ def test_target_frame_grasp_puts_each_shapes_grasp_frame_in_the_state():
         _env(target_frame="handle")
 
 
+def _first_start(env):
+    """After a reset with seed 5: the env, its drawn mug's name, the arm's joints and the cup's pose."""
+    env.reset(seed=5)
+    raw = env.unwrapped
+    return raw, raw.cup_spec.name, raw.agent.robot.get_qpos()[0].numpy().copy(), raw.cup.pose.raw_pose[0].numpy()
+
+
 def test_over_a_set_an_episode_starts_only_from_pool_states_of_its_own_shape():
     """A pool rolled out over a set names each state's cup: Task 2 on the drawn mug starts from
     that mug's states, and with none of them from the env's scripted start."""
@@ -108,10 +115,7 @@ def test_over_a_set_an_episode_starts_only_from_pool_states_of_its_own_shape():
 
     env = _env("RCGrasp-ApproachGraspPoint-v1", cup="test")
     try:
-        env.reset(seed=5)
-        raw = env.unwrapped
-        drawn, scripted = raw.cup_spec.name, raw.agent.robot.get_qpos()[0].numpy().copy()
-        cup_pose = raw.cup.pose.raw_pose[0].numpy()
+        raw, drawn, scripted, cup_pose = _first_start(env)
         mine, other = scripted.copy(), scripted.copy()
         mine[:6] += 0.05
         other[:6] -= 0.05
@@ -125,3 +129,23 @@ def test_over_a_set_an_episode_starts_only_from_pool_states_of_its_own_shape():
         env.close()
     with pytest.raises(ValueError, match="cups must name the cup of each"):
         InitialStatePool(mine[None], cup_pose[None], cups=("a", "b"))
+
+
+def test_a_single_start_over_a_set_rebuilds_the_scene_on_the_shape_it_was_reached_on():
+    """A replayed failure or a demo frame is one state on one mug: the env takes that mug for the
+    episode, whatever the set would have drawn, and the state itself."""
+    from ms_rcgrasp.tasks.initial_states import InitialStatePool
+
+    env = _env("RCGrasp-FaceGraspDirection-v1", cup="test")
+    try:
+        raw, drawn, qpos, cup_pose = _first_start(env)
+        other = next(folder.name for folder in raw.cups if folder.name != drawn)
+        qpos[:6] += 0.05
+        env.reset(seed=5, options={"initial_states": InitialStatePool(qpos[None], cup_pose[None], cups=(other,)).to_dict()})
+        assert raw.cup_spec.name == other and raw.cup_spec.folder.name == other
+        np.testing.assert_allclose(raw.agent.robot.get_qpos()[0].numpy(), qpos, atol=1e-5)
+        np.testing.assert_allclose(raw.cup.pose.raw_pose[0].numpy(), cup_pose, atol=1e-5)
+        env.reset(seed=5)
+        assert raw.cup_spec.name == drawn, "the next ordinary reset draws from its seed again"
+    finally:
+        env.close()

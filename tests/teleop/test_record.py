@@ -59,3 +59,6 @@ def test_a_recording_over_the_test_mugs_names_each_episodes_shape(tmp_path, monk
     for episode in episodes:
         spec = specs[episode.start["cup"]]
         assert episode.start["grasp"] == spec.grasp_record()
+    shapes = [e.start["cup"] for e in DemoSet(tmp_path / "set").successful()]
+    starts = DemoSet(tmp_path / "set").start_states(0)  # the reverse curriculum's starts name their mugs
+    assert starts.cups == (tuple(shapes) if len(set(shapes)) > 1 else None)
