@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..tasks.initial_states import POSE_DIM, QPOS_DIM, InitialStatePool
+from ..tasks.initial_states import POSE_DIM, QPOS_DIM, InitialStatePool, single_start
 
 ENCODING = "float32-le-base64"
 
@@ -69,5 +69,5 @@ class DemoStarts:
     def start(self, demo: int, step: int) -> dict:
         """The `initial_states` reset option of frame `step` of segment `demo` (its shape named
         when the set has several)."""
-        states = {"qpos": self.qpos[demo][step][None].copy(), "cup_pose": self.cup_pose[demo][step][None]}
-        return states | ({"cups": [self.cups[demo]]} if self.cups is not None else {})
+        return single_start(self.qpos[demo][step].copy(), self.cup_pose[demo][step],
+                            None if self.cups is None else self.cups[demo])

@@ -22,7 +22,7 @@ from ..seeds import training_seed
 from .config import EnvConfig
 from .policy import RecurrentPolicy
 from .reverse_curriculum import Start, StartSampler
-from .start_replay import FailedStartReplay, Start, replay_start
+from .start_replay import FailedStartReplay, ReplayStart, replay_start
 
 STEP_ARRAYS = TRAJECTORY_STEP_FLOATS + TRAJECTORY_STEP_FLAGS
 
@@ -104,7 +104,7 @@ class RolloutCollector:
         self.start_sampler = start_sampler
         self.start_replay = start_replay
         self._replayed = False
-        self._start_state: Start | None = None
+        self._start_state: ReplayStart | None = None
         self.single_policy = single_policy
         self.tasks = env_tasks(env, single_policy)
         if set(self.tasks) != set(policies):

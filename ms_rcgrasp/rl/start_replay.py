@@ -16,12 +16,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..tasks.initial_states import single_start
+
 if TYPE_CHECKING:
     import gymnasium as gym
 
     from .config import StartReplayConfig, TrainConfig
 
-Start = tuple[np.ndarray, np.ndarray, "str | None"]
+ReplayStart = tuple[np.ndarray, np.ndarray, "str | None"]
 """(qpos [8], cup_pose [7], the shape it was reached on when the env draws from a set, else None)"""
 
 
@@ -31,7 +33,7 @@ class FailedStartReplay:
     def __init__(self, config: StartReplayConfig, seed: int):
         self.config = config
         self.rng = np.random.default_rng(seed)
-        self.starts: list[Start] = []
+        self.starts: list[ReplayStart] = []
         """the failed episodes' starts, oldest first"""
 
     def __len__(self) -> int:
@@ -42,13 +44,9 @@ class FailedStartReplay:
         if it fails again), or None for a reset from the env's own distribution."""
         if not self.starts or self.rng.random() >= self.config.share:
             return None
-        qpos, cup, shape = self.starts.pop(int(self.rng.integers(len(self.starts))))
-        states = {"qpos": qpos[None], "cup_pose": cup[None]}
-        if shape is not None:  # the env rebuilds its scene on that shape (`RCGraspBaseEnv.reset`)
-            states["cups"] = [shape]
-        return {"initial_states": states}
+        return {"initial_states": single_start(*self.starts.pop(int(self.rng.integers(len(self.starts)))))}
 
-    def record(self, start: Start, success: bool) -> None:
+    def record(self, start: ReplayStart, success: bool) -> None:
         """A finished episode that began at `start`: kept if it failed (the oldest kept start goes
         once the memory is full)."""
         if success:
@@ -63,7 +61,7 @@ def start_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
     return (base.agent.robot.get_qpos()[0].cpu().numpy().copy(), base.cup.pose.raw_pose[0].cpu().numpy().copy())
 
 
-def replay_start(env: gym.Env) -> Start:
+def replay_start(env: gym.Env) -> ReplayStart:
     """`start_state` with the shape it is on, when the env draws its mug from a set."""
     base = env.unwrapped
     return (*start_state(env), base.cup_spec.name if len(getattr(base, "cups", ())) > 1 else None)

@@ -27,6 +27,12 @@ from ..objects.cup import nearest_equivalent_grasp
 QPOS_DIM, POSE_DIM = 8, 7
 
 
+def single_start(qpos: np.ndarray, cup_pose: np.ndarray, cup: str | None = None) -> dict:
+    """The `initial_states` reset option of one state; `cup` names the shape it was reached on
+    (over a set the env then rebuilds its scene on it, `RCGraspBaseEnv.reset`)."""
+    return {"qpos": qpos[None], "cup_pose": cup_pose[None], **({"cups": [cup]} if cup is not None else {})}
+
+
 @dataclass(frozen=True)
 class InitialStatePool:
     qpos: np.ndarray
