@@ -31,13 +31,17 @@ class IKConfig:
 
 
 def pose_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """6-vector [dp; dphi] taking the 4x4 pose `current` to `target`, both in one frame.
+    """6-vector [dp; dphi] taking the 4x4 pose `current` to `target`, both in one frame, for one
+    pair or a batch ([..., 4, 4] each, giving [..., 6]: one scipy call for all, which is what
+    makes labelling thousands of demo frames take seconds rather than a minute).
 
     dphi is the rotation vector of target * current^-1, expressed in that same frame.
     """
-    dp = target[:3, 3] - current[:3, 3]
-    dphi = Rotation.from_matrix(target[:3, :3] @ current[:3, :3].T).as_rotvec()
-    return np.concatenate([dp, dphi])
+    current, target = np.broadcast_arrays(np.asarray(current, dtype=np.float64), np.asarray(target, dtype=np.float64))
+    dp = target[..., :3, 3] - current[..., :3, 3]
+    relative = target[..., :3, :3] @ np.swapaxes(current[..., :3, :3], -1, -2)
+    dphi = Rotation.from_matrix(relative.reshape(-1, 3, 3)).as_rotvec().reshape(dp.shape)
+    return np.concatenate([dp, dphi], axis=-1)
 
 
 def clamp_error(error: np.ndarray, config: IKConfig) -> np.ndarray:

@@ -143,6 +143,11 @@ class TaskPlan:
     the env's defaults): where Task 1 hands over to Task 2, whose axis reward closes an offset Task
     1 leaves. Every env of the run judges Task 1 at them (training, pools, evaluations); the
     grasp's own criterion (Task 3's success and the hold test) is unchanged (docs/learning.md)"""
+    progress_every: int | None = None
+    """env steps between this task's progress evaluations (None: `progress.every`). Task 3's
+    episodes are a dozen steps, so its evaluations cost little while its batches take long (each
+    episode ends in the hold test and a reset): evaluated every 12k steps it reached 100% at 12k of
+    a 25k budget and the plateau test never got its two points"""
     switch_on: str = "window"
     """what the success thresholds and the plateau test read: "window" (the last 100 training
     episodes, acted with exploration noise: the paper's rule) or "evaluation" (the run's progress
@@ -156,6 +161,9 @@ class TaskPlan:
         updated_thresholds(GraspThresholds(), **self.handover)  # finite and positive
         if self.switch_on not in SWITCH_SOURCES:
             raise ValueError(f"task {self.task}: switch_on must be one of {SWITCH_SOURCES}, got {self.switch_on!r}")
+        if self.progress_every is not None and self.progress_every < 1:
+            raise ValueError(f"task {self.task}: progress_every must be a positive number of env steps or null, "
+                             f"got {self.progress_every}")
         if self.step_max_std is not None and not self.step_max_std > 0:
             raise ValueError(f"task {self.task}: step_max_std must be a positive std or null, got {self.step_max_std}")
         if self.step_min_std is None:
@@ -241,11 +249,11 @@ class OrchestratorConfig:
             if isinstance(p.step_min_std, list) and len(p.step_min_std) != actions:
                 raise ValueError(f"task {p.task}: step_min_std lists {len(p.step_min_std)} stds for {actions} actions")
 
-    def progress_every(self, phase_is_whole: bool) -> int:
-        """The progress evaluation's interval in a phase (0: off)."""
-        if phase_is_whole and self.progress.every and self.whole.progress_every is not None:
-            return self.whole.progress_every
-        return self.progress.every
+    def progress_every(self, phase_is_whole: bool, task: int | None = None) -> int:
+        """The progress evaluation's interval in a phase (0: off): the whole stage's, `task`'s own
+        in its phase, else `progress.every`."""
+        own = self.whole.progress_every if phase_is_whole else (self.plan(task).progress_every if task else None)
+        return own if self.progress.every and own is not None else self.progress.every
 
     @property
     def before_whole_episodes(self) -> int:

@@ -223,7 +223,7 @@ class Orchestrator:
         self.state.total_steps += self.config.train.batch_steps
         self.state.progress_clock += self.config.train.batch_steps
         tl = self.task_learners[task]
-        every = self.config.progress_every(phase is Phase.WHOLE)
+        every = self.config.progress_every(phase is Phase.WHOLE, phase.task)
         evaluated = self._progress_evaluation(phase, task) if self.progress.due(self.state, every) else None
         m = Metrics.from_stats(tl.env_steps, stats, evaluated)
         per_task = phase.task is not None

@@ -49,6 +49,11 @@ def test_pose_error_is_zero_at_the_target_and_a_rotation_vector_otherwise():
     c, s = np.cos(0.2), np.sin(0.2)
     current[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
     np.testing.assert_allclose(pose_error(current, target)[3:], [0, 0, -0.2], atol=1e-9)
+    batch = np.stack([current, target, current])
+    errors = pose_error(batch, np.stack([target, current, target]))
+    assert errors.shape == (3, 6)
+    np.testing.assert_array_equal(errors[0], pose_error(current, target))
+    np.testing.assert_array_equal(errors[1], pose_error(target, current))
 
 
 def test_analytic_jacobian_matches_finite_differences(arm_env):

@@ -138,6 +138,10 @@ class BCConfig:
     """gradient steps of the behaviour-cloning warm start from the task's demo segments (0: off)"""
     tasks: tuple[int, ...] = (1, 2, 3)
     """the tasks whose policies are warm-started (a single policy always is)"""
+    steps_per_task: dict[str, int] = field(default_factory=dict)
+    """gradient steps for one task (key "1"-"3") instead of `steps`: the warm start is the
+    curriculum's dearest fixed cost on CPU (about 60 ms a step), and Task 3's short closing
+    segments are fitted long before 1000 steps (action error 0.0007 after them, from 0.07)"""
     lr: float = 1e-3
     sequence_steps: int = 32
     batch_sequences: int = 16
@@ -163,6 +167,13 @@ class BCConfig:
     def __post_init__(self):
         if not set(self.tasks) <= {1, 2, 3}:
             raise ValueError(f"bc.tasks must name tasks 1-3, got {list(self.tasks)}")
+        if not set(self.steps_per_task) <= {"1", "2", "3"} or any(
+                isinstance(n, bool) or not isinstance(n, int) or n < 0 for n in self.steps_per_task.values()):
+            raise ValueError(f"bc.steps_per_task maps tasks \"1\"-\"3\" to steps >= 0, got {self.steps_per_task}")
+
+    def steps_for(self, task: int) -> int:
+        """The warm start's gradient steps for `task`."""
+        return self.steps_per_task.get(str(task), self.steps)
 
 
 @dataclass

@@ -89,13 +89,22 @@ class ArmModel:
         return np.concatenate(out)
 
     def action(self, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """The arm part (6) of the teleop client's action toward `goal` (4x4, base frame)."""
+        """The arm part (6) of the teleop client's action toward `goal` (4x4, base frame); for a
+        batch, q [N, dof] and goals [N, 4, 4] give [N, 6]. The model's kinematics run per state,
+        the IK law once for the batch (its per-call cost made labelling a demo set take a minute)."""
         q = np.asarray(q, dtype=np.float64)
+        if q.ndim == 1:
+            return self.action(q[None], np.asarray(goal)[None])[0]
+        tcp, jacobian = zip(*(self._tcp_and_jacobian(state) for state in q))
+        error = pose_error(np.stack(tcp), goal)
+        return ik_velocity(np.stack(jacobian), error, self.velocity_scale, self.ik) / self.velocity_scale
+
+    def _tcp_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The TCP's pose (4x4) and its arm Jacobian [v; w] in the base frame, at one state."""
         self.model.compute_forward_kinematics(q)
         tcp = self.model.get_link_pose(self.tcp).to_transformation_matrix()
         local = self.model.compute_single_link_local_jacobian(q, self.tcp)[:, :N_ARM]
-        jacobian = np.vstack([tcp[:3, :3] @ local[:3], tcp[:3, :3] @ local[3:]])
-        return ik_velocity(jacobian, pose_error(tcp, goal), self.velocity_scale, self.ik) / self.velocity_scale
+        return tcp, np.vstack([tcp[:3, :3] @ local[:3], tcp[:3, :3] @ local[3:]])
 
 
 @lru_cache(maxsize=1)
@@ -103,12 +112,13 @@ def arm_model() -> ArmModel:
     return ArmModel()
 
 
-def _goal(step: dict) -> np.ndarray:
-    goal = np.eye(4)
-    w, x, y, z = step["target_orientation"]
-    goal[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
-    goal[:3, 3] = step["target_position"]
-    return goal
+def _goals(steps: list[dict]) -> np.ndarray:
+    """[T, 4, 4]: the operator's target pose at each recorded step."""
+    w, x, y, z = np.asarray([s["target_orientation"] for s in steps], dtype=np.float64).T
+    goals = np.tile(np.eye(4), (len(steps), 1, 1))
+    goals[:, :3, :3] = Rotation.from_quat(np.stack([x, y, z, w], axis=1)).as_matrix()
+    goals[:, :3, 3] = [s["target_position"] for s in steps]
+    return goals
 
 
 def cup_motion(cup: np.ndarray, shift: np.ndarray, yaw: float) -> np.ndarray:
@@ -122,12 +132,15 @@ def cup_motion(cup: np.ndarray, shift: np.ndarray, yaw: float) -> np.ndarray:
 
 
 def moved_pose(pose: np.ndarray, motion: np.ndarray) -> np.ndarray:
-    """A pose [7] (position, quaternion wxyz, canonical w >= 0) carried by `motion` [4, 4]."""
-    w, x, y, z = pose[3:]
-    rotation = Rotation.from_matrix(motion[:3, :3]) * Rotation.from_quat([x, y, z, w])
-    qx, qy, qz, qw = rotation.as_quat()
-    quaternion = np.array([qw, qx, qy, qz]) * (1.0 if qw >= 0 else -1.0)
-    return np.concatenate([motion[:3, :3] @ pose[:3] + motion[:3, 3], quaternion])
+    """A pose [7] (position, quaternion wxyz, canonical w >= 0), or a batch [..., 7], carried by
+    `motion` [4, 4]."""
+    pose = np.asarray(pose, dtype=np.float64)
+    wxyz = pose[..., 3:].reshape(-1, 4)
+    rotation = Rotation.from_matrix(motion[:3, :3]) * Rotation.from_quat(wxyz[:, [1, 2, 3, 0]])
+    quaternion = rotation.as_quat()[:, [3, 0, 1, 2]]
+    quaternion *= np.where(quaternion[:, :1] >= 0, 1.0, -1.0)
+    position = pose[..., :3] @ motion[:3, :3].T + motion[:3, 3]
+    return np.concatenate([position, quaternion.reshape(pose[..., 3:].shape)], axis=-1)
 
 
 def corrective_copies(steps: list[dict], config: CorrectiveConfig, rng: np.random.Generator,
@@ -139,26 +152,23 @@ def corrective_copies(steps: list[dict], config: CorrectiveConfig, rng: np.rando
     model = model or arm_model()
     if not steps or any("qpos" not in s for s in steps):
         return []
-    target = frame_slice("target")
-    usable = []
-    for step in steps:
-        q, action = np.asarray(step["qpos"], dtype=np.float64), np.asarray(step["action"], dtype=np.float64)
-        goal = _goal(step)
-        if np.abs(model.action(q, goal) - action[:N_ARM]).max() <= LABEL_TOLERANCE:
-            usable.append((q, goal, action, np.asarray(step["pose_state"], dtype=np.float64)[target]))
+    q = np.asarray([s["qpos"] for s in steps], dtype=np.float64)
+    recorded = np.asarray([s["action"] for s in steps], dtype=np.float64)
+    goals = _goals(steps)
+    usable = np.abs(model.action(q, goals) - recorded[:, :N_ARM]).max(axis=1) <= LABEL_TOLERANCE
+    q, recorded, goals = q[usable], recorded[usable], goals[usable]
+    cups = np.asarray([s["pose_state"] for s in steps], dtype=np.float64)[usable][:, frame_slice("target")]
     copies = []
-    for _ in range(config.copies if usable else 0):
+    for _ in range(config.copies if len(q) else 0):
         offset = rng.normal(0.0, config.joint_noise, N_ARM)
         motion = np.eye(4)
         if config.cup_shift > 0 or config.cup_yaw > 0:  # drawn only then: copies without it stay as they were
-            motion = cup_motion(usable[0][3], rng.normal(0.0, config.cup_shift, 2), rng.normal(0.0, config.cup_yaw))
-        obs, actions = [], []
-        for q, goal, action, cup in usable:
-            moved = q.copy()
-            moved[:N_ARM] = np.clip(q[:N_ARM] + offset, model.lower[:N_ARM], model.upper[:N_ARM])
-            obs.append(np.concatenate([model.frames(moved), moved_pose(cup, motion)]))
-            actions.append(np.concatenate([model.action(moved, motion @ goal), action[N_ARM:]]))
-        copies.append((np.asarray(obs, dtype=np.float32), np.asarray(actions, dtype=np.float32)))
+            motion = cup_motion(cups[0], rng.normal(0.0, config.cup_shift, 2), rng.normal(0.0, config.cup_yaw))
+        moved = q.copy()
+        moved[:, :N_ARM] = np.clip(q[:, :N_ARM] + offset, model.lower[:N_ARM], model.upper[:N_ARM])
+        obs = np.concatenate([np.stack([model.frames(state) for state in moved]), moved_pose(cups, motion)], axis=1)
+        actions = np.concatenate([model.action(moved, motion @ goals), recorded[:, N_ARM:]], axis=1)
+        copies.append((obs.astype(np.float32), actions.astype(np.float32)))
     return copies
 
 

@@ -41,7 +41,7 @@ def load_demo_segments(config: TrainConfig, tasks: tuple[int, ...]) -> tuple[dic
     plain = {task: demos.segments(task - 1, target_frame=config.target_frame).sped_up(pace[task]) for task in tasks}
     cloned = {task: with_corrective_copies(demos, task - 1, config.bc.corrective, config.seed + task,
                                            config.target_frame).sped_up(pace[task])
-              for task in tasks if config.bc.corrective.copies > 0 and task in config.bc.tasks and config.bc.steps > 0
+              for task in tasks if config.bc.corrective.copies > 0 and task in config.bc.tasks and config.bc.steps_for(task) > 0
               and task in config.bc.corrective.tasks}
     return plain, cloned
 

@@ -73,7 +73,7 @@ class TaskLearner:
         torch.manual_seed(config.seed + 1000 * task)
         self.policy = RecurrentPolicy(config.policy_for(task)).to(self.device)
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.ppo.lr, eps=1e-5)
-        if demos is None and (config.mix.gail > 0 or config.bc.steps > 0):
+        if demos is None and (config.mix.gail > 0 or config.bc.steps_for(task) > 0):
             raise ValueError(f"task {task}: GAIL (mix.gail > 0) and BC (bc.steps > 0) need demo segments; "
                              "set `demos` to a demo set folder")
         self.demos = demos
@@ -159,14 +159,15 @@ class TaskLearner:
         """Behaviour cloning from the task's demos (config.bc.steps > 0); bumps the version."""
         bc = self.config.bc
         picked = self.config.single_policy or self.task in bc.tasks
-        if self.demos is None or bc.steps <= 0 or not picked or self.warm_started:
+        if self.demos is None or bc.steps_for(self.task) <= 0 or not picked or self.warm_started:
             return {}
         self.warm_started, self.warm_start_update = True, self.updates
         self.critic_only_until = self.updates + self.config.ppo.critic_warmup_updates
         threads = torch.get_num_threads()
         torch.set_num_threads(bc.torch_threads or os.cpu_count() or 1)  # the workers wait for these weights
         try:
-            stats = behaviour_cloning(self.policy, self.bc_demos, bc, self.device, self.config.seed + self.task)
+            stats = behaviour_cloning(self.policy, self.bc_demos, replace(bc, steps=bc.steps_for(self.task)), self.device,
+                                      self.config.seed + self.task)
         finally:
             torch.set_num_threads(threads)
         broken = [name for name, t in self.policy.state_dict().items() if t.is_floating_point() and not torch.isfinite(t).all()]

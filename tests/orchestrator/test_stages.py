@@ -270,3 +270,13 @@ def test_the_whole_stage_evaluates_at_its_own_interval_when_it_has_one():
     assert OrchestratorConfig(whole=WholeMotionPlan(progress_every=24576)).progress_every(True) == 0  # progress off: off
     with pytest.raises(ValueError, match="whole: progress_every"):
         WholeMotionPlan(progress_every=0)
+
+
+def test_a_task_evaluates_at_its_own_interval_in_its_phase_only():
+    tasks = [TaskPlan(1), TaskPlan(2), TaskPlan(3, progress_every=4096)]
+    config = OrchestratorConfig(progress=ProgressEvaluation(every=12288), tasks=tasks)
+    assert [config.progress_every(False, t) for t in (1, 2, 3)] == [12288, 12288, 4096]
+    assert config.progress_every(True, 3) == 12288 and config.progress_every(False) == 12288
+    assert OrchestratorConfig(tasks=tasks).progress_every(False, 3) == 0  # progress off: off
+    with pytest.raises(ValueError, match="task 3: progress_every"):
+        TaskPlan(3, progress_every=0)

@@ -87,6 +87,21 @@ def test_a_moved_cup_carries_the_operators_target_with_it(demos):
     assert np.allclose(moved_up[:3], [0.5, 0.0, 0.0]) and np.allclose(moved_up[3:], [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
 
 
+def test_batched_labels_and_cup_motions_equal_the_single_ones(demos):
+    """The copies label a segment's frames in one batch: each row is the single-state label."""
+    model = arm_model()
+    _, steps = demos.task_steps(1)[0]
+    q = np.asarray([s["qpos"] for s in steps[:5]], float)
+    goals = np.stack([_tcp(model, s["qpos"]) for s in steps[5:10]])
+    batch = model.action(q, goals)
+    assert batch.shape == (5, 6)
+    for row, state, goal in zip(batch, q, goals):
+        np.testing.assert_array_equal(row, model.action(state, goal))
+    poses = np.asarray([s["pose_state"] for s in steps[:4]], float)[:, 56:63]
+    motion = cup_motion(poses[0], np.array([0.02, -0.01]), 0.4)
+    np.testing.assert_allclose(moved_pose(poses, motion), [moved_pose(p, motion) for p in poses], atol=1e-12)
+
+
 def _tcp(model, q):
     model.model.compute_forward_kinematics(np.asarray(q, float))
     return model.model.get_link_pose(model.tcp).to_transformation_matrix()

@@ -124,6 +124,21 @@ def _warm_started(**bc) -> tuple[TaskLearner, RolloutCollector]:
     return learner, collector
 
 
+def test_a_tasks_own_bc_steps_replace_the_common_count():
+    """`bc.steps_per_task` sets one task's warm start (0: none for it) and leaves the others'."""
+    from ms_rcgrasp.rl.config import BCConfig
+
+    skipped, _ = _warm_started(steps_per_task={"1": 0})
+    assert not skipped.warm_started and skipped.version == 0
+    other, _ = _warm_started(steps_per_task={"2": 0})
+    assert other.warm_started and other.version == 1
+    assert BCConfig(steps=1000, steps_per_task={"3": 300}).steps_for(3) == 300
+    assert BCConfig(steps=1000, steps_per_task={"3": 300}).steps_for(1) == 1000
+    for bad in ({"4": 10}, {"3": -1}, {"3": 2.5}):
+        with pytest.raises(ValueError, match="steps_per_task"):
+            BCConfig(steps=10, steps_per_task=bad)
+
+
 def test_after_bc_the_critic_warms_up_alone_then_ppo_moves_the_actor():
     learner, collector = _warm_started()
     actor = lambda: {n: p.detach().clone() for n, p in learner.policy.named_parameters() if not n.startswith("value_head")}  # noqa: E731
