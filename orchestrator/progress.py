@@ -21,12 +21,22 @@ from .run_state import Phase, RunState
 
 
 class ProgressEvaluator:
-    """Evaluates, books the steps in the run's state, and writes `progress.jsonl`; keeps its env
-    across evaluations of the same target."""
+    """Evaluates, books the steps in the run's state, and writes `progress.jsonl`. Its evaluation
+    (`SeededEvaluation`, with `processes` sharing the episodes) lives for the run and moves between
+    the phases' envs, so its helper processes start once; the final evaluation uses it too."""
 
-    def __init__(self, config: ProgressEvaluation, run_dir: Path):
-        self.config, self.run_dir = config, run_dir
-        self.env: SeededEvaluation | None = None
+    def __init__(self, config: ProgressEvaluation, run_dir: Path, processes: int = 1):
+        self.config, self.run_dir, self.processes = config, run_dir, processes
+        self.evaluation: SeededEvaluation | None = None
+
+    def on(self, target: tuple[str, dict]) -> SeededEvaluation:
+        """The run's evaluation, on `target`'s env (id, kwargs)."""
+        env_id, kwargs = target
+        if self.evaluation is None:
+            self.evaluation = SeededEvaluation(env_id, kwargs, self.processes)
+        else:
+            self.evaluation.retarget(env_id, kwargs)
+        return self.evaluation
 
     def due(self, state: RunState, every: int) -> bool:
         """`every` env steps have passed since the last evaluation (the phase's interval; 0: off)."""
@@ -37,11 +47,8 @@ class ProgressEvaluator:
         """One evaluation's record (also appended to `state.progress`). Steps that steer the run
         count in its env steps; a baseline's only draw its curve."""
         state.progress_clock = 0
-        env_id, kwargs = target
-        if self.env is None or (self.env.env_id, self.env.env_kwargs) != (env_id, kwargs):
-            self.close()
-            self.env = SeededEvaluation(env_id, kwargs)
-        e = self.env(policies, self.config.episodes, single_policy=phase is Phase.BASELINE)
+        env_id = target[0]
+        e = self.on(target)(policies, self.config.episodes, single_policy=phase is Phase.BASELINE)
         counted = phase is not Phase.BASELINE
         if counted:
             state.eval_steps += e["env_steps"]
@@ -60,9 +67,9 @@ class ProgressEvaluator:
         return record
 
     def close(self) -> None:
-        if self.env is not None:
-            self.env.close()
-            self.env = None
+        if self.evaluation is not None:
+            self.evaluation.close()
+            self.evaluation = None
 
 
 class ModelSelection:

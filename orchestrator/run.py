@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from ms_rcgrasp.messages import EnvOverride, SetRewardWeights, SetThresholds
 from ms_rcgrasp.rl.config import TrainConfig
-from ms_rcgrasp.rl.evaluation import evaluate
+from ms_rcgrasp.tasks import CHAINED_ENV_ID
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.rl.task_learner import TaskLearner
 from ms_rcgrasp.transport import RunSecurity, free_loopback_endpoint, open_session
@@ -67,7 +67,8 @@ class Orchestrator:
         """the current phase's training config (`phase_config`, computed once when the phase starts)"""
         self.workers: list[BaseProcess] = []
         """the rollout worker processes this run spawned (`--workers`)"""
-        self.progress = ProgressEvaluator(config.progress, self.run_dir)
+        self.progress = ProgressEvaluator(config.progress, self.run_dir, processes=max(1, self.n_workers))
+        """evaluations run while the workers are paused, or after they are gone: their cores share the episodes"""
         self.selection = ModelSelection(config.whole.patience)
         self._wall_mark = time.monotonic()
         """when the wall time last went into `state.wall_s` (at each checkpoint)"""
@@ -215,7 +216,6 @@ class Orchestrator:
             finally:
                 self.node.close()
                 self.node = None
-        self.progress.close()
         if phase is Phase.WHOLE and self.selection.best_policies is not None:
             self._note(self.selection.restore(self.state, {t: tl.policy for t, tl in self.task_learners.items()}))
 
@@ -332,9 +332,9 @@ class Orchestrator:
         self.state.evaluation = self._chained_evaluation(self.config.eval_episodes, "evaluation")
 
     def _chained_evaluation(self, episodes: int, label: str) -> dict:
-        e = evaluate({t: tl.policy for t, tl in self.task_learners.items()}, episodes,
-                     single_policy=self.config.experiment != "fused", demo_mean_steps=self.state.demo_mean_steps,
-                     env_kwargs=self.state.evaluation_env_kwargs(self.config.train))
+        evaluation = self.progress.on((CHAINED_ENV_ID, self.state.evaluation_env_kwargs(self.config.train)))
+        e = evaluation({t: tl.policy for t, tl in self.task_learners.items()}, episodes,
+                       single_policy=self.config.experiment != "fused", demo_mean_steps=self.state.demo_mean_steps)
         self._note(f"{label}: {e['success_rate']:.1%} success over {e['episodes']} seeded episodes, "
                    f"{e['mean_steps']:.1f} steps per episode (demos: {e['demo_mean_steps']:.1f})")
         return e

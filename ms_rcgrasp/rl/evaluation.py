@@ -14,6 +14,8 @@ video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privile
 
 from __future__ import annotations
 
+import multiprocessing as mp
+from collections import deque
 from pathlib import Path
 from typing import Callable
 
@@ -102,34 +104,176 @@ def policy_actor(policies: dict[int, RecurrentPolicy]) -> Actor:
 
 class SeededEvaluation:
     """One env kept for repeated evaluations of changing policies (the orchestrator's periodic
-    deterministic evaluation: a new env per call costs about a second of gym.make)."""
+    deterministic evaluation: a new env per call costs about a second of gym.make), and moved to
+    another env only when asked (`retarget`).
 
-    def __init__(self, env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None):
+    With `processes` > 1, helper processes with an env each (`EvaluationProcess`) play episodes
+    beside this one: the orchestrator evaluates while its workers are paused, and in one process it
+    left a core idle through every evaluation (about 4 of a quick run's 25 minutes). This process
+    plays seeds from the front of the list while each ready helper is kept two seeds from the
+    back, so a helper still starting (its imports take seconds) delays nothing. Every episode is
+    seeded on its own: who played it does not change its record."""
+
+    def __init__(self, env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None, processes: int = 1):
+        if processes < 1:
+            raise ValueError(f"an evaluation needs processes >= 1, got {processes}")
         self.env_id, self.env_kwargs = env_id, dict(env_kwargs or {})
+        self.helpers = [EvaluationProcess() for _ in range(processes - 1)]
         self.env = _make(None, env_id, self.env_kwargs)
+
+    def retarget(self, env_id: str, env_kwargs: dict) -> None:
+        """Evaluate on another env from now on (its helpers rebuild theirs with the next episodes)."""
+        if (env_id, dict(env_kwargs)) != (self.env_id, self.env_kwargs):
+            self.env.close()
+            self.env_id, self.env_kwargs = env_id, dict(env_kwargs)
+            self.env = _make(None, env_id, self.env_kwargs)
 
     def __call__(self, policies: dict[int, RecurrentPolicy], episodes: int, single_policy: bool = False,
                  seeds: SeedRange = EVALUATION, first: int = 0, hold: HoldTest | None = HoldTest(),
                  demo_mean_steps: float = 0.0) -> dict:
         for policy in policies.values():
             policy.eval()
-        results = [_episode(self.env, policy_actor(policies), seeds.seed(first + i), single_policy, hold)
-                   for i in range(episodes)]
-        return _summary(results, self.env_id, demo_mean_steps, seeds, first) | {
+        order = [seeds.seed(first + i) for i in range(episodes)]
+        pending, played = deque(order), {}
+        context = (self.env_id, self.env_kwargs, single_policy, hold)
+        for helper in self.helpers:
+            helper.begin(policies, context)
+        try:
+            while pending:
+                for helper in self.helpers:
+                    played.update(helper.collect(block=False))
+                    helper.feed(pending)
+                if pending:
+                    seed = pending.popleft()
+                    played[seed] = _episode(self.env, policy_actor(policies), seed, single_policy, hold)
+            for helper in self.helpers:
+                played.update(helper.collect(block=True))
+        except BaseException:
+            for helper in self.helpers:  # nothing of this evaluation may reach the next one
+                helper.drain()
+            raise
+        return _summary([played[seed] for seed in order], self.env_id, demo_mean_steps, seeds, first) | {
             "thresholds": self.env_kwargs.get("thresholds", {})}
 
     def close(self) -> None:
+        for helper in self.helpers:
+            helper.close()
         self.env.close()
+
+
+class EvaluationProcess:
+    """A helper process of `SeededEvaluation`: it plays the seeds it is sent, with the policies
+    (their configs and weights, over a local pipe: nothing leaves the machine) and env sent once
+    per evaluation, and answers each with the episode's record. It starts when created, so its
+    imports overlap the parent's work; it answers "ready" when they are done."""
+
+    DEPTH = 2
+    """seeds in flight per helper: one to play and one queued, so it never waits for the parent"""
+
+    def __init__(self):
+        context = mp.get_context("spawn")  # no fork of a parent holding a PhysX scene and torch threads
+        self.conn, child = context.Pipe()
+        self.process = context.Process(target=_serve_episodes, args=(child,), daemon=True, name="rcgrasp-evaluation")
+        self.process.start()
+        child.close()
+        self.ready, self.in_flight, self.played, self.request = False, 0, 0, None
+
+    def begin(self, policies: dict[int, RecurrentPolicy], context: tuple) -> None:
+        """An evaluation starts: its policies and env go with the first seed this helper gets."""
+        weights = {t: (p.config, {k: v.detach().cpu() for k, v in p.state_dict().items()}) for t, p in policies.items()}
+        self.request = ("policies", weights, *context)
+
+    def feed(self, pending: deque) -> None:
+        """Take seeds from the back of `pending` up to `DEPTH` in flight, once the helper is ready."""
+        while self.ready and pending and self.in_flight < self.DEPTH:
+            if self.request is not None:
+                self.conn.send(self.request)
+                self.request = None
+            self.conn.send(("episode", pending.pop()))
+            self.in_flight += 1
+
+    def collect(self, block: bool) -> dict[int, dict]:
+        """Records that have arrived, by seed; with `block`, wait for every one in flight."""
+        records = {}
+        while (block and self.in_flight) or self.conn.poll():
+            try:
+                kind, value = self.conn.recv()
+            except EOFError:
+                raise RuntimeError(f"the evaluation process ended (exit code {self.process.exitcode}) with "
+                                   f"{self.in_flight} episodes unplayed") from None
+            if kind == "error":
+                seed, reason = value
+                self.in_flight -= seed is not None
+                raise RuntimeError(f"the evaluation process failed: {reason}")
+            if kind == "ready":
+                self.ready = True
+            else:
+                records[value["seed"]] = value
+                self.in_flight, self.played = self.in_flight - 1, self.played + 1
+        return records
+
+    def drain(self) -> None:
+        """Wait out the seeds in flight, dropping their records (an evaluation that failed)."""
+        while self.in_flight and self.process.is_alive():
+            try:
+                self.collect(block=True)
+            except RuntimeError:
+                pass
+
+    def close(self) -> None:
+        try:
+            self.conn.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+        self.process.join(timeout=10)
+        if self.process.is_alive():
+            self.process.terminate()
+        self.conn.close()
+
+
+def _serve_episodes(conn) -> None:
+    """`EvaluationProcess`'s loop, until None: one torch thread beside the parent's."""
+    torch.set_num_threads(1)
+    env, target, policies, single_policy, hold = None, None, {}, False, None
+    conn.send(("ready", None))
+    try:
+        while (message := conn.recv()) is not None:
+            seed = None
+            try:
+                if message[0] == "policies":
+                    _, weights, env_id, env_kwargs, single_policy, hold = message
+                    policies = {t: _policy(config, state) for t, (config, state) in weights.items()}
+                    if (env_id, env_kwargs) != target:
+                        if env is not None:
+                            env.close()
+                        env, target = _make(None, env_id, env_kwargs), (env_id, env_kwargs)
+                else:
+                    seed = message[1]
+                    conn.send(("episode", _episode(env, policy_actor(policies), seed, single_policy, hold)))
+            except Exception as exc:  # the parent raises it, with the reason
+                conn.send(("error", (seed, f"{type(exc).__name__}: {exc}")))
+    except EOFError:
+        pass
+    finally:
+        if env is not None:
+            env.close()
+
+
+def _policy(config, state: dict) -> RecurrentPolicy:
+    policy = RecurrentPolicy(config)
+    policy.load_state_dict(state)
+    return policy.eval()
 
 
 def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_policy: bool = False,
              demo_mean_steps: float = 0.0, video_dir: str | Path | None = None, video_episodes: int = 3,
              env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None, seeds: SeedRange = EVALUATION,
-             first: int = 0, hold: HoldTest | None = HoldTest()) -> dict:
+             first: int = 0, hold: HoldTest | None = HoldTest(), processes: int = 1) -> dict:
     """`policies` by task (1, 2, 3; only the env's tasks are needed); `env_kwargs` as for `gym.make`
-    (e.g. a run's `thresholds`); episodes `first` .. `first + episodes - 1` of the range `seeds`."""
+    (e.g. a run's `thresholds`); episodes `first` .. `first + episodes - 1` of the range `seeds`,
+    shared among `processes` (`SeededEvaluation`)."""
     env_kwargs = dict(env_kwargs or {})
-    evaluation = SeededEvaluation(env_id, env_kwargs)
+    evaluation = SeededEvaluation(env_id, env_kwargs, processes)
     try:
         result = evaluation(policies, episodes, single_policy, seeds, first, hold, demo_mean_steps)
     finally:

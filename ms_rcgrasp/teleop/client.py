@@ -120,7 +120,9 @@ class TeleopClient:
 
     def _wait_for_ack(self) -> bool:
         """Lockstep: wait for a target acknowledging the current step (or a command), re-publishing
-        the state every `REPUBLISH_S` in case it went out before the operator was connected."""
+        the state after `REPUBLISH_S` without any target, in case it went out before the operator
+        was connected. (Re-publishing after every target that woke the wait, as before, sent each
+        step's state twice: a fifth of a recording's time, and a second answer from the operator.)"""
         deadline = time.monotonic() + self._answer_timeout()
         while True:
             with self._lock:
@@ -130,8 +132,9 @@ class TeleopClient:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return False
-                self._lock.wait(min(remaining, REPUBLISH_S))
-            self.publish_state()
+                woken = self._lock.wait(min(remaining, REPUBLISH_S))
+            if not woken:
+                self.publish_state()
 
     def _answer_timeout(self) -> float:
         return self.config.operator_timeout if self._heard_operator else self.config.first_answer_timeout

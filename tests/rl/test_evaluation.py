@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+
+import pytest
 import torch
 
 from ms_rcgrasp.rl.evaluation import OUTCOMES, _outcome, evaluate, evaluate_expert
@@ -36,6 +39,41 @@ def test_the_same_policy_scores_the_same_on_the_seeded_episodes():
     tight = evaluate({1: policy}, episodes=1, env_id="RCGrasp-FaceGraspDirection-v1",
                      env_kwargs={**env_kwargs, "thresholds": {"axis_distance": 0.005}})
     assert tight["thresholds"] == {"axis_distance": 0.005}, "a row names the tolerances it was judged by"
+
+
+def test_a_helper_process_plays_the_same_episodes_as_one_process():
+    """The episodes shared with a helper process (its own env, the policy's weights sent over a
+    pipe) give the records one process gives, in seed order; the evaluation then moves to another
+    env and a helper that failed is an error with its reason, not a missing episode."""
+    from ms_rcgrasp.rl.evaluation import SeededEvaluation
+
+    torch.manual_seed(1)
+    policy = RecurrentPolicy(PolicyConfig(hidden=16, layers=1))
+    kwargs = {"max_episode_steps": 6}
+    alone = evaluate({1: policy}, episodes=6, env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs=kwargs)
+    shared = SeededEvaluation("RCGrasp-FaceGraspDirection-v1", kwargs, processes=2)
+    try:
+        helper = shared.helpers[0]
+        while not helper.ready:  # a helper still starting plays nothing: wait, so that it does here
+            helper.collect(block=True) if helper.conn.poll(60) else pytest.fail("the helper never started")
+        together = shared({1: policy}, episodes=6)
+        assert helper.in_flight == 0 and helper.played >= 2
+        alone.pop("videos")
+        assert json.dumps(together, sort_keys=True) == json.dumps(alone, sort_keys=True)
+        shared.retarget("RCGrasp-ApproachGraspPoint-v1", kwargs)
+        moved = shared({2: policy}, episodes=2)
+        assert moved["env"] == "RCGrasp-ApproachGraspPoint-v1" and moved["episodes"] == 2
+        with pytest.raises(KeyError):
+            shared({3: policy}, episodes=6)  # the env asks for Task 2's policy, which was not sent
+        assert helper.in_flight == 0, "a failed evaluation leaves nothing in flight for the next"
+        assert shared({2: policy}, episodes=2)["mean_steps"] == moved["mean_steps"]
+        helper.process.terminate()
+        helper.process.join()
+        with pytest.raises(RuntimeError, match="evaluation process ended"):
+            shared({2: policy}, episodes=6)
+    finally:
+        shared.close()
+    assert not helper.process.is_alive()
 
 
 def test_the_ik_expert_is_scored_on_the_same_episodes_and_reaches_the_pregrasp_pose():
