@@ -82,6 +82,8 @@ def _eval(args: argparse.Namespace) -> int:
     from .run_state import learned_policies
 
     run_dir = Path(args.dir)
+    if args.processes < 1:
+        raise SystemExit(f"rcgrasp eval: --processes must be >= 1, got {args.processes}")
     if args.seed_base is not None and args.seed_base < 0:
         raise SystemExit(f"rcgrasp eval: --seed-base must be a seed >= 0, got {args.seed_base}")
     try:
@@ -99,7 +101,8 @@ def _eval(args: argparse.Namespace) -> int:
         out = out.with_name(out.stem + "_perceived.json") if not args.out else out
     result = evaluate(policies, args.episodes, single_policy=config.experiment != "fused",
                       demo_mean_steps=state.demo_mean_steps, seeds=seeds,
-                      video_dir=run_dir / "videos" if args.video else None, env_kwargs=env_kwargs)
+                      video_dir=run_dir / "videos" if args.video else None, env_kwargs=env_kwargs,
+                      processes=args.processes)
     print(json.dumps(result, indent=1))
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}", file=sys.stderr)
@@ -116,6 +119,8 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="result file (default: the run's eval.json; eval_seed<N>.json with --seed-base, "
                                  "so the run's own evaluation stays)")
     p.add_argument("--video", action="store_true", help="also write videos of the first episodes (RecordEpisode)")
+    p.add_argument("--processes", type=int, default=1,
+                   help="processes sharing the episodes (each its own env; the records are the same; default 1)")
     p.add_argument("--perceived", action="store_true",
                    help="the state's target entries from the depth cameras' pose estimates, not the simulator "
                         "(until the first confident estimate: the workspace prior; counted in the result)")
