@@ -74,7 +74,8 @@ def test_teleop_benchmark_measures_the_browser_page_through_the_bridge(tmp_path)
 
 def test_evaluation_benchmark_times_one_process_against_two_on_the_same_episodes(tmp_path):
     result = _run("evaluation_processes.py", tmp_path / "evaluation.json")
-    assert result["episodes"] == 6 and result["records_identical"] is True
+    assert result["episodes"] == 6 and result["records_identical"] is True  # short episodes: nothing to carry over
+    assert result["one_process"] == result["two_processes"]
     assert result["one_process_s"] > 0 and result["two_processes_s"] > 0 and result["helper_startup_s"] > 0
     assert result["speedup"] == pytest.approx(result["one_process_s"] / result["two_processes_s"], rel=0.01)
     assert 0 < result["helper_share"] < 1, "both processes played episodes"

@@ -15,7 +15,6 @@ video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privile
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections import deque
 from pathlib import Path
 from typing import Callable
 
@@ -107,12 +106,15 @@ class SeededEvaluation:
     deterministic evaluation: a new env per call costs about a second of gym.make), and moved to
     another env only when asked (`retarget`).
 
-    With `processes` > 1, helper processes with an env each (`EvaluationProcess`) play episodes
-    beside this one: the orchestrator evaluates while its workers are paused, and in one process it
-    left a core idle through every evaluation (about 4 of a quick run's 25 minutes). This process
-    plays seeds from the front of the list while each ready helper is kept two seeds from the
-    back, so a helper still starting (its imports take seconds) delays nothing. Every episode is
-    seeded on its own: who played it does not change its record."""
+    With `processes` > 1, helper processes with an env each (`EvaluationProcess`) play a share of
+    the episodes beside this one (round robin by seed): the orchestrator evaluates while its
+    workers are paused, and in one process it left a core idle through every evaluation (about 4
+    of a quick run's 25 minutes). The shares are fixed, so the records depend on the policies, the
+    seeds and `processes` (and, as in one process, on the evaluations before on the same object),
+    never on timing. They are not always one process's records to the bit: a CPU PhysX scene
+    carries solver state from one episode into the next, so an episode played after other
+    episodes can differ in the last digits and a borderline hold test can flip
+    (`benchmarks/evaluation_processes.py` counts it)."""
 
     def __init__(self, env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None, processes: int = 1):
         if processes < 1:
@@ -134,18 +136,12 @@ class SeededEvaluation:
         for policy in policies.values():
             policy.eval()
         order = [seeds.seed(first + i) for i in range(episodes)]
-        pending, played = deque(order), {}
+        shares = [order[k::len(self.helpers) + 1] for k in range(len(self.helpers) + 1)]
         context = (self.env_id, self.env_kwargs, single_policy, hold)
-        for helper in self.helpers:
-            helper.begin(policies, context)
         try:
-            while pending:
-                for helper in self.helpers:
-                    played.update(helper.collect(block=False))
-                    helper.feed(pending)
-                if pending:
-                    seed = pending.popleft()
-                    played[seed] = _episode(self.env, policy_actor(policies), seed, single_policy, hold)
+            for helper, share in zip(self.helpers, shares[1:]):
+                helper.submit(policies, share, context)
+            played = {seed: _episode(self.env, policy_actor(policies), seed, single_policy, hold) for seed in shares[0]}
             for helper in self.helpers:
                 played.update(helper.collect(block=True))
         except BaseException:
@@ -163,12 +159,9 @@ class SeededEvaluation:
 
 class EvaluationProcess:
     """A helper process of `SeededEvaluation`: it plays the seeds it is sent, with the policies
-    (their configs and weights, over a local pipe: nothing leaves the machine) and env sent once
-    per evaluation, and answers each with the episode's record. It starts when created, so its
-    imports overlap the parent's work; it answers "ready" when they are done."""
-
-    DEPTH = 2
-    """seeds in flight per helper: one to play and one queued, so it never waits for the parent"""
+    (their configs and weights, over a local pipe: nothing leaves the machine) and env sent before
+    them, and answers each with the episode's record. It starts when created and says "ready"
+    once its imports are done; what is sent before then waits in the pipe."""
 
     def __init__(self):
         context = mp.get_context("spawn")  # no fork of a parent holding a PhysX scene and torch threads
@@ -176,21 +169,23 @@ class EvaluationProcess:
         self.process = context.Process(target=_serve_episodes, args=(child,), daemon=True, name="rcgrasp-evaluation")
         self.process.start()
         child.close()
-        self.ready, self.in_flight, self.played, self.request = False, 0, 0, None
+        self.ready, self.in_flight, self.played = False, 0, 0
 
-    def begin(self, policies: dict[int, RecurrentPolicy], context: tuple) -> None:
-        """An evaluation starts: its policies and env go with the first seed this helper gets."""
+    def submit(self, policies: dict[int, RecurrentPolicy], seeds: list[int], context: tuple) -> None:
+        """Send the policies and env (`context`: env id, kwargs, single policy, hold test), then the seeds."""
         weights = {t: (p.config, {k: v.detach().cpu() for k, v in p.state_dict().items()}) for t, p in policies.items()}
-        self.request = ("policies", weights, *context)
+        try:
+            self.conn.send(("policies", weights, *context))
+            for seed in seeds:
+                self.conn.send(("episode", seed))
+        except OSError:  # a broken pipe: the process is gone
+            raise self._ended(len(seeds)) from None
+        self.in_flight += len(seeds)
 
-    def feed(self, pending: deque) -> None:
-        """Take seeds from the back of `pending` up to `DEPTH` in flight, once the helper is ready."""
-        while self.ready and pending and self.in_flight < self.DEPTH:
-            if self.request is not None:
-                self.conn.send(self.request)
-                self.request = None
-            self.conn.send(("episode", pending.pop()))
-            self.in_flight += 1
+    def _ended(self, unplayed: int) -> RuntimeError:
+        self.process.join(timeout=1)
+        return RuntimeError(f"the evaluation process ended (exit code {self.process.exitcode}) with {unplayed} "
+                            "episodes unplayed")
 
     def collect(self, block: bool) -> dict[int, dict]:
         """Records that have arrived, by seed; with `block`, wait for every one in flight."""
@@ -198,9 +193,8 @@ class EvaluationProcess:
         while (block and self.in_flight) or self.conn.poll():
             try:
                 kind, value = self.conn.recv()
-            except EOFError:
-                raise RuntimeError(f"the evaluation process ended (exit code {self.process.exitcode}) with "
-                                   f"{self.in_flight} episodes unplayed") from None
+            except (EOFError, OSError):
+                raise self._ended(self.in_flight) from None
             if kind == "error":
                 seed, reason = value
                 self.in_flight -= seed is not None

@@ -44,7 +44,8 @@ def test_the_same_policy_scores_the_same_on_the_seeded_episodes():
 def test_a_helper_process_plays_the_same_episodes_as_one_process():
     """The episodes shared with a helper process (its own env, the policy's weights sent over a
     pipe) give the records one process gives, in seed order; the evaluation then moves to another
-    env and a helper that failed is an error with its reason, not a missing episode."""
+    env and a helper that failed is an error with its reason, not a missing episode. (Short
+    episodes of an untrained policy: nothing of one episode's physics reaches the next.)"""
     from ms_rcgrasp.rl.evaluation import SeededEvaluation
 
     torch.manual_seed(1)
@@ -54,10 +55,8 @@ def test_a_helper_process_plays_the_same_episodes_as_one_process():
     shared = SeededEvaluation("RCGrasp-FaceGraspDirection-v1", kwargs, processes=2)
     try:
         helper = shared.helpers[0]
-        while not helper.ready:  # a helper still starting plays nothing: wait, so that it does here
-            helper.collect(block=True) if helper.conn.poll(60) else pytest.fail("the helper never started")
         together = shared({1: policy}, episodes=6)
-        assert helper.in_flight == 0 and helper.played >= 2
+        assert helper.ready and helper.in_flight == 0 and helper.played == 3, "round robin: every other seed"
         alone.pop("videos")
         assert json.dumps(together, sort_keys=True) == json.dumps(alone, sort_keys=True)
         shared.retarget("RCGrasp-ApproachGraspPoint-v1", kwargs)
