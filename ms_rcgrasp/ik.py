@@ -32,8 +32,7 @@ class IKConfig:
 
 def pose_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     """6-vector [dp; dphi] taking the 4x4 pose `current` to `target`, both in one frame, for one
-    pair or a batch ([..., 4, 4] each, giving [..., 6]: one scipy call for all, which is what
-    makes labelling thousands of demo frames take seconds rather than a minute).
+    pair or a batch ([..., 4, 4] each, giving [..., 6], in one scipy call).
 
     dphi is the rotation vector of target * current^-1, expressed in that same frame.
     """

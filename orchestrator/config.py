@@ -144,10 +144,8 @@ class TaskPlan:
     1 leaves. Every env of the run judges Task 1 at them (training, pools, evaluations); the
     grasp's own criterion (Task 3's success and the hold test) is unchanged (docs/learning.md)"""
     progress_every: int | None = None
-    """env steps between this task's progress evaluations (None: `progress.every`). Task 3's
-    episodes are a dozen steps, so its evaluations cost little while its batches take long (each
-    episode ends in the hold test and a reset): evaluated every 12k steps it reached 100% at 12k of
-    a 25k budget and the plateau test never got its two points"""
+    """env steps between this task's progress evaluations (None: `progress.every`): a task with
+    short episodes evaluates cheaply, and its plateau test needs two evaluations in its step stage"""
     switch_on: str = "window"
     """what the success thresholds and the plateau test read: "window" (the last 100 training
     episodes, acted with exploration noise: the paper's rule) or "evaluation" (the run's progress

@@ -139,9 +139,8 @@ class BCConfig:
     tasks: tuple[int, ...] = (1, 2, 3)
     """the tasks whose policies are warm-started (a single policy always is)"""
     steps_per_task: dict[str, int] = field(default_factory=dict)
-    """gradient steps for one task (key "1"-"3") instead of `steps`: the warm start is the
-    curriculum's dearest fixed cost on CPU (about 60 ms a step), and Task 3's short closing
-    segments are fitted long before 1000 steps (action error 0.0007 after them, from 0.07)"""
+    """gradient steps for one task (key "1"-"3") instead of `steps`: the warm start is a large
+    fixed cost on CPU, and a task with short, simple segments (Task 3's) is fitted in fewer"""
     lr: float = 1e-3
     sequence_steps: int = 32
     batch_sequences: int = 16

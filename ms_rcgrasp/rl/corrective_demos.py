@@ -90,8 +90,8 @@ class ArmModel:
 
     def action(self, q: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """The arm part (6) of the teleop client's action toward `goal` (4x4, base frame); for a
-        batch, q [N, dof] and goals [N, 4, 4] give [N, 6]. The model's kinematics run per state,
-        the IK law once for the batch (its per-call cost made labelling a demo set take a minute)."""
+        batch, q [N, dof] and goals [N, 4, 4] give [N, 6]: the kinematics per state, the IK law
+        once for the batch (per call it dominated labelling a demo set)."""
         q = np.asarray(q, dtype=np.float64)
         if q.ndim == 1:
             return self.action(q[None], np.asarray(goal)[None])[0]

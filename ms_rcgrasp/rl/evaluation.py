@@ -106,15 +106,10 @@ class SeededEvaluation:
     deterministic evaluation: a new env per call costs about a second of gym.make), and moved to
     another env only when asked (`retarget`).
 
-    With `processes` > 1, helper processes with an env each (`EvaluationProcess`) play a share of
-    the episodes beside this one (round robin by seed): the orchestrator evaluates while its
-    workers are paused, and in one process it left a core idle through every evaluation (about 4
-    of a quick run's 25 minutes). The shares are fixed, so the records depend on the policies, the
-    seeds and `processes` (and, as in one process, on the evaluations before on the same object),
-    never on timing. They are not always one process's records to the bit: a CPU PhysX scene
-    carries solver state from one episode into the next, so an episode played after other
-    episodes can differ in the last digits and a borderline hold test can flip
-    (`benchmarks/evaluation_processes.py` counts it)."""
+    With `processes` > 1, helper processes with an env each (`EvaluationProcess`) play a fixed
+    round-robin share of the seeds beside this one, so the cores of paused workers are used and
+    the records never depend on timing. They can differ from one process's in the last digits: a
+    CPU PhysX scene carries solver state from one episode into the next (docs/learning.md)."""
 
     def __init__(self, env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None, processes: int = 1):
         if processes < 1:
@@ -217,7 +212,7 @@ class EvaluationProcess:
     def close(self) -> None:
         try:
             self.conn.send(None)
-        except (BrokenPipeError, OSError):
+        except OSError:  # already gone
             pass
         self.process.join(timeout=10)
         if self.process.is_alive():

@@ -121,8 +121,7 @@ class TeleopClient:
     def _wait_for_ack(self) -> bool:
         """Lockstep: wait for a target acknowledging the current step (or a command), re-publishing
         the state after `REPUBLISH_S` without any target, in case it went out before the operator
-        was connected. (Re-publishing after every target that woke the wait, as before, sent each
-        step's state twice: a fifth of a recording's time, and a second answer from the operator.)"""
+        was connected (not after a target that woke the wait: the operator would answer twice)."""
         deadline = time.monotonic() + self._answer_timeout()
         while True:
             with self._lock:
