@@ -74,7 +74,9 @@ def _robot_and_bridge(tmp_path: Path, *teleop_args: str):
 
 
 def test_the_page_records_an_episode_through_the_bridge(browser, tmp_path):
-    with _robot_and_bridge(tmp_path, "--episodes", "1") as (url, teleop):
+    # lockstep: the env steps on the page's answers, so a loaded machine (chromium's software WebGL
+    # beside the sim on 2 cores) slows the episode instead of timing it out before the grasp
+    with _robot_and_bridge(tmp_path, "--episodes", "1", "--lockstep") as (url, teleop):
         refused = browser.new_page()
         refused.goto(re.sub(r"token=\S+", "token=wrong", url))
         refused.wait_for_function("document.getElementById('connection').textContent.includes('refused')")
