@@ -181,11 +181,13 @@ class WholeMotionPlan:
     """the PPO learning rate of the stage, as a factor of `train.ppo.lr`: the stage fine-tunes
     three policies that already chain, and at the tasks' rate the quick preset's chained
     evaluation fell from 85% to 50-65% within 60k steps"""
+    keep: str = "last"
+    """the policies the stage ends with: "last", or "best", those whose progress evaluation held
+    the most grasps (successes whose hold test carried the cup; the later of equal ones): model
+    selection on the evaluation seeds, never the test seeds"""
     patience: int = 0
     """with progress evaluation: end the stage after this many evaluations in a row that did not
-    beat the best one's held grasps (successes whose hold test carried the cup), and keep the
-    best evaluated policies (model selection on the evaluation seeds, never the test seeds); 0:
-    the stage runs its budget and ends with its last policies"""
+    beat the best one, keeping the best (`keep` "best" implied); 0: the stage runs its budget"""
     max_std: float | None = None
     """ceiling on every policy's std in the stage (None: off), as `TaskPlan.step_max_std`: the
     chain's training episodes then stray less from the deterministic ones it is judged on"""
@@ -194,9 +196,20 @@ class WholeMotionPlan:
     tasks' step stages set theirs): without it only the discount asks the chain to hurry"""
     progress_every: int | None = None
     """env steps between the stage's progress evaluations (None: `progress.every`): its chained
-    episodes with the hold test are the run's dearest, and without `patience` only draw the curve"""
+    episodes with the hold test are the run's dearest, and with `keep` "last" only draw the curve"""
+    progress_episodes: int | None = None
+    """episodes per progress evaluation in the stage (None: `progress.episodes`): what its model
+    selection reads, so more than a task's switch needs"""
+
+    @property
+    def selects_best(self) -> bool:
+        return self.keep == "best" or self.patience > 0
 
     def __post_init__(self):
+        if self.keep not in ("last", "best"):
+            raise ValueError(f'whole: keep must be "last" or "best", got {self.keep!r}')
+        if self.progress_episodes is not None and self.progress_episodes < 1:
+            raise ValueError(f"whole: progress_episodes must be >= 1 or null, got {self.progress_episodes}")
         if self.max_std is not None and not self.max_std > 0:
             raise ValueError(f"whole: max_std must be a positive std or null, got {self.max_std}")
         if not self.step_penalty <= 0:
@@ -240,8 +253,8 @@ class OrchestratorConfig:
             raise ValueError(f"the curriculum needs one plan per task 1, 2, 3, got {[p.task for p in self.tasks]}")
         actions = self.train.policy.action_dim
         evaluated = [p.task for p in self.tasks if p.switch_on == "evaluation"]
-        if (evaluated or self.whole.patience) and not self.progress.every:
-            raise ValueError(f"tasks {evaluated} switch on the progress evaluation (or whole.patience is set) but "
+        if (evaluated or self.whole.selects_best) and not self.progress.every:
+            raise ValueError(f"tasks {evaluated} switch on the progress evaluation (or the whole stage keeps its best) but "
                              "progress.every is 0: give it an interval in env steps")
         for p in self.tasks:
             if isinstance(p.step_min_std, list) and len(p.step_min_std) != actions:
@@ -252,6 +265,11 @@ class OrchestratorConfig:
         in its phase, else `progress.every`."""
         own = self.whole.progress_every if phase_is_whole else (self.plan(task).progress_every if task else None)
         return own if self.progress.every and own is not None else self.progress.every
+
+    def progress_episodes(self, phase_is_whole: bool) -> int:
+        """Episodes per progress evaluation in a phase: the whole stage's own, else `progress.episodes`."""
+        own = self.whole.progress_episodes if phase_is_whole else None
+        return self.progress.episodes if own is None else own
 
     @property
     def before_whole_episodes(self) -> int:

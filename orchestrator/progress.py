@@ -43,12 +43,13 @@ class ProgressEvaluator:
         return bool(every) and state.progress_clock >= every
 
     def __call__(self, state: RunState, phase: Phase, task: int, target: tuple[str, dict],
-                 policies: dict[int, RecurrentPolicy], task_steps: int) -> dict:
-        """One evaluation's record (also appended to `state.progress`). Steps that steer the run
-        count in its env steps; a baseline's only draw its curve."""
+                 policies: dict[int, RecurrentPolicy], task_steps: int, episodes: int | None = None) -> dict:
+        """One evaluation's record (also appended to `state.progress`), of `episodes` (None:
+        `progress.episodes`). Steps that steer the run count in its env steps; a baseline's only
+        draw its curve."""
         state.progress_clock = 0
         env_id = target[0]
-        e = self.on(target)(policies, self.config.episodes, single_policy=phase is Phase.BASELINE)
+        e = self.on(target)(policies, episodes or self.config.episodes, single_policy=phase is Phase.BASELINE)
         counted = phase is not Phase.BASELINE
         if counted:
             state.eval_steps += e["env_steps"]
@@ -73,8 +74,9 @@ class ProgressEvaluator:
 
 
 class ModelSelection:
-    """The whole stage's: the policies whose evaluation held the most grasps; `patience`
-    evaluations in a row without beating them end the stage. Its score and staleness live in
+    """The whole stage's: the policies whose evaluation held the most grasps (the later of equal
+    ones: trained longer, and the stage shortens the motion); `patience` evaluations in a row
+    without beating them end the stage (0: never). Its score and staleness live in
     `state.whole_best`, the policies here (the checkpoint stores them as `best_policies`)."""
 
     def __init__(self, patience: int, best_policies: dict[int, dict] | None = None):
@@ -84,12 +86,12 @@ class ModelSelection:
         """Book one evaluation; True when the stage should end."""
         score = record["held"] / record["episodes"]
         best = state.whole_best
-        if best is None or score > best["score"]:
+        if best is None or score >= best["score"]:
             state.whole_best = dict(score=score, total_steps=record["total_steps"], stale=0)
             self.best_policies = {t: {k: v.clone() for k, v in p.state_dict().items()} for t, p in policies.items()}
             return False
         best["stale"] += 1
-        return best["stale"] >= self.patience
+        return 0 < self.patience <= best["stale"]
 
     def restore(self, state: RunState, policies: dict[int, RecurrentPolicy]) -> str:
         """Load the best policies back; the note that says which were kept."""

@@ -202,7 +202,7 @@ class Orchestrator:
         node_config = LearnerNodeConfig(run=RUN_NAME, zenoh=self.security.learner([self.listen]),
                                         out=str(self.run_dir), log_updates=False)
         self.node = LearnerNode(config, node_config, learner=learner, session=session)
-        if phase is Phase.WHOLE and self.config.whole.patience and self.state.whole_best is None:
+        if phase is Phase.WHOLE and self.config.whole.selects_best and self.state.whole_best is None:
             self._whole_start_evaluation()
         if learner.done:
             log.info("%s: budget already learned", phase)
@@ -244,8 +244,9 @@ class Orchestrator:
         tasks = (task,) if phase.task is not None else tuple(self.task_learners)
         policies = {t: self.task_learners[t].policy for t in tasks}
         with self.node.workers_paused("progress evaluation") if self.node else nullcontext():  # its CPU, no stale chunks
-            record = self.progress(self.state, phase, task, target, policies, self.task_learners[task].env_steps)
-        if phase is Phase.WHOLE and self.config.whole.patience:
+            record = self.progress(self.state, phase, task, target, policies, self.task_learners[task].env_steps,
+                                   self.config.progress_episodes(phase is Phase.WHOLE))
+        if phase is Phase.WHOLE and self.config.whole.selects_best:
             policies = {t: tl.policy for t, tl in self.task_learners.items()}
             if self.selection.observe(self.state, record, policies) and self.node is not None:
                 best = self.state.whole_best

@@ -272,6 +272,20 @@ def test_the_whole_stage_evaluates_at_its_own_interval_when_it_has_one():
         WholeMotionPlan(progress_every=0)
 
 
+def test_the_whole_stage_evaluates_its_own_episodes_and_keeps_what_it_is_told():
+    config = OrchestratorConfig(progress=ProgressEvaluation(every=12288, episodes=20), whole=WholeMotionPlan(progress_episodes=40))
+    assert config.progress_episodes(True) == 40 and config.progress_episodes(False) == 20
+    assert OrchestratorConfig(progress=ProgressEvaluation(every=1, episodes=20)).progress_episodes(True) == 20
+    assert not WholeMotionPlan().selects_best and WholeMotionPlan(keep="best").selects_best
+    assert WholeMotionPlan(patience=2).selects_best  # patience keeps the best, as it always did
+    with pytest.raises(ValueError, match="whole: progress_episodes"):
+        WholeMotionPlan(progress_episodes=0)
+    with pytest.raises(ValueError, match='whole: keep must be "last" or "best"'):
+        WholeMotionPlan(keep="first")
+    with pytest.raises(ValueError, match="keeps its best"):
+        OrchestratorConfig(whole=WholeMotionPlan(keep="best"))  # nothing to select on without evaluations
+
+
 def test_a_task_evaluates_at_its_own_interval_in_its_phase_only():
     tasks = [TaskPlan(1), TaskPlan(2), TaskPlan(3, progress_every=4096)]
     config = OrchestratorConfig(progress=ProgressEvaluation(every=12288), tasks=tasks)
