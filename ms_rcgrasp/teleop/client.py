@@ -120,20 +120,23 @@ class TeleopClient:
 
     def _wait_for_ack(self) -> bool:
         """Lockstep: wait for a target acknowledging the current step (or a command), re-publishing
-        the state after `REPUBLISH_S` without any target, in case it went out before the operator
-        was connected (not after a target that woke the wait: the operator would answer twice)."""
-        deadline = time.monotonic() + self._answer_timeout()
+        the state every `REPUBLISH_S` until one comes: it may have gone out before the operator was
+        connected, or been lost, while an operator that answers at a fixed rate (the operator page)
+        keeps acknowledging the step before. Not after every target: the operator would answer twice."""
+        now = time.monotonic()
+        deadline, republish_at = now + self._answer_timeout(), now + REPUBLISH_S
         while True:
             with self._lock:
-                answered = self._acked >= self.step or self._pending_command
-                if answered:
+                if self._acked >= self.step or self._pending_command:
                     return True
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
+                now = time.monotonic()
+                if now >= deadline:
                     return False
-                woken = self._lock.wait(min(remaining, REPUBLISH_S))
-            if not woken:
-                self.publish_state()
+                if now < republish_at:
+                    self._lock.wait(min(deadline, republish_at) - now)
+                    continue
+            self.publish_state()
+            republish_at = time.monotonic() + REPUBLISH_S
 
     def _answer_timeout(self) -> float:
         return self.config.operator_timeout if self._heard_operator else self.config.first_answer_timeout

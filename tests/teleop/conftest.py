@@ -18,11 +18,14 @@ from ..net import free_endpoint
 
 class TestOperator:
     """Answers each state: start when idle; else pre-grasp pose, then grasp point, then close.
-    `inject(payload)` sends raw bytes before the next answer (for bad-input tests)."""
+    `inject(payload)` sends raw bytes before the next answer (for bad-input tests). With
+    `resend_every` it sends its last answer again at that interval while no new state comes, as
+    the operator page does; `lose_step` drops the first state of that step as a lossy link would."""
 
     __test__ = False
 
-    def __init__(self, session: str, endpoint: str, episodes: int = 1):
+    def __init__(self, session: str, endpoint: str, episodes: int = 1, resend_every: float | None = None,
+                 lose_step: int | None = None):
         self.session = open_session(ZenohConfig(connect=[endpoint]))
         self.pub = self.session.declare_publisher(target_key(session))
         self.sub = self.session.declare_subscriber(state_key(session))
@@ -38,6 +41,8 @@ class TestOperator:
         self.recordings: list[dict] = []
         """the `recording` field of every state"""
         self.last_state = None
+        self.resend_every, self.lose_step, self.lost = resend_every, lose_step, 0
+        self._last_put: tuple[float, bytes] | None = None
 
     def _target(self, state) -> TargetMessage:
         self.seq += 1
@@ -57,9 +62,13 @@ class TestOperator:
         while not self.stop.is_set():
             sample = self.sub.try_recv()
             if sample is None:
+                self._resend()
                 time.sleep(0.0005)
                 continue
             state = decode_state(sample.payload.to_bytes())
+            if state.status == "running" and state.step == self.lose_step and not self.lost:
+                self.lost += 1
+                continue
             if state.perception is not None and (not self.perception or "cloud" in state.perception):
                 self.perception.append(state.perception)
             if state.refusal is not None and state.refusal not in self.refusals:
@@ -75,8 +84,16 @@ class TestOperator:
                 continue
             while self.injections:
                 self.pub.put(self.injections.pop(0))
-            self.pub.put(encode(self._target(state)))
-            self.answered = key
+            payload = encode(self._target(state))
+            self.pub.put(payload)
+            self._last_put, self.answered = (time.monotonic(), payload), key
+
+    def _resend(self) -> None:
+        if self.resend_every is not None and self._last_put is not None:
+            sent, payload = self._last_put
+            if time.monotonic() - sent >= self.resend_every:
+                self.pub.put(payload)
+                self._last_put = (time.monotonic(), payload)
 
     def __enter__(self):
         self.thread.start()

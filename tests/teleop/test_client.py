@@ -124,6 +124,17 @@ def test_a_lockstep_client_waits_longer_for_an_operator_it_has_not_heard_yet(tel
     assert len(finished) == 1 and finished[0]["success"], finished
 
 
+def test_a_lockstep_client_sends_a_lost_state_again_while_the_operator_repeats_its_last_answer(teleop):
+    """The operator page answers at a fixed rate with the newest step it saw: if a state is lost
+    on the way, its targets keep acknowledging the step before, and only a state sent again
+    brings the episode on (before the operator's timeout would discard it)."""
+    client, endpoint = teleop(episodes=1, operator_timeout=3.0)
+    with TestOperator("test", endpoint, resend_every=0.02, lose_step=5) as operator:
+        finished = client.run()
+    assert operator.lost == 1
+    assert len(finished) == 1 and finished[0]["success"], finished
+
+
 def _drive_one_episode(endpoint: str) -> None:
     with TestOperator("test", endpoint) as operator:
         operator.thread.join(timeout=60)
