@@ -16,7 +16,6 @@ from tqdm import tqdm
 from ms_rcgrasp.rl.evaluation import SeededEvaluation
 from ms_rcgrasp.rl.policy import RecurrentPolicy
 
-from .config import ProgressEvaluation
 from .run_state import Phase, RunState
 
 
@@ -25,8 +24,8 @@ class ProgressEvaluator:
     (`SeededEvaluation`, with `processes` sharing the episodes) lives for the run and moves between
     the phases' envs, so its helper processes start once; the final evaluation uses it too."""
 
-    def __init__(self, config: ProgressEvaluation, run_dir: Path, processes: int = 1):
-        self.config, self.run_dir, self.processes = config, run_dir, processes
+    def __init__(self, run_dir: Path, processes: int = 1):
+        self.run_dir, self.processes = run_dir, processes
         self.evaluation: SeededEvaluation | None = None
 
     def on(self, target: tuple[str, dict]) -> SeededEvaluation:
@@ -43,13 +42,13 @@ class ProgressEvaluator:
         return bool(every) and state.progress_clock >= every
 
     def __call__(self, state: RunState, phase: Phase, task: int, target: tuple[str, dict],
-                 policies: dict[int, RecurrentPolicy], task_steps: int, episodes: int | None = None) -> dict:
-        """One evaluation's record (also appended to `state.progress`), of `episodes` (None:
-        `progress.episodes`). Steps that steer the run count in its env steps; a baseline's only
-        draw its curve."""
+                 policies: dict[int, RecurrentPolicy], task_steps: int, episodes: int) -> dict:
+        """One evaluation's record of `episodes` (the phase's: `OrchestratorConfig.progress_episodes`),
+        also appended to `state.progress`. Steps that steer the run count in its env steps; a
+        baseline's only draw its curve."""
         state.progress_clock = 0
         env_id = target[0]
-        e = self.on(target)(policies, episodes or self.config.episodes, single_policy=phase is Phase.BASELINE)
+        e = self.on(target)(policies, episodes, single_policy=phase is Phase.BASELINE)
         counted = phase is not Phase.BASELINE
         if counted:
             state.eval_steps += e["env_steps"]

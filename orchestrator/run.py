@@ -67,7 +67,7 @@ class Orchestrator:
         """the current phase's training config (`phase_config`, computed once when the phase starts)"""
         self.workers: list[BaseProcess] = []
         """the rollout worker processes this run spawned (`--workers`)"""
-        self.progress = ProgressEvaluator(config.progress, self.run_dir, processes=max(1, self.n_workers))
+        self.progress = ProgressEvaluator(self.run_dir, processes=max(1, self.n_workers))
         """evaluations run while the workers are paused, or after they are gone: their cores share the episodes"""
         self.selection = ModelSelection(config.whole.patience)
         self._wall_mark = time.monotonic()
