@@ -256,8 +256,7 @@ class Orchestrator:
         return Evaluated(record["success_rate"], record["mean_steps"])
 
     def _whole_start_evaluation(self) -> None:
-        """The per-task policies chained, before the whole stage moves them: the first candidate
-        of its model selection (and, without a separate before-whole evaluation, that one)."""
+        """The chained per-task policies before the whole stage moves them: its selection's first candidate."""
         self._progress_evaluation(Phase.WHOLE, 3)
         if self.state.evaluation_before_whole is None:
             record = self.state.progress[-1]

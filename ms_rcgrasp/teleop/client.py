@@ -123,20 +123,15 @@ class TeleopClient:
         the state every `REPUBLISH_S` until one comes: it may have gone out before the operator was
         connected, or been lost, while an operator that answers at a fixed rate (the operator page)
         keeps acknowledging the step before. Not after every target: the operator would answer twice."""
-        now = time.monotonic()
-        deadline, republish_at = now + self._answer_timeout(), now + REPUBLISH_S
+        deadline = time.monotonic() + self._answer_timeout()
         while True:
             with self._lock:
-                if self._acked >= self.step or self._pending_command:
+                window = min(REPUBLISH_S, deadline - time.monotonic())
+                if self._lock.wait_for(lambda: self._acked >= self.step or self._pending_command, max(window, 0.0)):
                     return True
-                now = time.monotonic()
-                if now >= deadline:
-                    return False
-                if now < republish_at:
-                    self._lock.wait(min(deadline, republish_at) - now)
-                    continue
+            if time.monotonic() >= deadline:
+                return False
             self.publish_state()
-            republish_at = time.monotonic() + REPUBLISH_S
 
     def _answer_timeout(self) -> float:
         return self.config.operator_timeout if self._heard_operator else self.config.first_answer_timeout
