@@ -10,7 +10,7 @@ from ms_rcgrasp.rl.variants import policy_variant
 from orchestrator.config import OrchestratorConfig
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "family", "goal", "goal-precision", "paper"])
+@pytest.mark.parametrize("name", ["smoke", "quick", "family", "family-goal", "goal", "goal-precision", "paper"])
 def test_every_shipped_preset_runs_a_learned_policy(name):
     """The IK hint and the residual are options a user names (`--policy`), never a preset's default."""
     assert policy_variant(OrchestratorConfig.preset_config(name).train.policy_variant).learned
@@ -36,6 +36,14 @@ def test_the_goal_preset_is_the_quick_preset_on_the_papers_input_with_a_longer_s
     goal.preset, goal.train.policy_variant, goal.whole, goal.baseline_env_steps = (
         quick.preset, quick.train.policy_variant, quick.whole, quick.baseline_env_steps)
     assert goal == quick
+
+
+def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_whole_stage():
+    """Its row (issue 33 b at a larger budget) measures that one lever against the family row."""
+    family, family_goal, goal = (OrchestratorConfig.preset_config(n) for n in ("family", "family-goal", "goal"))
+    assert family_goal.whole == goal.whole
+    family_goal.preset, family_goal.whole = family.preset, family.whole
+    assert family_goal == family
 
 
 def test_the_precision_preset_is_the_goal_preset_plus_tightenings():
