@@ -143,7 +143,7 @@ def plot_curves(curves: dict[str, list[list[float | None]]], path: Path, title: 
                 budget: int | None = None) -> Path:
     """Success (solid) and held grasps (dashed: successes whose hold test carried the cup) per
     curve, one colour each: a run's own report, or the README's comparison of experiments."""
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(7, 3.2 + 0.12 * len(curves)))
     for i, (label, curve) in enumerate(curves.items()):
         colour = f"C{i}"
         steps = [c[0] for c in curve]
@@ -155,10 +155,9 @@ def plot_curves(curves: dict[str, list[list[float | None]]], path: Path, title: 
     ax.set_xlabel("env steps")
     ax.set_ylabel("rate")
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=7)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=7)  # below: never over a curve
     ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 
