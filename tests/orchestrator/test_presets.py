@@ -26,15 +26,13 @@ def test_the_goal_preset_and_its_baselines_spend_the_same_budget():
     assert fused <= 1_500_000 and config.baseline_env_steps == 1_500_000
 
 
-def test_the_goal_preset_is_the_quick_preset_on_the_papers_input_with_a_longer_selected_whole_stage():
+def test_the_goal_preset_is_the_quick_preset_with_a_longer_selected_whole_stage():
     """Its rows (issue 29's three seeds) measure what more whole-motion training, judged on the
-    evaluation seeds, buys the main job's curriculum on the paper's 63 numbers: nothing else differs."""
+    evaluation seeds, buys the main job's curriculum: nothing else differs."""
     quick, goal = (OrchestratorConfig.preset_config(n) for n in ("quick", "goal"))
-    assert goal.train.policy_variant == "pose63"
     assert goal.whole.env_steps > 2 * quick.whole.env_steps and goal.whole.selects_best
     assert goal.whole.progress_episodes > quick.progress.episodes
-    goal.preset, goal.train.policy_variant, goal.whole, goal.baseline_env_steps = (
-        quick.preset, quick.train.policy_variant, quick.whole, quick.baseline_env_steps)
+    goal.preset, goal.whole, goal.baseline_env_steps = quick.preset, quick.whole, quick.baseline_env_steps
     assert goal == quick
 
 
