@@ -26,13 +26,16 @@ def test_the_goal_preset_and_its_baselines_spend_the_same_budget():
     assert fused <= 1_500_000 and config.baseline_env_steps == 1_500_000
 
 
-def test_the_goal_preset_is_the_quick_preset_with_a_longer_selected_whole_stage():
-    """Its rows (issue 29's three seeds) measure what more whole-motion training, judged on the
-    evaluation seeds, buys the main job's curriculum: nothing else differs."""
+def test_the_goal_preset_is_the_quick_preset_with_task_2_and_the_whole_stage_longer():
+    """Its rows (issue 29's three seeds) measure what more training where the quick runs end
+    short (Task 2 at its budget, the chain the whole stage starts from) buys the main job's
+    curriculum, the whole stage judged on the evaluation seeds: nothing else differs."""
     quick, goal = (OrchestratorConfig.preset_config(n) for n in ("quick", "goal"))
+    assert goal.tasks[1].max_env_steps >= 2 * quick.tasks[1].max_env_steps
     assert goal.whole.env_steps > 2 * quick.whole.env_steps and goal.whole.selects_best
     assert goal.whole.progress_episodes > quick.progress.episodes
     goal.preset, goal.whole, goal.baseline_env_steps = quick.preset, quick.whole, quick.baseline_env_steps
+    goal.tasks[1].max_env_steps = quick.tasks[1].max_env_steps
     assert goal == quick
 
 
