@@ -1,12 +1,13 @@
-"""What one learner update costs per env step: the `goal` preset's (4096-step batches, 8 minibatches
-x 4 epochs, GAIL) against the pipeline benchmark's shape (1024-step batches, 4 x 4), in one process.
+"""What one learner update costs per env step: the `quick` and `goal` presets' (1024-step batches, 2
+minibatches x 4 epochs, with and without GAIL) against the pipeline benchmark's shape (1024-step
+batches, 4 x 4), in one process.
 
 Where a training run loses throughput against `benchmarks/pipeline.py` (issue 20's speed
-criterion): if the goal preset's updates cost more learner time per env step, its learner takes
+criterion): if a preset's updates cost more learner time per env step, its learner takes
 more of the 2 cores from the workers. Both learners update the paper's network (3 x 256 LSTM) on
 the same synthetic chunks (random observations and actions: the cost of an update does not depend
 on their values) with one torch thread, as a distributed learner runs; the KL stop is off so that
-every minibatch step is taken. The goal rows use the demo set for the discriminator, the way a
+every minibatch step is taken. The GAIL row uses the demo set for the discriminator, the way a
 GAIL stage does.
 
     python benchmarks/update_cost.py --demos runs/demos50 [--repeats 3]
@@ -82,7 +83,7 @@ def update_cost(label: str, config: TrainConfig, mix: dict[str, float], repeats:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--demos", required=True, help="a demo set (the goal rows' discriminator learns from it)")
+    parser.add_argument("--demos", required=True, help="a demo set (the GAIL row's discriminator learns from it)")
     parser.add_argument("--repeats", type=int, default=3, help="timed updates per shape (the median is reported)")
     parser.add_argument("--quick", action="store_true", help="one timed update per shape (the tests' mode)")
     parser.add_argument("--out", type=Path, default=RESULT)
@@ -90,13 +91,14 @@ def main() -> None:
     if args.quick:
         args.repeats = 1
     torch.set_num_threads(1)
-    goal = OrchestratorConfig.preset_config("goal").train
-    goal = replace(goal, demos=args.demos, ppo=replace(goal.ppo, target_kl=None),
-                   env=replace(goal.env, env_id="RCGrasp-FaceGraspDirection-v1"))
+    preset = OrchestratorConfig.preset_config("quick").train  # the goal preset's PPO shape too (its tests say so)
+    preset = replace(preset, demos=args.demos, ppo=replace(preset.ppo, target_kl=None),
+                     env=replace(preset.env, env_id="RCGrasp-FaceGraspDirection-v1"))
+    shape = f"{preset.batch_chunks * preset.chunk_steps} steps, {preset.ppo.minibatches} x {preset.ppo.epochs}"
     rows = [update_cost("pipeline benchmark (1024 steps, 4 x 4)", pipeline_config(1024, threads=1), dict(env=1.0),
                         args.repeats),
-            update_cost("goal preset, env reward (4096 steps, 8 x 4)", goal, dict(env=1.0, gail=0.0), args.repeats),
-            update_cost("goal preset, GAIL + env (4096 steps, 8 x 4)", goal, dict(env=1.0, gail=0.05), args.repeats)]
+            update_cost(f"quick / goal presets, env reward ({shape})", preset, dict(env=1.0, gail=0.0), args.repeats),
+            update_cost(f"quick / goal presets, GAIL + env ({shape})", preset, dict(env=1.0, gail=0.05), args.repeats)]
     reference = rows[0]["ms_per_env_step"]
     for row in rows:
         row["vs_pipeline"] = row["ms_per_env_step"] / reference

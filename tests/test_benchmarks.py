@@ -82,11 +82,11 @@ def test_evaluation_benchmark_times_one_process_against_two_on_the_same_episodes
 
 
 @pytest.mark.slow
-def test_update_cost_benchmark_times_the_goal_shapes_against_the_pipelines(tmp_path, recorded_demos):
+def test_update_cost_benchmark_times_the_presets_shape_against_the_pipelines(tmp_path, recorded_demos):
     result = _run("update_cost.py", tmp_path / "update_cost.json", "--demos", str(recorded_demos[0]))
     rows = result["rows"]
-    assert [(r["batch_steps"], r["minibatches"], r["gail"]) for r in rows] == [(1024, 4, False), (4096, 8, False),
-                                                                               (4096, 8, True)]
+    assert [(r["batch_steps"], r["minibatches"], r["gail"]) for r in rows] == [(1024, 4, False), (1024, 2, False),
+                                                                               (1024, 2, True)]
     assert all(r["seconds_per_update"] > 0 for r in rows) and rows[0]["vs_pipeline"] == 1.0
     for row in rows:  # the ratio is of the measured times, per env step
         assert row["vs_pipeline"] == pytest.approx(row["ms_per_env_step"] / rows[0]["ms_per_env_step"])
