@@ -18,6 +18,9 @@ from scipy.spatial.transform import Rotation
 
 @dataclass(frozen=True)
 class IKConfig:
+    """Gains and clamps of the damped-least-squares IK: one twist per control step, bounded so a
+    far target moves the hand at a steady pace instead of a jump."""
+
     max_linear_error: float = 0.05
     """clamp on the translation part of dq, m"""
     max_angular_error: float = 0.35

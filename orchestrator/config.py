@@ -1,7 +1,8 @@
 """The curriculum's configuration: per-task stage thresholds, the paper's adaptive reward
 schedules, the whole-motion stage, budgets and intervals. Presets are JSON files in
-`orchestrator/presets/` (`smoke`, `quick`, `family`, `goal`, `goal-precision`, `paper`) read into these
-dataclasses; unknown keys are errors, like the training config they embed."""
+`orchestrator/presets/` (`smoke`, `quick`, `family`, `goal`, `goal-precision`, `paper`; a preset
+may extend another, `config_files`) read into these dataclasses; unknown keys are errors, like the
+training config they embed."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from ms_rcgrasp.config_dicts import strict_from_dict
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.tasks.geometry import GraspThresholds, updated_thresholds
 
-PRESETS = Path(__file__).resolve().parent / "presets"
+from .config_files import PRESETS, read_config_file
+
 EXPERIMENTS = ("fused", "gail-only", "rl-only")
 
 
@@ -174,6 +176,8 @@ class TaskPlan:
 
 @dataclass
 class WholeMotionPlan:
+    """The paper's last stage: every task's policy trained on the chained motion with the next task's reward."""
+
     env_steps: int = 200_000
     next_task_weight: float = 1.0
     gail_weight: float = 0.0
@@ -291,11 +295,8 @@ class OrchestratorConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> "OrchestratorConfig":
-        try:
-            data = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not JSON: {exc}") from None
-        return cls.from_dict(data)
+        """A config file, its `extends` chain resolved (`config_files`)."""
+        return cls.from_dict(read_config_file(path))
 
     @classmethod
     def preset_config(cls, name: str) -> "OrchestratorConfig":

@@ -15,6 +15,8 @@ TARGET_SOURCES = ("sim", "perceived")
 
 @dataclass(frozen=True)
 class EstimatorConfig:
+    """The cup-pose estimator's registration settings (open3d FPFH + RANSAC, then ICP), in metres."""
+
     voxel: float = 0.004
     """observed cup points are downsampled to this grid first, m"""
     coarse_voxel: float = 0.008

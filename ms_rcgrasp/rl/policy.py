@@ -24,12 +24,18 @@ _HALF_LOG_2PI = 0.5 * float(np.log(2 * np.pi))
 
 @dataclass(frozen=True)
 class PolicyConfig:
+    """The paper's network: `layers` LSTM layers of `hidden` units over the task state, a Gaussian head."""
+
     obs_dim: int = 63
+    """the task state's size: the paper's 63-dim pose state (derived inputs are appended to it)"""
     action_dim: int = 7
+    """six arm joint velocities and the gripper command"""
     hidden: int = 256
     layers: int = 3
     init_log_std: float = -0.5
+    """the Gaussian head's starting log-std, before BC fits it to the demos"""
     obs_clip: float = 10.0
+    """normalised inputs are clipped to +-this many stds, so a state unlike the demos' stays bounded"""
     obs_min_std: float = 0.01
     """floor of the input normaliser's std: inputs the demos hold nearly constant (Task 2's facing
     error, std 0.0003-0.001 across the operator's segments) otherwise turn a 1-degree deviation at a

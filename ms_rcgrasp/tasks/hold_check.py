@@ -19,6 +19,8 @@ from ..scripted import IKExpert
 
 @dataclass(frozen=True)
 class HoldTest:
+    """A grasp counts as held when lifting the closed hand carries the cup with it, as a real lift would."""
+
     lift: float = 0.05
     """how far the TCP is lifted, m"""
     steps: int = 20
