@@ -4,11 +4,25 @@ error naming the key, never a silently ignored setting. Training configs, preset
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import TypeVar
 
 import dacite
 
 T = TypeVar("T")
+
+
+def read_json_object(path: Path, what: str, hint: str = "") -> dict:
+    """The JSON object in `path`; a truncated file or another JSON value is a ValueError naming
+    the file and `what` it should hold (`hint`: what the reader should do about it)."""
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not a {what} ({exc}){hint}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a {what} holds a JSON object, got {type(data).__name__}")
+    return data
 
 
 def strict_from_dict(cls: type[T], data: dict, what: str) -> T:

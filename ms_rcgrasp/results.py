@@ -12,6 +12,8 @@ import os
 from pathlib import Path
 from typing import Callable
 
+from .config_dicts import read_json_object
+
 
 def write_results(path: Path, result: dict) -> None:
     """Write beside, then rename into place, and say where the results went."""
@@ -26,13 +28,7 @@ def read_results(path: Path) -> dict:
     """An earlier command's results, or {} when there are none yet."""
     if not path.exists():
         return {}
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not a results file ({exc}); fix or move it, nothing was overwritten") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: a results file holds a JSON object, got {type(data).__name__}")
-    return data
+    return read_json_object(path, "results file", hint="; fix or move it, nothing was overwritten")
 
 
 def write_run_rows(path: Path, specs: list[str], row: Callable[[Path], dict]) -> dict:

@@ -8,8 +8,9 @@ other value (a list included) replaces the base's. The result is a plain config 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from ms_rcgrasp.config_dicts import read_json_object
 
 PRESETS = Path(__file__).resolve().parent / "presets"
 
@@ -20,12 +21,7 @@ def read_config_file(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict:
     path = Path(path).resolve()
     if path in _chain:
         raise ValueError(f"config files extend each other in a loop: {' -> '.join(p.name for p in (*_chain, path))}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not JSON: {exc}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: a config file holds a JSON object, got {type(data).__name__}")
+    data = read_json_object(path, "config file")
     base = data.pop("extends", None)
     if base is None:
         return data

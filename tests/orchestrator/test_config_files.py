@@ -69,5 +69,5 @@ def test_a_bad_extends_is_a_clear_error(tmp_path, data, message):
 
 def test_a_truncated_file_is_an_error_naming_it(tmp_path):
     (tmp_path / "cut.json").write_text('{"extends": "quick", "whole": {')
-    with pytest.raises(ValueError, match="cut.json: not JSON"):
+    with pytest.raises(ValueError, match="cut.json: not a config file"):
         OrchestratorConfig.load(tmp_path / "cut.json")
