@@ -68,10 +68,9 @@ SWITCH_SOURCES = ("window", "evaluation")
 class ProgressEvaluation:
     """Deterministic episodes on the evaluation seeds while the run trains (the policy's mean
     action, as the final evaluation acts): what the stage switches read when a task's
-    `switch_on` is "evaluation", and the run's learning curve. The training window acts with the
-    exploration noise and lags the policy badly (Task 2: 99 of 100 deterministic episodes while
-    its window read 14%). Episodes that steer the run (task phases, the whole stage) count in its
-    env steps; those that only draw a baseline's curve do not (`docs/orchestrator.md`)."""
+    `switch_on` is "evaluation" (the training window acts with the exploration noise and lags the
+    policy), and the run's learning curve. Episodes that steer the run count in its env steps;
+    those that only draw a baseline's curve do not (`docs/orchestrator.md`)."""
 
     every: int = 0
     """env steps a task (or the whole stage, or a baseline) trains between two evaluations; 0: off"""
@@ -107,32 +106,22 @@ class TaskPlan:
     """GAIL reward weight once the env reward joins (1.0 in the GAIL stage, env 0)"""
     step_penalty: float = -0.05
     """weight of the env's `step` term in the step-penalty stage (reward units per step, before
-    env_scale). It must not make failing pay: over a 150-step episode it stays below the tasks'
-    failure penalties (10) plus success bonus (10), or ending an episode early by a collision beats
-    succeeding late. At -1.0 (our first value) Task 1's return in that stage was -110 against +17
-    before, and its success fell from 50% to 40-47% over 37k steps without shorter episodes"""
+    env_scale): small enough that over a whole episode it stays below the failure penalty plus the
+    success bonus, or ending an episode by a collision would beat succeeding late"""
     step_gail_weight: float = 0.0
-    """GAIL reward weight in the step-penalty stage: the paper's "reinforcement learning only
-    optimization". GAIL's reward is positive per step (-log(1 - D), about 0.65): kept at
-    `rl_gail_weight` 0.05 it paid 0.033 per step against the penalty's 0.005 (after env_scale),
-    so the stage paid the policy to take longer, and no run's episodes shortened in it"""
+    """GAIL reward weight in the step-penalty stage (0: the paper's "reinforcement learning only
+    optimization"): GAIL pays every step, so kept on it outweighs the step penalty"""
     step_demo_term: bool = False
-    """keep the DAPG demo term (`BCConfig.demo_loss_weight`) in the step-penalty stage. Off: the
-    term pulls the policy toward the operator's actions, and so toward the operator's pace, which
-    is what this stage is meant to improve on (at 0.97 per update it still weighed 0.7 when the
-    quick preset's Task 1 entered the stage)"""
+    """keep the DAPG demo term (`BCConfig.demo_loss_weight`) in the step-penalty stage. Off: it
+    pulls the policy toward the operator's pace, which this stage is meant to improve on"""
     step_min_std: float | list[float] | None = None
     """floor on the policy's std, one for every action or a list with one per action (0: that
-    action's std stays), set once when the step-penalty stage begins (None: off). BC fits the std
-    to the demos' residual spread (0.05-0.15 per action for the cloned policies here) and Adam at
-    the PPO learning rate moves log-std by about 0.002 per update, so without it the stage
-    explores only the operator's jitter: the cloned Task 2 went 128 -> 120 steps in its stage, and
-    with a floor of 0.15 on its arm 115 -> 53 (docs/learning.md). The first update after it learns
-    little (its batch was acted with the old std; PPO's KL stop ends it early)"""
+    action's std stays), set once when the step-penalty stage begins (None: off): BC fits the std
+    to the operator's jitter and PPO moves it slowly, so without a floor a cloned policy barely
+    explores shorter motions"""
     step_max_std: float | None = None
-    """ceiling on the policy's std, set once when the step-penalty stage begins (None: off). The
-    std stays near BC's fit through PPO (above), and at it the training window succeeds by noise
-    from states where the deterministic policy stops (docs/learning.md, *Task 1's stalls*)"""
+    """ceiling on the policy's std, set once when the step-penalty stage begins (None: off), so
+    training episodes do not succeed by noise where the deterministic policy stops"""
     plateau_points: int = 4
     """the plateau test compares the means of the last two windows of this many updates"""
     plateau_tolerance: float = 0.05
@@ -182,9 +171,8 @@ class WholeMotionPlan:
     next_task_weight: float = 1.0
     gail_weight: float = 0.0
     lr_factor: float = 1.0
-    """the PPO learning rate of the stage, as a factor of `train.ppo.lr`: the stage fine-tunes
-    three policies that already chain, and at the tasks' rate the quick preset's chained
-    evaluation fell from 85% to 50-65% within 60k steps"""
+    """the PPO learning rate of the stage, as a factor of `train.ppo.lr`: it fine-tunes three
+    policies that already chain, which the tasks' rate can unlearn"""
     keep: str = "last"
     """the policies the stage ends with: "last", or "best", those whose progress evaluation held
     the most grasps (successes whose hold test carried the cup; the later of equal ones): model

@@ -37,9 +37,8 @@ class PolicyConfig:
     obs_clip: float = 10.0
     """normalised inputs are clipped to +-this many stds, so a state unlike the demos' stays bounded"""
     obs_min_std: float = 0.01
-    """floor of the input normaliser's std: inputs the demos hold nearly constant (Task 2's facing
-    error, std 0.0003-0.001 across the operator's segments) otherwise turn a 1-degree deviation at a
-    new start into a clipped 10-sigma input, and the cloned Task 2 policy dove into the table"""
+    """floor of the input normaliser's std, so an input the demos hold nearly constant does not
+    turn a small deviation at a new start into a clipped many-sigma input"""
     grasp_features: bool = False
     """append the grasp-relative features (`GraspFeatures`) to the 63-dim pose state before the
     LSTM; which tasks' policies get them is their `TrainConfig.policy_variant`'s"""
