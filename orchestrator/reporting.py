@@ -192,6 +192,10 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
         if "outcomes" in evaluation:  # runs evaluated before outcomes were tallied have none
             ended = ", ".join(f"{n} {k}" for k, n in evaluation["outcomes"].items() if n)
             lines.append(f"- how the episodes ended: {ended}")
+        if evaluation.get("failures_by_task"):  # runs evaluated before it was tallied have none
+            where = "; ".join(f"task {t}: " + ", ".join(f"{n} {k}" for k, n in ended.items())
+                              for t, ended in evaluation["failures_by_task"].items())
+            lines.append(f"- where the failures were: {where}")
         if before_whole:
             lines.append(f"- before the whole-motion stage (the per-task policies chained, first "
                          f"{before_whole['episodes']} of these seeds): {before_whole['success_rate']:.1%} success, "

@@ -72,8 +72,10 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
         next_task = 1 if single_policy else int(info["next_task"])
         completed += int(bool(info.get("task_success", False)))
         if terminated or truncated:
+            sequence = env.unwrapped.task_sequence
             result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
-                          seed=seed, task_steps=_task_steps(info))
+                          seed=seed, task_steps=_task_steps(info),
+                          failed_in=None if info["success"] else sequence[min(completed, len(sequence) - 1)])
             if perceived:
                 result.update(unestimated_steps=unestimated, started_unestimated=started_unestimated)
             if hold is not None and result["success"] and env.unwrapped.task_sequence[-1] == 3:
@@ -304,12 +306,22 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
                                 for group in ("held", "dropped")})
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
-                outcomes=outcomes, mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
+                outcomes=outcomes, failures_by_task=_failures_by_task(results), mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
                 mean_success_task_steps=_mean_task_steps(successes),
                 env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps,
                 **_perceived_counts(results))
+
+
+def _failures_by_task(results: list[dict]) -> dict[str, dict[str, int]]:
+    """How the failed episodes ended, by the task each failed in: where a chain breaks."""
+    failures: dict[str, dict[str, int]] = {}
+    for r in results:
+        if not r["success"]:
+            by_outcome = failures.setdefault(str(r["failed_in"]), {})
+            by_outcome[r["outcome"]] = by_outcome.get(r["outcome"], 0) + 1
+    return dict(sorted(failures.items()))
 
 
 def _mean_task_steps(successes: list[dict]) -> list[float] | None:
