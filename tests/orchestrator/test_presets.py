@@ -10,7 +10,7 @@ from ms_rcgrasp.rl.variants import policy_variant
 from orchestrator.config import OrchestratorConfig
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "family", "family-goal", "goal", "goal-precision", "paper"])
+@pytest.mark.parametrize("name", ["smoke", "quick", "family", "family-goal", "goal", "goal-pools", "goal-precision", "paper"])
 def test_every_shipped_preset_runs_a_learned_policy(name):
     """The IK hint and the residual are options a user names (`--policy`), never a preset's default."""
     assert policy_variant(OrchestratorConfig.preset_config(name).train.policy_variant).learned
@@ -45,6 +45,16 @@ def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_whole
     assert family_goal.whole == goal.whole
     family_goal.preset, family_goal.whole = family.preset, family.whole
     assert family_goal == family
+
+
+def test_the_pools_preset_is_the_goal_preset_with_tasks_2_and_3_started_from_more_end_states():
+    """Its row measures one lever against the goal rows: Tasks 2 and 3 train and are evaluated
+    from the pool's states alone, and 24 rollouts give them about 23 distinct starts (cup poses
+    included) where the chained episodes have one per seed."""
+    goal, pools = (OrchestratorConfig.preset_config(n) for n in ("goal", "goal-pools"))
+    assert pools.pool_episodes >= 4 * goal.pool_episodes
+    pools.preset, pools.pool_episodes = goal.preset, goal.pool_episodes
+    assert pools == goal
 
 
 def test_the_precision_preset_is_the_goal_preset_plus_tightenings():
