@@ -44,3 +44,16 @@ def recorded_demos(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("demos")
     return folder, record_demos(folder, episodes=3, seed=11, endpoint=free_endpoint(), session="ci")
+
+
+@pytest.fixture(scope="session")
+def lab(tmp_path_factory):
+    """A lab folder: its CA and one certificate per role (two workers, two operators), read-only."""
+    from ms_rcgrasp import certs
+
+    folder = tmp_path_factory.mktemp("lab")
+    certs.init_ca(folder)
+    for role, name in (("learner", "main"), ("worker", "a"), ("worker", "b"), ("teleop", "robot"), ("operator", "quest"),
+                       ("operator", "watch")):
+        certs.issue(folder, role, name)
+    return folder
