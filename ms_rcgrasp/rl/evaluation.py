@@ -306,7 +306,8 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
                                 for group in ("held", "dropped")})
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
-                outcomes=outcomes, failures_by_task=_failures_by_task(results), mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
+                outcomes=outcomes, failures_by_task=_failures_by_task(results),
+                failed_seeds=[r["seed"] for r in results if not r["success"]], mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
                 mean_success_task_steps=_mean_task_steps(successes),

@@ -92,6 +92,7 @@ def test_evaluation_seeds_come_from_the_named_range():
     test = evaluate({1: policy}, seeds=TEST, first=5, **kwargs)
     assert test["seed_range"] == "test" and test["first_seed"] == TEST.start + 5
     assert test["failures_by_task"] == {"1": {"timeout": 1}}, "3 steps cannot face the grasp: Task 1 timed out"
+    assert test["failed_seeds"] == [TEST.start + 5], "a failure can be replayed (and filmed) from its seed"
 
 
 def test_failures_are_counted_by_the_task_they_happened_in():
