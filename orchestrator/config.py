@@ -14,7 +14,7 @@ from ms_rcgrasp.config_dicts import strict_from_dict
 from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.tasks.geometry import GraspThresholds, updated_thresholds
 
-from .config_files import PRESETS, read_config_file
+from .config_files import PRESETS, preset_path, read_config_file
 
 EXPERIMENTS = ("fused", "gail-only", "rl-only")
 
@@ -288,7 +288,7 @@ class OrchestratorConfig:
 
     @classmethod
     def preset_config(cls, name: str) -> "OrchestratorConfig":
-        path = PRESETS / f"{name}.json"
+        path = preset_path(name)
         if not path.is_file():
             known = sorted(p.stem for p in PRESETS.glob("*.json"))
             raise ValueError(f"unknown preset {name!r} (known: {known})")

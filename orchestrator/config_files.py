@@ -15,6 +15,11 @@ from ms_rcgrasp.config_dicts import read_json_object
 PRESETS = Path(__file__).resolve().parent / "presets"
 
 
+def preset_path(name: str) -> Path:
+    """The file of the shipped preset `name`."""
+    return PRESETS / f"{name}.json"
+
+
 def read_config_file(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict:
     """The config dict in `path` with its `extends` chain resolved. `extends` names a preset
     (`quick`) or a JSON file, relative to the extending file; a loop is an error naming it."""
@@ -27,7 +32,7 @@ def read_config_file(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict:
         return data
     if not isinstance(base, str) or not base:
         raise ValueError(f"{path}: extends names a preset or a JSON file, got {base!r}")
-    base_path = path.parent / base if base.endswith(".json") else PRESETS / f"{base}.json"
+    base_path = path.parent / base if base.endswith(".json") else preset_path(base)
     if not base_path.is_file():
         raise ValueError(f"{path}: extends {base!r}, which is neither a preset nor a file ({base_path})")
     return merged(read_config_file(base_path, (*_chain, path)), data)

@@ -78,7 +78,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
                           failed_in=None if info["success"] else sequence[min(completed, len(sequence) - 1)])
             if perceived:
                 result.update(unestimated_steps=unestimated, started_unestimated=started_unestimated)
-            if hold is not None and result["success"] and env.unwrapped.task_sequence[-1] == 3:
+            if hold is not None and result["success"] and sequence[-1] == 3:
                 result["hold"] = lift_and_check(env, hold)
             return result
         start, task = next_task != task, next_task
