@@ -8,17 +8,26 @@ default parameters give today's cup byte for byte, so every result on it keeps i
 The splits are a rule, not a list: a mug's name is a hash of its parameters, and the hash decides
 its split (`split_of`), so a shape can never be in both and anyone regenerates the same family
 (`family("train")`, `family("test")`).
+
+A mug joins the family only if the scripted expert's grasp carries it in the hold test's lift.
+Geometry cannot promise that (a heavy, slippery mug on a thin bar turns out of the 40 N grasp), so
+it is measured in the simulator by `scripts/measure_mug_lifts.py` and committed as data
+(`LIFTS_FILE`), as the default cup's meshes are.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, fields
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from ..paths import ASSET_DIR
 
 SECTIONS = 48
 WALL_SECTORS = 16
@@ -127,18 +136,46 @@ def sample(rng: np.random.Generator) -> MugParameters:
 
 FAMILY_SIZES = {"train": 64, "test": 16}
 FAMILY_SEED = 20261217
+LIFTS_FILE = ASSET_DIR / "objects" / "mug_family_lifts.json"
+"""the expert's measured lifts of the family's candidates (`scripts/measure_mug_lifts.py`)"""
+
+
+def candidates() -> Iterator[MugParameters]:
+    """The geometrically valid draws of the family's fixed stream, in order (an endless stream)."""
+    rng = np.random.default_rng(FAMILY_SEED)
+    while True:
+        params = sample(rng)
+        if not params.problems():
+            yield params
 
 
 def family(split: str) -> list[MugParameters]:
-    """The split's mugs: valid draws from one fixed stream, in order, until the split is full."""
+    """The split's mugs: the candidates of that split the expert's grasp lifts, in order, until
+    the split is full."""
     if split not in FAMILY_SIZES:
         raise ValueError(f"mug family split must be one of {sorted(FAMILY_SIZES)}, got {split!r}")
-    rng, found = np.random.default_rng(FAMILY_SEED), []
-    while len(found) < FAMILY_SIZES[split]:
-        params = sample(rng)
-        if not params.problems() and split_of(params) == split:
+    found = []
+    for params in candidates():
+        if len(found) == FAMILY_SIZES[split]:
+            return found
+        if split_of(params) == split and lifted(params):
             found.append(params)
-    return found
+
+
+def lifted(params: MugParameters) -> bool:
+    """Whether the expert's grasp lifted the mug on every measured seed (`LIFTS_FILE`)."""
+    verdict = lift_measurements().get(params.name)
+    if verdict is None:
+        raise ValueError(f"{params.name} has no lift measurement in {LIFTS_FILE}: the ranges or the stream "
+                         f"changed, so run `python scripts/measure_mug_lifts.py` and commit its output")
+    return verdict["held"] == verdict["episodes"]
+
+
+@lru_cache(maxsize=1)
+def lift_measurements() -> dict[str, dict[str, int]]:
+    """Per candidate's name: how many of the measured episodes the expert grasped and carried."""
+    data = json.loads(LIFTS_FILE.read_text()) if LIFTS_FILE.is_file() else {"mugs": {}}
+    return data["mugs"]
 
 
 # ---------------------------------------------------------------- geometry

@@ -1,5 +1,5 @@
 """The mug family: the default is today's cup byte for byte, every mug of the splits is a valid,
-graspable shape, and the splits are fixed, full and disjoint."""
+graspable shape the expert's grasp lifts, and the splits are fixed, full and disjoint."""
 
 from __future__ import annotations
 
@@ -10,9 +10,13 @@ import pytest
 import trimesh
 from scipy.spatial import Delaunay
 
-from ms_rcgrasp.objects.mug_family import (FAMILY_SIZES, RANGES, MugParameters, collision_hulls, family, grasp_frame,
-                                           handle_parts, sample, split_of, visual_parts, write_mug)
+from ms_rcgrasp.hold import HoldTest
+from ms_rcgrasp.objects import mug_family
+from ms_rcgrasp.objects.mug_family import (FAMILY_SIZES, RANGES, MugParameters, candidates, collision_hulls, family,
+                                           grasp_frame, handle_parts, lift_measurements, sample, split_of,
+                                           visual_parts, write_mug)
 from ms_rcgrasp.paths import CUP_DIR
+from ms_rcgrasp.rl.evaluation import evaluate_expert
 
 FAMILY = {split: family(split) for split in FAMILY_SIZES}
 
@@ -47,6 +51,37 @@ def test_every_mug_is_a_valid_graspable_shape(split):
         radial = point[:2] / np.linalg.norm(point[:2])
         assert np.dot(approach[:2], radial) < 0 and approach[2] < 0, "the hand points at the mug, from above"
         assert abs(np.dot(approach, closing)) < 1e-9 and abs(np.linalg.norm(closing) - 1) < 1e-9
+
+
+def test_the_family_keeps_only_candidates_the_expert_lifted_on_every_measured_seed():
+    measured = lift_measurements()
+    members = {p.name for mugs in FAMILY.values() for p in mugs}
+    assert all(measured[name]["held"] == measured[name]["episodes"] >= 3 for name in members)
+    dropped = [name for name, m in measured.items() if m["held"] < m["episodes"]]
+    assert dropped and not set(dropped) & members, "the measurement refused some candidates, none in the family"
+
+
+def test_a_candidate_never_measured_is_named_with_the_script_to_run(monkeypatch):
+    monkeypatch.setattr(mug_family, "lift_measurements", lambda: {})
+    with pytest.raises(ValueError, match=r"mug-[0-9a-f]{8} has no lift measurement .*measure_mug_lifts.py"):
+        family("test")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("split", sorted(FAMILY_SIZES))
+def test_the_experts_grasp_lifts_every_mug_of_the_split(split, tmp_path):
+    """The measurement behind the family, repeated on one seed a mug: grasped, and carried in the lift."""
+    for params in FAMILY[split]:
+        write_mug(params, tmp_path / params.name)
+        result = evaluate_expert(1, env_kwargs={"cup": str(tmp_path / params.name), "target_frame": "grasp"},
+                                 hold=HoldTest())
+        assert result["success_rate"] == 1.0 and result["held"] == 1, f"{params.name}: {result['outcomes']}"
+
+
+def test_the_candidates_are_the_streams_valid_draws_in_order():
+    rng, stream = np.random.default_rng(mug_family.FAMILY_SEED), candidates()
+    valid = [p for p in (sample(rng) for _ in range(40)) if not p.problems()]
+    assert [next(stream) for _ in valid] == valid
 
 
 def test_draws_stay_within_the_ranges():
