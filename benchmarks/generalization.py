@@ -19,6 +19,7 @@ from pathlib import Path
 from orchestrator.provenance import commits_label, source_commit
 from orchestrator.run_state import learned_policies
 
+from ms_rcgrasp.objects.mug_family import family
 from ms_rcgrasp.rl.evaluation import evaluate, evaluate_expert
 from ms_rcgrasp.rl.variants import variant_label
 from ms_rcgrasp.results import write_results, write_run_rows
@@ -26,6 +27,11 @@ from ms_rcgrasp.seeds import TEST
 
 RESULT = Path(__file__).resolve().parent / "results" / "generalization.json"
 CUPS = ("default", "test")
+
+
+def _held_out() -> list[str]:
+    """The test split's mugs a row was measured on: the split follows the committed lift measurements."""
+    return [params.name for params in family("test")]
 
 
 def _figures(e: dict) -> dict:
@@ -43,12 +49,13 @@ def run_row(run_dir: Path, episodes: int) -> dict:
     return dict(kind="learned policy", run_dir=str(run_dir), experiment=config.experiment, preset=config.preset,
                 policy_variant=config.train.policy_variant, variant_label=variant_label(config.train.policy_variant),
                 seed=config.train.seed, demos=state.demos, trained_on=config.train.env.kwargs.get("cup", "default"), commit=commits_label(state.commits),
-                env_steps=state.total_steps, cups=on)
+                env_steps=state.total_steps, held_out_mugs=_held_out(), cups=on)
 
 
 def expert_row(episodes: int) -> dict:
     on = {cup: _figures(evaluate_expert(episodes, env_kwargs={"cup": cup}, seeds=TEST)) for cup in CUPS}
-    return dict(kind="reference: the privileged IK expert, no learning", commit=source_commit(), cups=on)
+    return dict(kind="reference: the privileged IK expert, no learning", commit=source_commit(),
+                held_out_mugs=_held_out(), cups=on)
 
 
 def main(argv=None) -> dict:

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from ms_rcgrasp.objects.mug_family import family
+
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
@@ -98,6 +100,7 @@ def test_generalization_benchmark_measures_the_expert_on_the_default_and_the_hel
     result = _run("generalization.py", tmp_path / "generalization.json")
     expert = result["rows"]["expert"]
     assert set(expert["cups"]) == {"default", "test"} and expert["commit"]
+    assert expert["held_out_mugs"] == [params.name for params in family("test")], "the row names the mugs it ran on"
     for figures in expert["cups"].values():
         assert figures["episodes"] == 2 and 0.0 <= figures["success_rate"] <= 1.0
         assert sum(figures["outcomes"].values()) == 2

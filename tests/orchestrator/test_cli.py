@@ -29,11 +29,15 @@ def test_unknown_benchmark_is_rejected():
         build_parser().parse_args(["bench", "nonexistent"])
 
 
+HANG_GUARD_S = 1800
+"""only catches a hung tour (it takes 1-3 min alone): shared CI machines run it several times slower"""
+
+
 @pytest.mark.slow
 def test_the_tour_runs_the_chained_grasp(tmp_path):
     result = subprocess.run([sys.executable, "-m", "orchestrator", "tour", "--out", str(tmp_path), "--episodes", "2",
                              "--demos", "1", "--learn-steps", "1024"],
-                            capture_output=True, text=True, timeout=600)
+                            capture_output=True, text=True, timeout=HANG_GUARD_S)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["env"] == "RCGrasp-Grasp-v1" and len(summary["episodes"]) == 2
