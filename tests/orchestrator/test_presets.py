@@ -47,6 +47,8 @@ def test_the_family_goal_preset_is_the_family_preset_with_longer_tasks_1_2_the_g
     assert family_goal.whole == goal.whole and family_goal.pool_episodes >= 3 * 64
     assert family_goal.tasks[1] == goal.tasks[1] and family_goal.tasks[1].task == 2
     assert [plan.max_env_steps for plan in family_goal.tasks] == [81920, 81920, family.tasks[2].max_env_steps]
+    assert family_goal.tasks[0].plateau_points * 2 * family_goal.progress.every > 81920, \
+        "Task 1's plateau test needs more evaluations than its budget holds: it trains to its budget"
     family_goal.preset, family_goal.whole, family_goal.pool_episodes = family.preset, family.whole, family.pool_episodes
     family_goal.tasks[:2] = family.tasks[:2]
     assert family_goal == family
