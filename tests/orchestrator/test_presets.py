@@ -39,18 +39,15 @@ def test_the_goal_preset_is_the_quick_preset_with_task_2_and_the_whole_stage_lon
     assert goal == quick
 
 
-def test_the_family_goal_preset_is_the_family_preset_with_longer_tasks_1_2_the_goal_whole_stage_and_pools_over_the_set():
-    """Its row (issue 33 b at a larger budget): Tasks 1 and 2 at the goal preset's Task 2 budget, its whole stage,
+def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_task_2_whole_stage_and_pools_over_the_set():
+    """Its row (issue 33 b at a larger budget): the goal preset's Task 2 budget and whole stage,
     and pools large enough that most of the 64 training mugs have states of their own (a Task 2
     or 3 episode on a mug the pool has none for starts from the scripted stand-in instead)."""
     family, family_goal, goal = (OrchestratorConfig.preset_config(n) for n in ("family", "family-goal", "goal"))
     assert family_goal.whole == goal.whole and family_goal.pool_episodes >= 3 * 64
     assert family_goal.tasks[1] == goal.tasks[1] and family_goal.tasks[1].task == 2
-    assert [plan.max_env_steps for plan in family_goal.tasks] == [81920, 81920, family.tasks[2].max_env_steps]
-    assert family_goal.tasks[0].plateau_points * 2 * family_goal.progress.every > 81920, \
-        "Task 1's plateau test needs more evaluations than its budget holds: it trains to its budget"
     family_goal.preset, family_goal.whole, family_goal.pool_episodes = family.preset, family.whole, family.pool_episodes
-    family_goal.tasks[:2] = family.tasks[:2]
+    family_goal.tasks[1] = family.tasks[1]
     assert family_goal == family
 
 
