@@ -156,10 +156,10 @@ def family(split: str) -> list[MugParameters]:
         raise ValueError(f"mug family split must be one of {sorted(FAMILY_SIZES)}, got {split!r}")
     found = []
     for params in candidates():
-        if len(found) == FAMILY_SIZES[split]:
-            return found
         if split_of(params) == split and lifted(params):
             found.append(params)
+            if len(found) == FAMILY_SIZES[split]:
+                return found
 
 
 def lifted(params: MugParameters) -> bool:
