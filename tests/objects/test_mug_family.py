@@ -3,7 +3,9 @@ graspable shape the expert's grasp lifts, and the splits are fixed, full and dis
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,6 +78,21 @@ def test_the_experts_grasp_lifts_every_mug_of_the_split(split, tmp_path):
         result = evaluate_expert(1, env_kwargs={"cup": str(tmp_path / params.name), "target_frame": "grasp"},
                                  hold=HoldTest())
         assert result["success_rate"] == 1.0 and result["held"] == 1, f"{params.name}: {result['outcomes']}"
+
+
+def _measurement_script():
+    path = Path(__file__).resolve().parents[2] / "scripts" / "measure_mug_lifts.py"
+    spec = importlib.util.spec_from_file_location("measure_mug_lifts", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_measurement_script_finds_a_member_carried_and_a_refused_candidate_dropped():
+    script, stream = _measurement_script(), candidates()
+    refused = next(p for p in stream if lift_measurements()[p.name]["held"] == 0)
+    assert script.measure(FAMILY["test"][0], 1) == {"episodes": 1, "grasped": 1, "held": 1}
+    assert script.measure(refused, 1) == {"episodes": 1, "grasped": 1, "held": 0}, refused.name
 
 
 def test_the_candidates_are_the_streams_valid_draws_in_order():
