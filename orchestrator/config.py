@@ -126,6 +126,9 @@ class TaskPlan:
     """the plateau test compares the means of the last two windows of this many updates"""
     plateau_tolerance: float = 0.05
     """relative change of mean return and of mean steps per episode below which they stopped changing"""
+    plateau_min_success: float | None = None
+    """the plateau test ends the task only at or above this success rate (the one the switches read;
+    None: at any): with evaluations of 20 episodes a step from 80 to 85% reads as a plateau"""
     max_env_steps: int = 500_000
     """the task moves on when its stages have taken this many env steps (logged as 'budget')"""
     schedules: list[Schedule] = field(default_factory=list)
@@ -153,6 +156,9 @@ class TaskPlan:
         if self.progress_every is not None and self.progress_every < 1:
             raise ValueError(f"task {self.task}: progress_every must be a positive number of env steps or null, "
                              f"got {self.progress_every}")
+        if self.plateau_min_success is not None and not 0.0 <= self.plateau_min_success <= 1.0:
+            raise ValueError(f"task {self.task}: plateau_min_success must be a success rate in [0, 1] or null, "
+                             f"got {self.plateau_min_success}")
         if self.step_max_std is not None and not self.step_max_std > 0:
             raise ValueError(f"task {self.task}: step_max_std must be a positive std or null, got {self.step_max_std}")
         if self.step_min_std is None:

@@ -122,7 +122,8 @@ class StageMachine:
             return self._switch(Stage.RL_STEP, m, metric, rate, p.rl_success)
         if self.stage is Stage.GAIL_RL and p.rl_max_env_steps is not None and in_stage >= p.rl_max_env_steps:
             return self._switch(Stage.RL_STEP, m, "stage budget", in_stage, p.rl_max_env_steps)
-        if self.stage is Stage.RL_STEP:
+        floor_reached = p.plateau_min_success is None or (rate is not None and rate >= p.plateau_min_success)
+        if self.stage is Stage.RL_STEP and floor_reached:
             change = plateau_change(self.points, p.plateau_points)
             if change is not None and change <= p.plateau_tolerance:
                 return self._switch(Stage.DONE, m, "plateau", change, p.plateau_tolerance)

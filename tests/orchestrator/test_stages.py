@@ -230,6 +230,22 @@ def test_an_evaluation_switched_step_stage_ends_when_its_evaluations_stop_changi
     assert switch.metric == "plateau" and switch.target == "done"
 
 
+def test_a_plateau_below_its_floor_keeps_the_task_training():
+    """80 -> 85% of 20 episodes reads as a plateau (a change of 0.05); with a floor of 90% the
+    task trains on until its evaluations reach it and then stop changing."""
+    unfloored = StageMachine(EVALUATED, stage=Stage.RL_STEP)
+    assert unfloored.observe(Metrics(4000, 0, 0.1, 0.0, 100.0, evaluation=Evaluated(0.8, 80.0))) is None
+    assert unfloored.observe(Metrics(8000, 0, 0.1, 0.0, 100.0, evaluation=Evaluated(0.85, 80.0))).metric == "plateau"
+    machine = StageMachine(replace(EVALUATED, plateau_min_success=0.9), stage=Stage.RL_STEP)
+    for steps, rate in ((4000, 0.8), (8000, 0.85), (12_000, 0.95)):
+        assert machine.observe(Metrics(steps, 0, 0.1, 0.0, 100.0, evaluation=Evaluated(rate, 80.0))) is None, rate
+    assert machine.observe(Metrics(14_000, 0, 0.1, 0.0, 100.0)) is None, "no evaluation: no rate to read"
+    switch = machine.observe(Metrics(16_000, 0, 0.1, 0.0, 100.0, evaluation=Evaluated(0.95, 79.0)))
+    assert switch.metric == "plateau" and switch.target == "done"
+    with pytest.raises(ValueError, match="plateau_min_success"):
+        TaskPlan(1, plateau_min_success=1.5)
+
+
 def test_evaluation_switches_need_a_progress_interval():
     config = json.loads(OrchestratorConfig.preset_config("smoke").to_json())
     config["tasks"][0]["switch_on"] = "evaluation"
