@@ -122,12 +122,17 @@ class StageMachine:
             return self._switch(Stage.RL_STEP, m, metric, rate, p.rl_success)
         if self.stage is Stage.GAIL_RL and p.rl_max_env_steps is not None and in_stage >= p.rl_max_env_steps:
             return self._switch(Stage.RL_STEP, m, "stage budget", in_stage, p.rl_max_env_steps)
-        floor_reached = p.plateau_min_success is None or (rate is not None and rate >= p.plateau_min_success)
-        if self.stage is Stage.RL_STEP and floor_reached:
+        if self.stage is Stage.RL_STEP and self._plateau_floor_reached(rate):
             change = plateau_change(self.points, p.plateau_points)
             if change is not None and change <= p.plateau_tolerance:
                 return self._switch(Stage.DONE, m, "plateau", change, p.plateau_tolerance)
         return None
+
+    def _plateau_floor_reached(self, rate: float | None) -> bool:
+        """Whether the plateau test may end the task: its success (None: not read this update) is at
+        least `plateau_min_success`, where one is set."""
+        floor = self.plan.plateau_min_success
+        return floor is None or (rate is not None and rate >= floor)
 
     def _switch(self, target: Stage, m: Metrics, metric: str, value: float, threshold: float) -> Switch:
         return Switch(self.plan.task, self.stage.value, target.value, m.task_steps, metric, float(value), float(threshold))

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ms_rcgrasp.hold import HoldTest  # noqa: E402
 from ms_rcgrasp.objects.mug_family import (FAMILY_SIZES, LIFTS_FILE, MugParameters, candidates,  # noqa: E402
-                                           split_of, write_mug)
+                                           carried_every_time, lift_measurements, split_of, write_mug)
 from ms_rcgrasp.rl.evaluation import evaluate_expert  # noqa: E402
 
 FORMAT = 1
@@ -38,7 +38,7 @@ def measure(params: MugParameters, episodes: int) -> dict[str, int]:
         folder = Path(scratch) / params.name
         write_mug(params, folder)
         result = evaluate_expert(episodes, env_kwargs={"cup": str(folder), "target_frame": "grasp"}, hold=HoldTest())
-    return {"episodes": episodes, "grasped": round(result["success_rate"] * episodes), "held": result["held"]}
+    return {"episodes": episodes, "grasped": result["outcomes"]["success"], "held": result["held"]}
 
 
 def save(mugs: dict[str, dict[str, int]], episodes: int) -> None:
@@ -57,7 +57,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=3, help="expert grasps per mug (evaluation seeds 0..N-1)")
     parser.add_argument("--again", action="store_true", help="measure every candidate, even those on record")
     args = parser.parse_args()
-    known = {} if args.again or not LIFTS_FILE.is_file() else json.loads(LIFTS_FILE.read_text())["mugs"]
+    known = {} if args.again else lift_measurements()
     mugs, full = {}, {split: 0 for split in FAMILY_SIZES}
     for params in candidates():
         if all(full[split] >= size for split, size in FAMILY_SIZES.items()):
@@ -67,7 +67,7 @@ def main() -> None:
             continue
         verdict = known.get(params.name) or measure(params, args.episodes)
         mugs[params.name] = verdict
-        full[split] += verdict["held"] == verdict["episodes"]
+        full[split] += carried_every_time(verdict)
         print(f"{params.name} ({split}): held {verdict['held']} of {verdict['episodes']}  "
               f"[train {full['train']}/{FAMILY_SIZES['train']}, test {full['test']}/{FAMILY_SIZES['test']}]", flush=True)
         save(mugs, args.episodes)

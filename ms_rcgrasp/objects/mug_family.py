@@ -168,6 +168,11 @@ def lifted(params: MugParameters) -> bool:
     if verdict is None:
         raise ValueError(f"{params.name} has no lift measurement in {LIFTS_FILE}: the ranges or the stream "
                          f"changed, so run `python scripts/measure_mug_lifts.py` and commit its output")
+    return carried_every_time(verdict)
+
+
+def carried_every_time(verdict: dict[str, int]) -> bool:
+    """The family's rule on one measurement: every measured grasp carried the mug."""
     return verdict["held"] == verdict["episodes"]
 
 
