@@ -39,12 +39,17 @@ def test_the_goal_preset_is_the_quick_preset_with_task_2_and_the_whole_stage_lon
     assert goal == quick
 
 
-def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_task_2_whole_stage_and_pools_over_the_set():
-    """Its row (issue 33 b at a larger budget): the goal preset's Task 2 budget and whole stage,
-    and pools large enough that most of the 64 training mugs have states of their own (a Task 2
-    or 3 episode on a mug the pool has none for starts from the scripted stand-in instead)."""
+def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_task_2_a_longer_whole_stage_and_pools_over_the_set():
+    """Its row (issue 33 b at a larger budget): the goal preset's Task 2 budget, its selected whole
+    stage at twice the budget (over the family the policy underfits the training mugs as much as
+    the held-out ones), and pools large enough that most of the 64 training mugs have states of
+    their own (a Task 2 or 3 episode on a mug the pool has none for starts from the scripted
+    stand-in instead)."""
     family, family_goal, goal = (OrchestratorConfig.preset_config(n) for n in ("family", "family-goal", "goal"))
-    assert family_goal.whole == goal.whole and family_goal.pool_episodes >= 3 * 64
+    assert family_goal.whole.env_steps == 2 * goal.whole.env_steps and family_goal.pool_episodes >= 3 * 64
+    assert family_goal.whole.progress_every == 2 * goal.progress_every(phase_is_whole=True)
+    family_goal.whole.env_steps, family_goal.whole.progress_every = goal.whole.env_steps, goal.whole.progress_every
+    assert family_goal.whole == goal.whole
     assert family_goal.tasks[1] == goal.tasks[1] and family_goal.tasks[1].task == 2
     family_goal.preset, family_goal.whole, family_goal.pool_episodes = family.preset, family.whole, family.pool_episodes
     family_goal.tasks[1] = family.tasks[1]
