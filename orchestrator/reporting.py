@@ -196,6 +196,10 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
             where = "; ".join(f"task {t}: " + ", ".join(f"{n} {k}" for k, n in ended.items())
                               for t, ended in evaluation["failures_by_task"].items())
             lines.append(f"- where the failures were: {where}")
+        if evaluation.get("timeouts_by_task"):  # runs evaluated before timeouts were told apart have none
+            why = "; ".join(f"task {t}: " + ", ".join(f"{n} {k}" for k, n in kinds.items())
+                            for t, kinds in evaluation["timeouts_by_task"].items())
+            lines.append(f"- why the timeouts ran out of steps: {why}")
         if before_whole:
             lines.append(f"- before the whole-motion stage (the per-task policies chained, first "
                          f"{before_whole['episodes']} of these seeds): {before_whole['success_rate']:.1%} success, "

@@ -7,7 +7,8 @@ rows, so every run is judged on the same episodes: the chained env for `rcgrasp 
 task's env for `rcgrasp learn-task --eval-episodes` (the 100-episode success window of training is too
 noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
 (`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it, and
-`hold_placement` where the held and the dropped grasps closed (mean absolute offsets). The
+`hold_placement` where the held and the dropped grasps closed (mean absolute offsets);
+`timeouts_by_task` why the timeouts ran out of steps (`failures.py`). The
 video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privileged IK expert
 (`ms_rcgrasp.scripted`) on the same episodes: the reference a learned policy is read against.
 """
@@ -28,6 +29,7 @@ from ..seeds import EVALUATION, SeedRange
 from ..tasks import CHAINED_ENV_ID
 from ..tasks.grasp_env import TASK_FAILURES
 from ..tasks.task_envs import with_time_limit
+from .failures import TimeoutWatch, failures_by_task, timeouts_by_task
 from .policy import RecurrentPolicy
 OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away", "dropped", "timeout")
 """how an episode ended: success, the failure that ended the task it was in, or the step limit"""
@@ -65,9 +67,12 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
     start, steps, completed, unestimated = True, 0, 0, 0
     perceived = "target_estimated" in info  # `target_source="perceived"`: count what the policy saw
     started_unestimated = perceived and not bool(info["target_estimated"])
+    watch = TimeoutWatch()
     while True:
-        obs, _, terminated, truncated, info = env.step(act(obs, task, start))
+        action = act(obs, task, start)
+        obs, _, terminated, truncated, info = env.step(action)
         steps += 1
+        watch.observe(env)
         unestimated += int(perceived and not bool(info["target_estimated"]))
         next_task = 1 if single_policy else int(info["next_task"])
         completed += int(bool(info.get("task_success", False)))
@@ -76,6 +81,8 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
             result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
                           seed=seed, task_steps=_task_steps(info),
                           failed_in=None if info["success"] else sequence[min(completed, len(sequence) - 1)])
+            if result["outcome"] == "timeout":
+                result["timeout_kind"] = watch.kind(env, action)
             if perceived:
                 result.update(unestimated_steps=unestimated, started_unestimated=started_unestimated)
             if hold is not None and result["success"] and sequence[-1] == 3:
@@ -306,23 +313,13 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
                                 for group in ("held", "dropped")})
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
-                outcomes=outcomes, failures_by_task=_failures_by_task(results),
+                outcomes=outcomes, failures_by_task=failures_by_task(results), timeouts_by_task=timeouts_by_task(results),
                 failed_seeds=[r["seed"] for r in results if not r["success"]], mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
                 mean_success_task_steps=_mean_task_steps(successes),
                 env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps,
                 **_perceived_counts(results))
-
-
-def _failures_by_task(results: list[dict]) -> dict[str, dict[str, int]]:
-    """How the failed episodes ended, by the task each failed in: where a chain breaks."""
-    failures: dict[str, dict[str, int]] = {}
-    for r in results:
-        if not r["success"]:
-            by_outcome = failures.setdefault(str(r["failed_in"]), {})
-            by_outcome[r["outcome"]] = by_outcome.get(r["outcome"], 0) + 1
-    return dict(sorted(failures.items()))
 
 
 def _mean_task_steps(successes: list[dict]) -> list[float] | None:

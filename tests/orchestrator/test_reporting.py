@@ -52,7 +52,9 @@ def test_the_report_gives_each_tasks_share_of_a_chained_success(tmp_path):
 def test_the_report_says_which_task_each_failure_happened_in(tmp_path):
     evaluation = dict(env="RCGrasp-Grasp-v1", episodes=4, success_rate=0.25, mean_steps=150.0, mean_success_steps=90.0,
                       demo_mean_steps=240.0, mean_tasks_completed=1.0, mean_success_task_steps=None,
-                      failures_by_task={"1": {"timeout": 2}, "2": {"collided_target": 1}})
+                      failures_by_task={"1": {"timeout": 2}, "2": {"collided_target": 1}},
+                      timeouts_by_task={"1": {"joint_limit": 1, "stalled": 1}})
     report = write_report(tmp_path, "run", [], evaluation, [], []).read_text()
     assert "- where the failures were: task 1: 2 timeout; task 2: 1 collided_target" in report
+    assert "- why the timeouts ran out of steps: task 1: 1 joint_limit, 1 stalled" in report
     assert "where the failures" not in write_report(tmp_path, "run", [], {**evaluation, "failures_by_task": {}}, [], []).read_text()

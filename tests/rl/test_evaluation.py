@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from ms_rcgrasp.rl.evaluation import OUTCOMES, _failures_by_task, _outcome, evaluate, evaluate_expert
+from ms_rcgrasp.rl.evaluation import OUTCOMES, _outcome, evaluate, evaluate_expert
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 from ms_rcgrasp.seeds import EVALUATION, TEST
 
@@ -92,16 +92,8 @@ def test_evaluation_seeds_come_from_the_named_range():
     test = evaluate({1: policy}, seeds=TEST, first=5, **kwargs)
     assert test["seed_range"] == "test" and test["first_seed"] == TEST.start + 5
     assert test["failures_by_task"] == {"1": {"timeout": 1}}, "3 steps cannot face the grasp: Task 1 timed out"
+    assert sum(test["timeouts_by_task"]["1"].values()) == 1, "the timeout says why it ran out of steps"
     assert test["failed_seeds"] == [TEST.start + 5], "a failure can be replayed (and filmed) from its seed"
-
-
-def test_failures_are_counted_by_the_task_they_happened_in():
-    records = [dict(success=True, failed_in=None, outcome="success"),
-               dict(success=False, failed_in=2, outcome="collided_target"),
-               dict(success=False, failed_in=1, outcome="timeout"),
-               dict(success=False, failed_in=2, outcome="collided_target"),
-               dict(success=False, failed_in=3, outcome="dropped")]
-    assert _failures_by_task(records) == {"1": {"timeout": 1}, "2": {"collided_target": 2}, "3": {"dropped": 1}}
 
 
 def test_the_expert_grasps_are_lift_tested_and_hold():
