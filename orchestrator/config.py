@@ -1,6 +1,6 @@
 """The curriculum's configuration: per-task stage thresholds, the paper's adaptive reward
 schedules, the whole-motion stage, budgets and intervals. Presets are JSON files in
-`orchestrator/presets/` (`smoke`, `quick`, `family`, `goal`, `goal-pools`, `goal-precision`, `paper`; a preset
+`orchestrator/presets/` (`smoke`, `quick`, `family`, `family-goal`, `family-centered`, `goal`, `goal-pools`, `goal-precision`, `paper`; a preset
 may extend another, `config_files`) read into these dataclasses; unknown keys are errors, like the
 training config they embed."""
 

@@ -10,7 +10,7 @@ from ms_rcgrasp.rl.variants import policy_variant
 from orchestrator.config import OrchestratorConfig
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "family", "family-goal", "goal", "goal-pools", "goal-precision", "paper"])
+@pytest.mark.parametrize("name", ["smoke", "quick", "family", "family-goal", "family-centered", "goal", "goal-pools", "goal-precision", "paper"])
 def test_every_shipped_preset_runs_a_learned_policy(name):
     """The IK hint and the residual are options a user names (`--policy`), never a preset's default."""
     assert policy_variant(OrchestratorConfig.preset_config(name).train.policy_variant).learned
@@ -54,6 +54,18 @@ def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_task_
     family_goal.preset, family_goal.whole, family_goal.pool_episodes = family.preset, family.whole, family.pool_episodes
     family_goal.tasks[1] = family.tasks[1]
     assert family_goal == family
+
+
+def test_the_family_centered_preset_is_35f5c18s_family_goal_with_task_3s_centred_success_bonus():
+    """One lever against the 35f5c18 row: the goal preset's whole stage, and Task 3 paid at success
+    for closing near the grasp point (the family's dropped grasps closed 11.7 mm along the bar,
+    the held ones 5.2 mm); the whole stage's next-task reward passes that on to Task 2."""
+    centered, family_goal, goal = (OrchestratorConfig.preset_config(n) for n in ("family-centered", "family-goal", "goal"))
+    assert centered.whole == goal.whole
+    assert centered.train.env.kwargs["reward_weights"]["3"] == {"centered_success": 50.0}
+    del centered.train.env.kwargs["reward_weights"]["3"]
+    centered.preset, centered.whole = family_goal.preset, family_goal.whole
+    assert centered == family_goal
 
 
 def test_the_pools_preset_is_the_goal_preset_with_tasks_2_and_3_started_from_more_end_states():
