@@ -168,6 +168,11 @@ def _per_task(evaluation: dict) -> str:
     return f"; per task {' / '.join(f'{s:.1f}' for s in steps)}" if steps and len(steps) > 1 else ""
 
 
+def _counts_by_task(counts: dict[str, dict[str, int]]) -> str:
+    """`{"1": {"timeout": 2}, "2": {...}}` as "task 1: 2 timeout; task 2: ..."."""
+    return "; ".join(f"task {t}: " + ", ".join(f"{n} {k}" for k, n in by_value.items()) for t, by_value in counts.items())
+
+
 def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: dict | None, notes: list[str],
                  plots: list[Path], before_whole: dict | None = None, variant: str | None = None) -> Path:
     lines = [f"# {title}", ""]
@@ -192,14 +197,11 @@ def write_report(run_dir: Path, title: str, switches: list[dict], evaluation: di
         if "outcomes" in evaluation:  # runs evaluated before outcomes were tallied have none
             ended = ", ".join(f"{n} {k}" for k, n in evaluation["outcomes"].items() if n)
             lines.append(f"- how the episodes ended: {ended}")
-        if evaluation.get("failures_by_task"):  # runs evaluated before it was tallied have none
-            where = "; ".join(f"task {t}: " + ", ".join(f"{n} {k}" for k, n in ended.items())
-                              for t, ended in evaluation["failures_by_task"].items())
-            lines.append(f"- where the failures were: {where}")
-        if evaluation.get("timeouts_by_task"):  # runs evaluated before timeouts were told apart have none
-            why = "; ".join(f"task {t}: " + ", ".join(f"{n} {k}" for k, n in kinds.items())
-                            for t, kinds in evaluation["timeouts_by_task"].items())
-            lines.append(f"- why the timeouts ran out of steps: {why}")
+        # runs evaluated before these were tallied have none
+        for key, heading in (("failures_by_task", "where the failures were"),
+                             ("timeouts_by_task", "why the timeouts ran out of steps")):
+            if evaluation.get(key):
+                lines.append(f"- {heading}: {_counts_by_task(evaluation[key])}")
         if before_whole:
             lines.append(f"- before the whole-motion stage (the per-task policies chained, first "
                          f"{before_whole['episodes']} of these seeds): {before_whole['success_rate']:.1%} success, "

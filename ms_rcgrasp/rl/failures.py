@@ -1,10 +1,8 @@
 """How failed evaluation episodes ended, by the task each failed in, and why a timeout ran out of steps.
 
-A timeout is the commonest failure of the chained policy over the mug family and says nothing by
-itself: the arm may be pressed against a joint limit (the grasp needs the other IK branch), at
-rest short of the task (the deterministic policy's mean is zero in a state it never learned to
-leave), or still moving (too slow). `TimeoutWatch` tells these apart from the last steps of an
-episode, so a lever can be chosen for the failure it addresses.
+A timeout alone does not say what to fix: the arm pressed against a joint limit (the pose wants
+the other IK branch), at rest short of the task, or still moving (too slow). `TimeoutWatch` tells
+these apart from an episode's last steps.
 """
 
 from __future__ import annotations
