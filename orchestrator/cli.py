@@ -55,7 +55,7 @@ def _train_or_resume(args: argparse.Namespace) -> int:
 def add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="the paper's curriculum end to end: demos, Tasks 1-3 in stages, whole motion, "
                                      "evaluation, report (resumable)")
-    p.add_argument("--preset", default="quick", help="quick (the README's main job), family (quick over the training mugs), goal (quick with a longer selected whole stage), family-goal, family-centered (35f5c18's family-goal with Task 3's centred-success bonus), goal-pools (goal with 4x the pools), goal-precision, paper, smoke")
+    p.add_argument("--preset", default="quick", help="quick (the README's main job), family (quick over the training mugs), goal (quick with a longer selected whole stage), family-goal, family-centered (family-goal with Task 3's centred-success bonus), goal-pools (goal with 4x the pools), goal-precision, paper, smoke")
     p.add_argument("--config", help="an orchestrator config JSON instead of a preset")
     p.add_argument("--run-dir", help="the run directory (checkpoints, metrics, plots, report)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")

@@ -56,15 +56,14 @@ def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_task_
     assert family_goal == family
 
 
-def test_the_family_centered_preset_is_35f5c18s_family_goal_with_task_3s_centred_success_bonus():
-    """One lever against the 35f5c18 row: the goal preset's whole stage, and Task 3 paid at success
-    for closing near the grasp point (the family's dropped grasps closed 11.7 mm along the bar,
-    the held ones 5.2 mm); the whole stage's next-task reward passes that on to Task 2."""
-    centered, family_goal, goal = (OrchestratorConfig.preset_config(n) for n in ("family-centered", "family-goal", "goal"))
-    assert centered.whole == goal.whole
+def test_the_family_centered_preset_is_the_family_goal_preset_with_task_3s_centred_success_bonus():
+    """One lever against the family-goal rows: Task 3 paid at success for closing near the grasp
+    point (the family's dropped grasps closed 11.7 mm along the bar, the held ones 5.2 mm); the
+    whole stage's next-task reward passes that on to Task 2."""
+    centered, family_goal = (OrchestratorConfig.preset_config(n) for n in ("family-centered", "family-goal"))
     assert centered.train.env.kwargs["reward_weights"]["3"] == {"centered_success": 50.0}
     del centered.train.env.kwargs["reward_weights"]["3"]
-    centered.preset, centered.whole = family_goal.preset, family_goal.whole
+    centered.preset = family_goal.preset
     assert centered == family_goal
 
 
