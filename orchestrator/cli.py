@@ -29,8 +29,9 @@ def _train_or_resume(args: argparse.Namespace) -> int:
     from .run import Orchestrator
 
     if args.resume:
-        if args.policy:
-            raise SystemExit("rcgrasp train: a run keeps the policy variant it started with; --policy needs a new --run-dir")
+        if args.policy or args.seed is not None:
+            raise SystemExit("rcgrasp train: a run keeps the policy variant and seed it started with; --policy and "
+                             "--seed need a new --run-dir")
         orchestrator = Orchestrator.resume(args.resume, trust_checkpoint=args.trust_checkpoint, listen=args.listen,
                                            workers=args.workers, security=security_from_arguments(args))
     else:
@@ -39,17 +40,25 @@ def _train_or_resume(args: argparse.Namespace) -> int:
         if (Path(args.run_dir) / "checkpoint.pt").exists():
             raise SystemExit(f"rcgrasp train: {args.run_dir} holds a run already; continue it with --resume "
                              f"{args.run_dir} or pick another --run-dir (nothing was touched)")
-        config = OrchestratorConfig.load(args.config) if args.config else OrchestratorConfig.preset_config(args.preset)
-        if args.experiment or args.policy:
-            data = json.loads(config.to_json())
-            data["experiment"] = args.experiment or data["experiment"]
-            data["train"]["policy_variant"] = args.policy or data["train"]["policy_variant"]
-            config = OrchestratorConfig.from_dict(data)
-        orchestrator = Orchestrator(config, args.run_dir, demos=args.demos, listen=args.listen, workers=args.workers,
+        orchestrator = Orchestrator(train_config(args), args.run_dir, demos=args.demos, listen=args.listen, workers=args.workers,
                                     security=security_from_arguments(args))
     report = orchestrator.run()
     print(report.read_text())
     return 0
+
+
+def train_config(args: argparse.Namespace) -> OrchestratorConfig:
+    """The preset or `--config` file with the command line's `--experiment`, `--policy` and `--seed`."""
+    config = OrchestratorConfig.load(args.config) if args.config else OrchestratorConfig.preset_config(args.preset)
+    if args.seed is not None and args.seed < 0:
+        raise SystemExit(f"rcgrasp train: --seed must be >= 0, got {args.seed}")
+    if not (args.experiment or args.policy or args.seed is not None):
+        return config
+    data = json.loads(config.to_json())
+    data["experiment"] = args.experiment or data["experiment"]
+    data["train"]["policy_variant"] = args.policy or data["train"]["policy_variant"]
+    data["train"]["seed"] = data["train"]["seed"] if args.seed is None else args.seed
+    return OrchestratorConfig.from_dict(data)
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:
@@ -63,6 +72,8 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", choices=sorted(POLICY_VARIANTS),
                    help="policy variant (default: the preset's): pose63 / pose63+rel are learned policies; hint and "
                         "residual put the teleop IK law among the inputs or in the action path (labelled helpers)")
+    p.add_argument("--seed", type=int, help="the training seed (default: the preset's, 0): policies, workers' "
+                                           "episodes and sampling; the demo, evaluation and test seeds stay fixed")
     p.add_argument("--workers", type=int, help="local rollout workers (default: the preset's; 0: remote only)")
     p.add_argument("--demos", help="an existing demo set (default: record the preset's with the scripted operator)")
     p.add_argument("--listen", help="learner endpoint for remote workers, e.g. tcp/0.0.0.0:7447 (default: a free "

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from orchestrator.cli import build_parser
+from orchestrator.cli import build_parser, train_config
 
 
 def test_help_lists_every_subcommand_with_help_text():
@@ -27,6 +27,24 @@ def test_help_lists_every_subcommand_with_help_text():
 def test_unknown_benchmark_is_rejected():
     with pytest.raises(SystemExit):
         build_parser().parse_args(["bench", "nonexistent"])
+
+
+def test_train_takes_the_seed_and_variant_from_the_command_line_over_the_preset():
+    args = build_parser().parse_args(["train", "--preset", "family-centered", "--seed", "3", "--policy", "pose63",
+                                      "--run-dir", "runs/x"])
+    config = train_config(args)
+    assert config.train.seed == 3 and config.train.policy_variant == "pose63"
+    assert config.preset == "family-centered" and config.whole.env_steps == 491_520  # the rest is the preset's
+    default = train_config(build_parser().parse_args(["train", "--preset", "family-centered", "--run-dir", "runs/x"]))
+    assert default.train.seed == 0
+
+
+def test_train_rejects_a_negative_seed_and_a_seed_for_a_resumed_run(tmp_path):
+    with pytest.raises(SystemExit, match="--seed must be >= 0"):
+        train_config(build_parser().parse_args(["train", "--seed", "-1", "--run-dir", "runs/x"]))
+    args = build_parser().parse_args(["train", "--resume", str(tmp_path), "--seed", "2"])
+    with pytest.raises(SystemExit, match="keeps the policy variant and seed"):
+        args.func(args)
 
 
 HANG_GUARD_S = 1800
