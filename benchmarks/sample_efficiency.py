@@ -21,7 +21,6 @@ it is refused.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -76,13 +75,7 @@ def steps_to(rows: list[dict], phases: set[str], success: float) -> int | None:
 def preset_config(preset: str, experiment: str, variant: str | None, seed: int | None,
                   config_file: Path | None = None) -> OrchestratorConfig:
     base = OrchestratorConfig.load(config_file) if config_file else OrchestratorConfig.preset_config(preset)
-    data = json.loads(base.to_json())
-    data["experiment"] = experiment
-    if variant:
-        data["train"]["policy_variant"] = variant
-    if seed is not None:
-        data["train"]["seed"] = seed
-    return OrchestratorConfig.from_dict(data)
+    return base.overridden(experiment, variant, seed)
 
 
 def run_experiment(config: OrchestratorConfig, run_dir: Path, demos: str | None,

@@ -49,16 +49,10 @@ def _train_or_resume(args: argparse.Namespace) -> int:
 
 def train_config(args: argparse.Namespace) -> OrchestratorConfig:
     """The preset or `--config` file with the command line's `--experiment`, `--policy` and `--seed`."""
-    config = OrchestratorConfig.load(args.config) if args.config else OrchestratorConfig.preset_config(args.preset)
     if args.seed is not None and args.seed < 0:
         raise SystemExit(f"rcgrasp train: --seed must be >= 0, got {args.seed}")
-    if not (args.experiment or args.policy or args.seed is not None):
-        return config
-    data = json.loads(config.to_json())
-    data["experiment"] = args.experiment or data["experiment"]
-    data["train"]["policy_variant"] = args.policy or data["train"]["policy_variant"]
-    data["train"]["seed"] = data["train"]["seed"] if args.seed is None else args.seed
-    return OrchestratorConfig.from_dict(data)
+    config = OrchestratorConfig.load(args.config) if args.config else OrchestratorConfig.preset_config(args.preset)
+    return config.overridden(args.experiment, args.policy, args.seed)
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:

@@ -292,6 +292,15 @@ class OrchestratorConfig:
         """A config file, its `extends` chain resolved (`config_files`)."""
         return cls.from_dict(read_config_file(path))
 
+    def overridden(self, experiment: str | None = None, policy_variant: str | None = None,
+                   seed: int | None = None) -> "OrchestratorConfig":
+        """A copy with the command line's choices (None: keep this config's), validated as a file would be."""
+        data = json.loads(self.to_json())
+        data["experiment"] = experiment or data["experiment"]
+        data["train"]["policy_variant"] = policy_variant or data["train"]["policy_variant"]
+        data["train"]["seed"] = data["train"]["seed"] if seed is None else seed
+        return OrchestratorConfig.from_dict(data)
+
     @classmethod
     def preset_config(cls, name: str) -> "OrchestratorConfig":
         path = preset_path(name)

@@ -58,8 +58,7 @@ def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_task_
 
 def test_the_family_centered_preset_is_the_family_goal_preset_with_task_3s_centred_success_bonus():
     """One lever against the family-goal rows: Task 3 paid at success for closing near the grasp
-    point (the family's dropped grasps closed 11.7 mm along the bar, the held ones 5.2 mm); the
-    whole stage's next-task reward passes that on to Task 2."""
+    point, which the whole stage's next-task reward passes on to Task 2."""
     centered, family_goal = (OrchestratorConfig.preset_config(n) for n in ("family-centered", "family-goal"))
     assert centered.train.env.kwargs["reward_weights"]["3"] == {"centered_success": 50.0}
     del centered.train.env.kwargs["reward_weights"]["3"]
