@@ -56,15 +56,19 @@ def test_the_family_goal_preset_is_the_family_preset_with_the_goal_presets_task_
     assert family_goal == family
 
 
-def test_the_family_centered_preset_is_the_family_goal_preset_with_a_centred_bonus_and_a_mug_per_episode():
-    """Two levers against the family-goal rows: Task 3 paid at success for closing near the grasp
-    point, which the whole stage's next-task reward passes on to Task 2; and a training env that
-    draws a new mug every episode, so one update's batch spans many shapes, not a few."""
+def test_the_family_centered_preset_is_the_family_goal_preset_with_a_centred_bonus_a_mug_per_episode_and_a_slower_whole_stage():
+    """Three levers against the family-goal rows: Task 3 paid at success for closing near the grasp
+    point, which the whole stage's next-task reward passes on to Task 2; a training env that draws
+    a new mug every episode, so one update's batch spans many shapes, not a few; and a whole stage
+    at a third of the goal preset's learning rate, so that its policies move by what many batches
+    over the family agree on."""
     centered, family_goal = (OrchestratorConfig.preset_config(n) for n in ("family-centered", "family-goal"))
     assert centered.train.env.kwargs["reward_weights"]["3"] == {"centered_success": 50.0}
     assert centered.train.env.kwargs["reconfiguration_freq"] == 1 < family_goal.train.env.kwargs["reconfiguration_freq"]
     del centered.train.env.kwargs["reward_weights"]["3"]
     centered.train.env.kwargs["reconfiguration_freq"] = family_goal.train.env.kwargs["reconfiguration_freq"]
+    assert centered.whole.lr_factor == pytest.approx(family_goal.whole.lr_factor / 3)
+    centered.whole.lr_factor = family_goal.whole.lr_factor
     centered.preset = family_goal.preset
     assert centered == family_goal
 
