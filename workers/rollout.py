@@ -79,6 +79,11 @@ class WorkerStopped(Exception):
     """Asked to stop (signal, or the launcher gone) before the learner answered."""
 
 
+class PhaseMoved(Exception):
+    """The learner served another run config while this worker started a phase on the one it
+    fetched: a `stop` or env override sent before it listened for them may have passed it by."""
+
+
 class RolloutWorker:
     def __init__(self, config: WorkerConfig):
         self.config = config
@@ -97,25 +102,40 @@ class RolloutWorker:
         """monotonic time until which the learner asked this worker not to step (`Pause`)"""
 
     # ------------------------------------------------------------------ startup queries
-    def _query(self, key: str, what: str) -> bytes:
+    def _query(self, key: str, what: str, phase_config: bytes | None = None) -> bytes:
+        """The learner's answer on `key`, asked again until it comes. `phase_config`: the run
+        config this worker's phase was built from; while the answer waits, a learner serving
+        another one raises `PhaseMoved` (the phase it is for has ended)."""
         timeout = self.config.connect_timeout_s
         deadline = float("inf") if timeout is None else time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.stop_requested.is_set() or self._orphaned():
                 raise WorkerStopped(f"stopped while waiting for the {what}")
-            for reply in self.session.get(key, timeout=2.0):
-                if reply.ok is not None:
-                    return reply.ok.payload.to_bytes()
+            answer = self._answer(key)
+            if answer is not None:
+                return answer
+            if phase_config is not None and self._answer(config_key(self.config.run)) not in (None, phase_config):
+                raise PhaseMoved(f"the learner's run config changed while waiting for the {what}")
             time.sleep(0.5)
         raise TimeoutError(f"no learner answered for the {what} on {key} within {self.config.connect_timeout_s:.0f} s: "
                            f"is the learner of run {self.config.run!r} running, and do the endpoints "
                            f"{self.config.zenoh.connect or self.config.zenoh.listen} reach it?")
 
-    def fetch_config(self) -> TrainConfig:
-        return TrainConfig.from_json(self._query(config_key(self.config.run), "run config").decode())
+    def _answer(self, key: str) -> bytes | None:
+        for reply in self.session.get(key, timeout=2.0):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+        return None
 
-    def _fetch_weights(self, task: int) -> WeightsMessage:
-        message = decode(self._query(weights_key(self.config.run, task), f"task {task} weights"), expect="weights")
+    def fetch_config(self) -> TrainConfig:
+        return TrainConfig.from_json(self._fetch_config_bytes().decode())
+
+    def _fetch_config_bytes(self) -> bytes:
+        return self._query(config_key(self.config.run), "run config")
+
+    def _fetch_weights(self, task: int, phase_config: bytes) -> WeightsMessage:
+        message = decode(self._query(weights_key(self.config.run, task), f"task {task} weights", phase_config),
+                         expect="weights")
         if message.task != task:
             raise MessageError(f"asked for task {task} weights, got task {message.task}")
         return message
@@ -131,6 +151,9 @@ class RolloutWorker:
             except WorkerStopped as exc:
                 log.info("worker %s: %s", self.config.worker_id, exc)
                 return steps
+            except PhaseMoved as exc:
+                log.info("worker %s: %s; starting again on the new one", self.config.worker_id, exc)
+                continue
             if not self.restart_requested.is_set() or self._orphaned():
                 return steps
             self.restart_requested.clear()
@@ -138,7 +161,12 @@ class RolloutWorker:
             log.info("worker %s: the run moves on; fetching its new config", self.config.worker_id)
 
     def _run_phase(self) -> int:
-        run_config = self.fetch_config()
+        """One phase: build the env and policies from the learner's config, listen for its
+        weights and controls, then collect. The config is asked for again once this worker
+        listens: a learner that serves another one by then has ended the phase (its `stop` may
+        have come before the subscription), and the worker starts over on the new config."""
+        served = self._fetch_config_bytes()
+        run_config = TrainConfig.from_json(served.decode())
         torch.set_num_threads(run_config.torch_threads)
         env = make_env(run_config.env)
         seed = self.config.seed if self.config.seed is not None else run_config.seed + zlib.crc32(self.config.worker_id.encode()) % 100_000
@@ -148,51 +176,59 @@ class RolloutWorker:
                                      single_policy=run_config.single_policy,
                                      start_sampler=sampler_for(run_config, tasks, seed),
                                      start_replay=replay_for(run_config, env, seed))
-        for task in collector.tasks:
-            weights = self._fetch_weights(task)
-            collector.set_weights(task, weights.policy_version, weights.arrays)
         run, me = self.config.run, self.certificate
         publisher = self.session.declare_publisher(trajectory_key(run, me, self.config.worker_id), **RELIABLE)
         heartbeat = self.session.declare_publisher(heartbeat_key(run, me, self.config.worker_id), **RELIABLE)
         subs = [self.session.declare_subscriber(weights_key(run), self._on_weights),
                 self.session.declare_subscriber(control_key(run), self._on_control)]
-        log.info("worker %s: %s, tasks %s, versions %s", self.config.worker_id, run_config.env.env_id, collector.tasks,
-                 collector.versions)
-        self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
-        self.chunks_sent, self.paused_until = 0, 0.0  # a pause ends with its phase
-        start = last_beat = time.monotonic()
         try:
-            while not self.stop_requested.is_set():
-                self._apply_controls(env, collector)
-                self._apply_weights(collector)
-                if time.monotonic() < self.paused_until:
-                    time.sleep(PAUSED_POLL_S)
-                    chunks = []
-                else:
-                    collector.step()
-                    chunks = collector.take_chunks()
-                if chunks:
-                    t0 = time.perf_counter()
-                    for chunk in chunks:
-                        publisher.put(encode(chunk))
-                    self.timing["encode_publish_s"] += time.perf_counter() - t0
-                    self.chunks_sent += len(chunks)
-                now = time.monotonic()
-                if now - last_beat >= self.config.heartbeat_s or (chunks and self.chunks_sent == len(chunks)):
-                    self._beat(heartbeat, collector, now - start)
-                    last_beat = now
-                    if self._orphaned():
-                        break
-                if self.config.max_steps is not None and collector.env_steps >= self.config.max_steps:
-                    break
-            self._beat(heartbeat, collector, time.monotonic() - start)
+            for task in collector.tasks:
+                weights = self._fetch_weights(task, served)
+                collector.set_weights(task, weights.policy_version, weights.arrays)
+            if self._fetch_config_bytes() != served:
+                raise PhaseMoved("the learner's run config changed while this worker started")
+            log.info("worker %s: %s, tasks %s, versions %s", self.config.worker_id, run_config.env.env_id,
+                     collector.tasks, collector.versions)
+            self._collect(env, collector, publisher, heartbeat)
         finally:
             for entity in (*subs, publisher, heartbeat):
                 entity.undeclare()
+            with self._lock:  # nothing of this phase reaches the next one
+                self._controls, self._latest_weights = [], {}
             env.close()
         log.info("worker %s: %d env steps, %d chunks, phase over", self.config.worker_id, collector.env_steps,
                  self.chunks_sent)
         return collector.env_steps
+
+    def _collect(self, env, collector: RolloutCollector, publisher, heartbeat) -> None:
+        """Step, publish chunks and beat until stopped (or `max_steps`), following the controls."""
+        self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
+        self.chunks_sent, self.paused_until = 0, 0.0  # a pause ends with its phase
+        start = last_beat = time.monotonic()
+        while not self.stop_requested.is_set():
+            self._apply_controls(env, collector)
+            self._apply_weights(collector)
+            if time.monotonic() < self.paused_until:
+                time.sleep(PAUSED_POLL_S)
+                chunks = []
+            else:
+                collector.step()
+                chunks = collector.take_chunks()
+            if chunks:
+                t0 = time.perf_counter()
+                for chunk in chunks:
+                    publisher.put(encode(chunk))
+                self.timing["encode_publish_s"] += time.perf_counter() - t0
+                self.chunks_sent += len(chunks)
+            now = time.monotonic()
+            if now - last_beat >= self.config.heartbeat_s or (chunks and self.chunks_sent == len(chunks)):
+                self._beat(heartbeat, collector, now - start)
+                last_beat = now
+                if self._orphaned():
+                    break
+            if self.config.max_steps is not None and collector.env_steps >= self.config.max_steps:
+                break
+        self._beat(heartbeat, collector, time.monotonic() - start)
 
     @property
     def certificate(self) -> str:
