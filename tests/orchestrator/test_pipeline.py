@@ -26,9 +26,33 @@ pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _train(args: list[str], **kwargs) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "orchestrator", "train", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True, **kwargs)
+RUN_TIMEOUT_S = 480
+"""below pytest-timeout's 600 s, so that a run that hangs is killed with its output in the failure"""
+
+
+def _train(args: list[str], log: Path) -> subprocess.Popen:
+    """`rcgrasp train ARGS` in its own process group, its output in `log` (a pipe nobody reads
+    while the test polls would fill and stall the run)."""
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "train", *args], stdout=out,
+                                stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc.log_path = log
+    return proc
+
+
+def _finished(proc: subprocess.Popen, timeout_s: float = RUN_TIMEOUT_S) -> None:
+    """Wait for the run; a failure with its output's tail if it did not exit 0 (or hung)."""
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        pytest.fail(f"the run did not end within {timeout_s} s; its output ends:\n{_tail(proc)}")
+    assert proc.returncode == 0, _tail(proc)
+
+
+def _tail(proc: subprocess.Popen, chars: int = 6000) -> str:
+    return proc.log_path.read_text(errors="replace").replace("\r", "\n")[-chars:]
 
 
 @pytest.fixture(scope="module")
@@ -36,9 +60,9 @@ def smoke_run(tmp_path_factory, recorded_demos):
     """A finished smoke run whose demo set lies inside its run directory (as `make run` records it)."""
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
     shutil.copytree(recorded_demos[0], run_dir / "demos")
-    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(run_dir / "demos")])
-    out, _ = proc.communicate(timeout=600)
-    assert proc.returncode == 0, out[-3000:]
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(run_dir / "demos")],
+                  run_dir.parent / "train.log")
+    _finished(proc)
     return run_dir
 
 
@@ -150,9 +174,8 @@ def _step_stage_start(switches: list[dict], task: int) -> int:
 def test_the_rl_only_baseline_trains_one_policy_on_the_undivided_motion(tmp_path, recorded_demos):
     run_dir = tmp_path / "rl-only"
     proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0]),
-                   "--experiment", "rl-only"])
-    out, _ = proc.communicate(timeout=600)
-    assert proc.returncode == 0, out[-3000:]
+                   "--experiment", "rl-only"], tmp_path / "train.log")
+    _finished(proc)
     rows = read_rows(run_dir / "metrics.csv")
     assert {r["phase"] for r in rows} == {"baseline"} and {r["task"] for r in rows} == {"1"}
     data = torch.load(run_dir / "checkpoint.pt", weights_only=True)
@@ -185,7 +208,7 @@ def _stats(run_dir, task: int, env_steps: int) -> list[dict]:
 
 def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_demos):
     run_dir = tmp_path / "run"
-    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])])
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])], tmp_path / "train.log")
     deadline = time.monotonic() + 400
     try:
         while time.monotonic() < deadline:  # wait for a checkpoint inside Task 2 (not at a phase boundary)
@@ -214,9 +237,8 @@ def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_dem
                                                           learner_state["updates"])
         for name, value in learner_state["policy"].items():
             torch.testing.assert_close(tl.policy.state_dict()[name], value)
-    proc = _train(["--resume", str(run_dir)])
-    out, _ = proc.communicate(timeout=600)
-    assert proc.returncode == 0, out[-3000:]
+    proc = _train(["--resume", str(run_dir)], tmp_path / "resume.log")
+    _finished(proc)
     switches = [json.loads(line) for line in (run_dir / "switches.jsonl").read_text().splitlines()]
     assert [s["target"] for s in switches if s["task"] == 1] == ["gail+rl", "rl+step", "done"]  # not redone
     assert [s["target"] for s in switches if s["task"] == 3][-1] == "done"
@@ -269,9 +291,9 @@ def test_an_evaluation_switched_run_counts_its_evaluations_and_keeps_the_whole_s
     path = tmp_path / "config.json"
     path.write_text(json.dumps(config))
     run_dir = tmp_path / "run"
-    proc = _train(["--config", str(path), "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])])
-    out, _ = proc.communicate(timeout=600)
-    assert proc.returncode == 0, out[-3000:]
+    proc = _train(["--config", str(path), "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])],
+                  tmp_path / "train.log")
+    _finished(proc)
     state = torch.load(run_dir / "checkpoint.pt", weights_only=True)["state"]
     progress = [json.loads(line) for line in (run_dir / "progress.jsonl").read_text().splitlines()]
     assert progress == state["progress"] and {p["phase"] for p in progress} >= {"task1", "task2", "task3", "whole"}
