@@ -14,10 +14,12 @@ T = TypeVar("T")
 
 
 def read_json_object(path: Path, what: str, hint: str = "") -> dict:
-    """The JSON object in `path`; a truncated file or another JSON value is a ValueError naming
-    the file and `what` it should hold (`hint`: what the reader should do about it)."""
+    """The JSON object in `path`; a missing or truncated file or another JSON value is a
+    ValueError naming the file and `what` it should hold (`hint`: what the reader should do about it)."""
     try:
         data = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the {what} ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not a {what} ({exc}){hint}") from None
     if not isinstance(data, dict):

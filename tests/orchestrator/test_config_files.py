@@ -71,3 +71,9 @@ def test_a_truncated_file_is_an_error_naming_it(tmp_path):
     (tmp_path / "cut.json").write_text('{"extends": "quick", "whole": {')
     with pytest.raises(ValueError, match="cut.json: not a config file"):
         OrchestratorConfig.load(tmp_path / "cut.json")
+
+
+def test_a_missing_file_is_an_error_naming_it(tmp_path):
+    """`--config` given JSON text instead of a file's path, say."""
+    with pytest.raises(ValueError, match=r'\{"extends": "quick"\}: cannot read the config file \(No such file'):
+        OrchestratorConfig.load(tmp_path / '{"extends": "quick"}')
