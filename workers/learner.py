@@ -48,6 +48,9 @@ class LearnerNodeConfig:
     out: str | None = None
     """folder for `stats.jsonl` (one line per update) and `summary.json`; None: write nothing"""
     worker_timeout_s: float = 10.0
+    starved_warning_s: float = 120.0
+    """no trajectory chunk for this long while learning (workers paused aside): a warning saying
+    which workers were heard, so a run that stalls says so in its log"""
     log_updates: bool = True
     """one INFO line per update (the orchestrator turns it off: its progress bar shows the same)"""
     inbox_size: int = 2000
@@ -93,6 +96,7 @@ class LearnerNode:
         self.history: list[dict] = []
         self._weights_payload: dict[int, bytes] = {}
         self._stop = False
+        self._last_chunk = self._last_starved_warning = time.monotonic()
         self._own_session = session is None
         self.session = open_session(node.zenoh) if session is None else session
         self._declare()
@@ -156,6 +160,7 @@ class LearnerNode:
             yield
         finally:
             self.send_control(Pause(0.0, reason))
+            self._last_chunk = time.monotonic()  # the silence of a pause is no stall
 
     def override_env(self, message: EnvOverride, served: TrainConfig) -> None:
         """Change every worker's env now (`message`: the orchestrator's schedules) and serve
@@ -182,12 +187,14 @@ class LearnerNode:
         log.info("learner for run %r on %s: tasks %s, waiting for workers", self.node.run, listen or connect,
                  self.learner.tasks)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        self._last_chunk = time.monotonic()
         while not (self.learner.done or self._stop or (deadline and time.monotonic() > deadline)):
             try:
                 kind, key, payload = self._next_message(timeout=0.2)
             except queue.Empty:
                 self._check_workers()
                 self._check_local_workers(local_workers)
+                self._check_starved(local_workers)
                 continue
             self._handle(kind, key, payload)
             for task, stats in self.learner.step().items():
@@ -221,6 +228,7 @@ class LearnerNode:
             problem = self.learner.submit(message, source=certificate)
             if problem is None:
                 record.chunks += 1
+                self._last_chunk = time.monotonic()
                 record.latest_version[message.task] = message.policy_version
             else:
                 self.rate_log.warning(problem.split(":")[0], "dropped a chunk from %s: %s", message.worker_id, problem)
@@ -245,6 +253,19 @@ class LearnerNode:
         raise RuntimeError(f"all {len(processes)} local rollout workers exited (exit codes {codes}) and no other "
                            f"worker is alive, with {self.learner.config.total_env_steps - self.learner.env_steps} env steps still to learn: "
                            "see the workers' errors above")
+
+    def _check_starved(self, processes: Sequence[BaseProcess]) -> None:
+        now = time.monotonic()
+        silent = now - self._last_chunk
+        if silent < self.node.starved_warning_s or now - self._last_starved_warning < self.node.starved_warning_s:
+            return
+        self._last_starved_warning = now
+        heard = ", ".join(f"{w} ({'alive' if r.alive else 'silent'}, {r.chunks} chunks)"
+                          for w, r in self.workers.items())
+        left = self.learner.config.total_env_steps - self.learner.env_steps
+        log.warning("no trajectory chunk for %.0f s with %d env steps still to learn; workers heard: %s; local "
+                    "worker processes running: %d of %d", silent, left, heard or "none",
+                    sum(p.exitcode is None for p in processes), len(processes))
 
     def _check_workers(self) -> None:
         now = time.monotonic()

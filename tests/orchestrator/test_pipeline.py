@@ -208,7 +208,8 @@ def _stats(run_dir, task: int, env_steps: int) -> list[dict]:
 
 def test_a_run_killed_mid_stage_resumes_in_the_same_stage(tmp_path, recorded_demos):
     run_dir = tmp_path / "run"
-    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])], tmp_path / "train.log")
+    proc = _train(["--preset", "smoke", "--run-dir", str(run_dir), "--demos", str(recorded_demos[0])],
+                  tmp_path / "train.log")
     deadline = time.monotonic() + 400
     try:
         while time.monotonic() < deadline:  # wait for a checkpoint inside Task 2 (not at a phase boundary)

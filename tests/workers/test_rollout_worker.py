@@ -43,7 +43,8 @@ def learner_serving(request):
     list, so a test can change it) and never serves weights; yields (worker, served)."""
     endpoint, served = free_endpoint(), [b"phase A"]
     learner = open_session(ZenohConfig(listen=[endpoint]))
-    queryable = learner.declare_queryable(config_key("moving"), lambda query: query.reply(config_key("moving"), served[0]))
+    queryable = learner.declare_queryable(config_key("moving"),
+                                          lambda query: query.reply(config_key("moving"), served[0]))
     worker = RolloutWorker(WorkerConfig(run="moving", zenoh=ZenohConfig(connect=[endpoint]), connect_timeout_s=3.0))
     try:
         yield worker, served
