@@ -22,7 +22,9 @@ def preset_path(name: str) -> Path:
 
 def read_config_file(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict:
     """The config dict in `path` with its `extends` chain resolved. `extends` names a preset
-    (`quick`) or a JSON file, relative to the extending file; a loop is an error naming it."""
+    (`quick`) or a JSON file, relative to the extending file; a loop is an error naming it. A
+    file that names no `preset` of its own is labelled its base's plus its name (`quick+mine`
+    for `mine.json`), so the runs it makes and their reports never pass for the base's."""
     path = Path(path).resolve()
     if path in _chain:
         raise ValueError(f"config files extend each other in a loop: {' -> '.join(p.name for p in (*_chain, path))}")
@@ -35,7 +37,10 @@ def read_config_file(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict:
     base_path = path.parent / base if base.endswith(".json") else preset_path(base)
     if not base_path.is_file():
         raise ValueError(f"{path}: extends {base!r}, which is neither a preset nor a file ({base_path})")
-    return merged(read_config_file(base_path, (*_chain, path)), data)
+    resolved = merged(read_config_file(base_path, (*_chain, path)), data)
+    if "preset" not in data and "preset" in resolved:
+        resolved["preset"] = f"{resolved['preset']}+{path.stem}"
+    return resolved
 
 
 def merged(base: dict, override: dict) -> dict:

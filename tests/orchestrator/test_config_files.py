@@ -37,10 +37,11 @@ def test_a_file_extending_a_preset_is_that_preset_but_for_what_it_says(tmp_path)
 
 
 def test_a_file_extends_a_file_beside_it_and_its_chain_resolves(tmp_path):
+    """A file that names no preset is labelled by its chain: its runs never pass for the preset's."""
     write(tmp_path / "base.json", {"extends": "smoke", "eval_episodes": 7})
     path = write(tmp_path / "top.json", {"extends": "base.json", "demo_episodes": 3})
     config = OrchestratorConfig.load(path)
-    assert (config.eval_episodes, config.demo_episodes, config.preset) == (7, 3, "smoke")
+    assert (config.eval_episodes, config.demo_episodes, config.preset) == (7, 3, "smoke+base+top")
 
 
 def test_a_run_keeps_the_resolved_config_not_the_chain(tmp_path):
