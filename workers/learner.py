@@ -251,8 +251,11 @@ class LearnerNode:
             return  # remote workers (or local ones not yet counted gone) still feed the learner
         codes = [p.exitcode for p in processes]
         raise RuntimeError(f"all {len(processes)} local rollout workers exited (exit codes {codes}) and no other "
-                           f"worker is alive, with {self.learner.config.total_env_steps - self.learner.env_steps} env steps still to learn: "
+                           f"worker is alive, with {self._steps_left()} env steps still to learn: "
                            "see the workers' errors above")
+
+    def _steps_left(self) -> int:
+        return self.learner.config.total_env_steps - self.learner.env_steps
 
     def _check_starved(self, processes: Sequence[BaseProcess]) -> None:
         now = time.monotonic()
@@ -262,9 +265,8 @@ class LearnerNode:
         self._last_starved_warning = now
         heard = ", ".join(f"{w} ({'alive' if r.alive else 'silent'}, {r.chunks} chunks)"
                           for w, r in self.workers.items())
-        left = self.learner.config.total_env_steps - self.learner.env_steps
         log.warning("no trajectory chunk for %.0f s with %d env steps still to learn; workers heard: %s; local "
-                    "worker processes running: %d of %d", silent, left, heard or "none",
+                    "worker processes running: %d of %d", silent, self._steps_left(), heard or "none",
                     sum(p.exitcode is None for p in processes), len(processes))
 
     def _check_workers(self) -> None:
