@@ -104,6 +104,7 @@ def test_generalization_benchmark_measures_the_expert_on_the_default_and_the_hel
     for figures in expert["cups"].values():
         assert figures["episodes"] == 2 and 0.0 <= figures["success_rate"] <= 1.0
         assert sum(figures["outcomes"].values()) == 2
+        assert sum(c["episodes"] for c in figures["by_cup"].values()) == 2, "the row says which mugs its episodes drew"
 
 
 def test_learning_curves_draws_the_chosen_rows_and_names_a_missing_one(tmp_path):

@@ -8,6 +8,7 @@ task's env for `rcgrasp learn-task --eval-episodes` (the 100-episode success win
 noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
 (`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it, and
 `hold_placement` where the held and the dropped grasps closed (mean absolute offsets);
+`dropped_seeds` the successes it did not carry; `by_cup` the counts per shape drawn;
 `timeouts_by_task` why the timeouts ran out of steps (`failures.py`). The
 video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privileged IK expert
 (`ms_rcgrasp.scripted`) on the same episodes: the reference a learned policy is read against.
@@ -79,7 +80,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
         if terminated or truncated:
             sequence = env.unwrapped.task_sequence
             result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
-                          seed=seed, task_steps=_task_steps(info),
+                          seed=seed, cup=env.unwrapped.cup_spec.name, task_steps=_task_steps(info),
                           failed_in=None if info["success"] else sequence[min(completed, len(sequence) - 1)])
             if result["outcome"] == "timeout":
                 result["timeout_kind"] = watch.kind(env, action)
@@ -314,12 +315,26 @@ def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: Se
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
                 outcomes=outcomes, failures_by_task=failures_by_task(results), timeouts_by_task=timeouts_by_task(results),
-                failed_seeds=[r["seed"] for r in results if not r["success"]], mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
+                failed_seeds=[r["seed"] for r in results if not r["success"]],
+                dropped_seeds=[r["seed"] for r in successes if "hold" in r and not r["hold"]["held"]],
+                by_cup=_by_cup(results), mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
                 mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
                 mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
                 mean_success_task_steps=_mean_task_steps(successes),
                 env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps,
                 **_perceived_counts(results))
+
+
+def _by_cup(results: list[dict]) -> dict[str, dict[str, int]]:
+    """Episodes, successes and held grasps per shape drawn: whether a set's failures gather on a
+    few shapes or spread over it, which the set's totals cannot say."""
+    counts: dict[str, dict[str, int]] = {}
+    for r in results:
+        c = counts.setdefault(r["cup"], dict(episodes=0, success=0, held=0))
+        c["episodes"] += 1
+        c["success"] += int(r["success"])
+        c["held"] += int(bool(r.get("hold", {}).get("held", False)))
+    return dict(sorted(counts.items()))
 
 
 def _mean_task_steps(successes: list[dict]) -> list[float] | None:

@@ -101,10 +101,23 @@ def test_the_expert_grasps_are_lift_tested_and_hold():
     assert result["success_rate"] == 1.0
     assert result["hold_tested"] == 2 and result["hold_rate"] == 1.0
     held = result["hold_placement"]["held"]
-    assert result["hold_placement"]["dropped"] is None
+    assert result["hold_placement"]["dropped"] is None and result["dropped_seeds"] == []
     assert held["depth_mm"] < 1.0 and held["closing_mm"] < 1.0 and held["roll_deg"] < 1.0, "the expert closes on the point"
     task1 = evaluate_expert(episodes=1, env_id="RCGrasp-FaceGraspDirection-v1")
     assert task1["hold_tested"] == 0 and task1["hold_rate"] is None  # no grasp to lift before Task 3
+
+
+def test_an_evaluation_over_a_set_counts_each_drawn_shape():
+    """`by_cup` says which shapes the episodes drew and how each fared: the held-out split's
+    failures are read per mug from it."""
+    from ms_rcgrasp.objects.mug_family import family
+
+    result = evaluate_expert(episodes=3, env_id="RCGrasp-CloseHand-v1", env_kwargs={"cup": "test"})
+    held_out = {params.name for params in family("test")}
+    assert set(result["by_cup"]) <= held_out
+    assert sum(c["episodes"] for c in result["by_cup"].values()) == 3
+    assert sum(c["success"] for c in result["by_cup"].values()) == result["outcomes"]["success"]
+    assert sum(c["held"] for c in result["by_cup"].values()) == result["held"]
 
 
 def test_a_perceived_evaluation_counts_the_steps_without_an_estimate():
