@@ -101,3 +101,13 @@ def test_the_core_network_knows_no_helper():
     imports neither the helpers nor the IK."""
     helpers = {m for m in GRAPH["ms_rcgrasp.rl.policy"] if m.startswith(("ms_rcgrasp.rl.helpers", "ms_rcgrasp.ik"))}
     assert not helpers, f"rl/policy.py imports {sorted(helpers)}"
+
+
+MAX_MODULE_LINES = 350
+"""issue 32's bound: a module the next engineer reads in one sitting"""
+
+
+def test_no_module_is_longer_than_one_sitting():
+    long = {str(p.relative_to(ROOT)): n for package in PACKAGES for p in (ROOT / package).rglob("*.py")
+            if "node_modules" not in p.parts and (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by concept): {long}"

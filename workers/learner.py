@@ -15,7 +15,6 @@ import argparse
 import json
 import logging
 import queue
-import threading
 import time
 from collections import Counter
 from contextlib import contextmanager
@@ -33,6 +32,7 @@ from ms_rcgrasp.rl.config import TrainConfig
 from ms_rcgrasp.rl.learner import Learner
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
 
+from .inbox import MessageQueue
 from .topics import LOCAL_SENDER, config_key, control_key, heartbeat_key, sender, stats_key, trajectory_key, weights_key
 
 log = logging.getLogger("rcgrasp.learner")
@@ -89,9 +89,7 @@ class LearnerNode:
         self.learner = learner
         self.workers: dict[str, WorkerRecord] = {}
         self.rejected: Counter[str] = Counter()
-        self.inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue(maxsize=node.inbox_size)
-        self._inbox_bytes = 0
-        self._inbox_lock = threading.Lock()
+        self.inbox = MessageQueue(node.inbox_size, node.inbox_bytes)
         self.rate_log = RateLimitedLog(log)
         self.history: list[dict] = []
         self._weights_payload: dict[int, bytes] = {}
@@ -115,23 +113,8 @@ class LearnerNode:
         ]
 
     def _enqueue(self, kind: str, sample: zenoh.Sample) -> None:
-        payload, key = sample.payload.to_bytes(), str(sample.key_expr)
-        with self._inbox_lock:
-            if self._inbox_bytes + len(payload) > self.node.inbox_bytes:
-                self.rejected["inbox full"] += 1
-                return
-            try:
-                self.inbox.put_nowait((kind, key, payload))
-            except queue.Full:
-                self.rejected["inbox full"] += 1
-                return
-            self._inbox_bytes += len(payload)
-
-    def _next_message(self, timeout: float) -> tuple[str, str, bytes]:
-        kind, key, payload = self.inbox.get(timeout=timeout)
-        with self._inbox_lock:
-            self._inbox_bytes -= len(payload)
-        return kind, key, payload
+        if not self.inbox.put(kind, str(sample.key_expr), sample.payload.to_bytes()):
+            self.rejected["inbox full"] += 1
 
     def _answer_config(self, query: zenoh.Query) -> None:
         query.reply(config_key(self.node.run), self.served_config.to_json().encode())
@@ -190,7 +173,7 @@ class LearnerNode:
         self._last_chunk = time.monotonic()
         while not (self.learner.done or self._stop or (deadline and time.monotonic() > deadline)):
             try:
-                kind, key, payload = self._next_message(timeout=0.2)
+                kind, key, payload = self.inbox.get(timeout=0.2)
             except queue.Empty:
                 self._check_workers()
                 self._check_local_workers(local_workers)

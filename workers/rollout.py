@@ -34,16 +34,11 @@ from ms_rcgrasp.rl.start_replay import replay_for
 from ms_rcgrasp.logs import RateLimitedLog
 from ms_rcgrasp.transport import DEFAULT_ENDPOINT, ZenohConfig, add_security_arguments, open_session, tls_from_arguments
 
+from .inbox import Inbox, apply_weights
 from .topics import LOCAL_SENDER, RUN_NAME, config_key, control_key, heartbeat_key, trajectory_key, weights_key
 
 log = logging.getLogger("rcgrasp.worker")
 RELIABLE = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-MAX_VERSION_STEP = 64
-"""how far one weights message may move a task's policy version ahead: the learner adds 1 per
-update, so a version far ahead is a peer that would otherwise pin the worker to its weights (every
-real update after it would look older)"""
-MAX_PENDING_CONTROLS = 256
-"""control messages waiting for the main loop; a flood beyond it is dropped and counted"""
 PAUSED_POLL_S = 0.05
 """how often a paused worker looks for the resume, s"""
 
@@ -89,11 +84,7 @@ class RolloutWorker:
         self.config = config
         self.session = open_session(config.zenoh)
         self.rate_log = RateLimitedLog(log)
-        self._latest_weights: dict[str, bytes] = {}
-        self._lock = threading.Lock()
-        self._controls: list[bytes] = []
-        self.dropped_controls = 0
-        """control messages refused because `MAX_PENDING_CONTROLS` were already waiting"""
+        self.inbox = Inbox()
         self.stop_requested = threading.Event()
         self.restart_requested = threading.Event()
         self.timing = dict(encode_publish_s=0.0, total_s=0.0, env_s=0.0, policy_s=0.0)
@@ -179,8 +170,8 @@ class RolloutWorker:
         run, me = self.config.run, self.certificate
         publisher = self.session.declare_publisher(trajectory_key(run, me, self.config.worker_id), **RELIABLE)
         heartbeat = self.session.declare_publisher(heartbeat_key(run, me, self.config.worker_id), **RELIABLE)
-        subs = [self.session.declare_subscriber(weights_key(run), self._on_weights),
-                self.session.declare_subscriber(control_key(run), self._on_control)]
+        subs = [self.session.declare_subscriber(weights_key(run), self.inbox.on_weights),
+                self.session.declare_subscriber(control_key(run), self.inbox.on_control)]
         try:
             for task in collector.tasks:
                 weights = self._fetch_weights(task, served)
@@ -193,8 +184,7 @@ class RolloutWorker:
         finally:
             for entity in (*subs, publisher, heartbeat):
                 entity.undeclare()
-            with self._lock:  # nothing of this phase reaches the next one
-                self._controls, self._latest_weights = [], {}
+            self.inbox.clear()
             env.close()
         log.info("worker %s: %d env steps, %d chunks, phase over", self.config.worker_id, collector.env_steps,
                  self.chunks_sent)
@@ -207,7 +197,7 @@ class RolloutWorker:
         start = last_beat = time.monotonic()
         while not self.stop_requested.is_set():
             self._apply_controls(env, collector)
-            self._apply_weights(collector)
+            apply_weights(collector, self.inbox.take_weights(), self.rate_log)
             if time.monotonic() < self.paused_until:
                 time.sleep(PAUSED_POLL_S)
                 chunks = []
@@ -252,38 +242,9 @@ class RolloutWorker:
         publisher.put(encode(Heartbeat(self.config.worker_id, collector.env_steps,
                                        {str(t): v for t, v in collector.versions.items()}, dict(self.timing))))
 
-    # ------------------------------------------------------------------ callbacks (enqueue only) and their handling
-    def _on_weights(self, sample: zenoh.Sample) -> None:
-        with self._lock:
-            self._latest_weights[str(sample.key_expr)] = sample.payload.to_bytes()
-
-    def _on_control(self, sample: zenoh.Sample) -> None:
-        with self._lock:
-            if len(self._controls) < MAX_PENDING_CONTROLS:
-                self._controls.append(sample.payload.to_bytes())
-            else:
-                self.dropped_controls += 1
-
-    def _apply_weights(self, collector: RolloutCollector) -> None:
-        with self._lock:
-            pending, self._latest_weights = self._latest_weights, {}
-        for key, payload in pending.items():
-            try:
-                message = decode(payload, expect="weights")
-                current = collector.versions.get(message.task, -1)
-                if message.policy_version <= current:
-                    continue  # older than what acts now: the learner has moved on
-                if message.policy_version - current > MAX_VERSION_STEP:
-                    raise ValueError(f"policy version {message.policy_version} jumps more than {MAX_VERSION_STEP} "
-                                     f"past the current {current} (the learner adds 1 per update)")
-                collector.set_weights(message.task, message.policy_version, message.arrays)
-            except (MessageError, ValueError) as exc:
-                self.rate_log.warning("weights", "ignored weights on %s (keeping the current ones): %s", key, exc)
-
+    # ------------------------------------------------------------------ the controls, between steps
     def _apply_controls(self, env, collector: RolloutCollector) -> None:
-        with self._lock:
-            pending, self._controls = self._controls, []
-        for payload in pending:
+        for payload in self.inbox.take_controls():
             try:
                 message = decode(payload, expect=CONTROL_KINDS)
             except MessageError as exc:

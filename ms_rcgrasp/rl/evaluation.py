@@ -8,7 +8,8 @@ task's env for `rcgrasp learn-task --eval-episodes` (the 100-episode success win
 noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
 (`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it, and
 `hold_placement` where the held and the dropped grasps closed (mean absolute offsets);
-`dropped_seeds` the successes it did not carry; `by_cup` the counts per shape drawn;
+`dropped_seeds` the successes it did not carry; `by_cup` the counts per shape drawn
+(`evaluation_summary.py`);
 `timeouts_by_task` why the timeouts ran out of steps (`failures.py`). The
 video uses ManiSkill's own `RecordEpisode`. `evaluate_expert` scores the privileged IK expert
 (`ms_rcgrasp.scripted`) on the same episodes: the reference a learned policy is read against.
@@ -24,16 +25,15 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..hold import PLACEMENT, HoldTest, lift_and_check
+from ..hold import HoldTest, lift_and_check
 from ..scripted import IKExpert
 from ..seeds import EVALUATION, SeedRange
 from ..tasks import CHAINED_ENV_ID
 from ..tasks.grasp_env import TASK_FAILURES
 from ..tasks.task_envs import with_time_limit
-from .failures import TimeoutWatch, failures_by_task, timeouts_by_task
+from .evaluation_summary import summarize
+from .failures import TimeoutWatch
 from .policy import RecurrentPolicy
-OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away", "dropped", "timeout")
-"""how an episode ended: success, the failure that ended the task it was in, or the step limit"""
 
 
 def _outcome(info: dict) -> str:
@@ -153,7 +153,7 @@ class SeededEvaluation:
             for helper in self.helpers:  # nothing of this evaluation may reach the next one
                 helper.drain()
             raise
-        return _summary([played[seed] for seed in order], self.env_id, demo_mean_steps, seeds, first) | {
+        return summarize([played[seed] for seed in order], self.env_id, demo_mean_steps, seeds, first) | {
             "thresholds": self.env_kwargs.get("thresholds", {})}
 
     def close(self) -> None:
@@ -301,61 +301,4 @@ def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: s
                    for i in range(episodes)]
     finally:
         env.close()
-    return _summary(results, env_id, demo_mean_steps, seeds, 0)
-
-
-def _summary(results: list[dict], env_id: str, demo_mean_steps: float, seeds: SeedRange, first: int) -> dict:
-    successes = [r for r in results if r["success"]]
-    outcomes = {k: sum(r["outcome"] == k for r in results) for k in OUTCOMES}
-    tested = [r["hold"] for r in successes if "hold" in r]
-    hold = dict(held=sum(h["held"] for h in tested), hold_tested=len(tested),
-                hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None,
-                hold_placement={group: _mean_placement([h for h in tested if h["held"] == (group == "held")])
-                                for group in ("held", "dropped")})
-    return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
-                success_rate=len(successes) / max(1, len(results)), **hold,
-                outcomes=outcomes, failures_by_task=failures_by_task(results), timeouts_by_task=timeouts_by_task(results),
-                failed_seeds=[r["seed"] for r in results if not r["success"]],
-                dropped_seeds=[r["seed"] for r in successes if "hold" in r and not r["hold"]["held"]],
-                by_cup=_by_cup(results), mean_steps=float(np.mean([r["steps"] for r in results])) if results else 0.0,
-                mean_success_steps=float(np.mean([r["steps"] for r in successes])) if successes else float("nan"),
-                mean_tasks_completed=float(np.mean([r["tasks_completed"] for r in results])) if results else 0.0,
-                mean_success_task_steps=_mean_task_steps(successes),
-                env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps,
-                **_perceived_counts(results))
-
-
-def _by_cup(results: list[dict]) -> dict[str, dict[str, int]]:
-    """Episodes, successes and held grasps per shape drawn: whether a set's failures gather on a
-    few shapes or spread over it, which the set's totals cannot say."""
-    counts: dict[str, dict[str, int]] = {}
-    for r in results:
-        c = counts.setdefault(r["cup"], dict(episodes=0, success=0, held=0))
-        c["episodes"] += 1
-        c["success"] += int(r["success"])
-        c["held"] += int(bool(r.get("hold", {}).get("held", False)))
-    return dict(sorted(counts.items()))
-
-
-def _mean_task_steps(successes: list[dict]) -> list[float] | None:
-    """Per task of the sequence, its mean steps over the successful episodes (None without any)."""
-    steps = [r["task_steps"] for r in successes]
-    if not steps or len({len(s) for s in steps}) != 1:
-        return None
-    return np.mean(steps, axis=0).round(2).tolist()
-
-
-def _perceived_counts(results: list[dict]) -> dict:
-    """With a perceived target: the steps the policy acted on the workspace prior (no confident
-    estimate yet in the episode), and the episodes that started so."""
-    if not results or "unestimated_steps" not in results[0]:
-        return {}
-    return dict(unestimated_steps=int(sum(r["unestimated_steps"] for r in results)),
-                episodes_started_unestimated=int(sum(r["started_unestimated"] for r in results)))
-
-
-def _mean_placement(tests: list[dict]) -> dict[str, float] | None:
-    """Mean absolute grasp offsets (`ms_rcgrasp.hold.grasp_placement`) of some hold tests."""
-    if not tests:
-        return None
-    return {key: round(float(np.mean([abs(t[key]) for t in tests])), 2) for key in PLACEMENT}
+    return summarize(results, env_id, demo_mean_steps, seeds, 0)

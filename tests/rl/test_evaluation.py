@@ -7,7 +7,8 @@ import json
 import pytest
 import torch
 
-from ms_rcgrasp.rl.evaluation import OUTCOMES, _outcome, evaluate, evaluate_expert
+from ms_rcgrasp.rl.evaluation import _outcome, evaluate, evaluate_expert
+from ms_rcgrasp.rl.evaluation_summary import OUTCOMES
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 from ms_rcgrasp.seeds import EVALUATION, TEST
 

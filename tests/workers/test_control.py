@@ -29,14 +29,14 @@ def test_reward_weight_commands_apply_to_the_workers_env(caplog):
     worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
     env = make_env(EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
     try:
-        worker._controls = [encode(SetRewardWeights(2, {"collision_target": -2.0}))]
+        worker.inbox.controls = [encode(SetRewardWeights(2, {"collision_target": -2.0}))]
         worker._apply_controls(env, NO_CURRICULUM)
         assert env.unwrapped.get_reward_weights()[2]["collision_target"] == -2.0
         with caplog.at_level(logging.WARNING):
-            worker._controls = [encode(SetRewardWeights(2, {"no_such_term": 1.0}))]
+            worker.inbox.controls = [encode(SetRewardWeights(2, {"no_such_term": 1.0}))]
             worker._apply_controls(env, NO_CURRICULUM)
         assert "no_such_term" in caplog.text and not worker.stop_requested.is_set()
-        worker._controls = [encode(Stop("test"))]
+        worker.inbox.controls = [encode(Stop("test"))]
         worker._apply_controls(env, NO_CURRICULUM)
         assert worker.stop_requested.is_set()
     finally:
@@ -78,12 +78,12 @@ def test_threshold_commands_apply_to_the_workers_env_and_bad_ones_change_nothing
     worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
     env = make_env(EnvConfig(env_id="RCGrasp-ApproachGraspPoint-v1"))
     try:
-        worker._controls = [encode(SetThresholds({"grasp_distance": 0.006}))]
+        worker.inbox.controls = [encode(SetThresholds({"grasp_distance": 0.006}))]
         worker._apply_controls(env, NO_CURRICULUM)
         assert env.unwrapped.thresholds.grasp_distance == 0.006
         with caplog.at_level(logging.WARNING):
-            worker._controls = [encode(SetThresholds({"grasp_distance": 0.003, "nope": 1.0})),
-                                encode(SetThresholds({"grasp_distance": -1.0}))]
+            worker.inbox.controls = [encode(SetThresholds({"grasp_distance": 0.003, "nope": 1.0})),
+                                      encode(SetThresholds({"grasp_distance": -1.0}))]
             worker._apply_controls(env, NO_CURRICULUM)
         assert "nope" in caplog.text  # (the second warning of a kind within a second is rate-limited)
         assert env.unwrapped.thresholds.grasp_distance == 0.006 and not worker.stop_requested.is_set()
@@ -109,14 +109,14 @@ def test_start_frontier_commands_reach_the_workers_sampler_and_bad_ones_are_igno
     collector = SimpleNamespace(start_sampler=StartSampler(1, starts, ReverseCurriculumConfig(tasks=(1,)), seed=0))
     worker = RolloutWorker(WorkerConfig(worker_id="w", zenoh=ZenohConfig(connect=[])))
     try:
-        worker._controls = [encode(SetStartFrontiers(1, [4], [False]))]
+        worker.inbox.controls = [encode(SetStartFrontiers(1, [4], [False]))]
         worker._apply_controls(None, collector)
         assert collector.start_sampler.frontiers == [4]
         with caplog.at_level(logging.WARNING):
-            worker._controls = [encode(SetStartFrontiers(1, [40], [False]))]
+            worker.inbox.controls = [encode(SetStartFrontiers(1, [40], [False]))]
             worker._apply_controls(None, collector)
         assert "outside" in caplog.text and collector.start_sampler.frontiers == [4]
-        worker._controls = [encode(SetStartFrontiers(2, [1], [True]))]
+        worker.inbox.controls = [encode(SetStartFrontiers(2, [1], [True]))]
         worker._apply_controls(None, collector)  # another task's curriculum: not this worker's
         assert collector.start_sampler.frontiers == [4]
     finally:

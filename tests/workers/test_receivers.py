@@ -16,7 +16,8 @@ from ms_rcgrasp.rl.learner import Learner, episode_problem
 from ms_rcgrasp.rl.policy import PolicyConfig, RecurrentPolicy
 from ms_rcgrasp.rl.rollout import RolloutCollector, check_env_id, make_env
 from ms_rcgrasp.transport import ZenohConfig
-from workers.rollout import MAX_PENDING_CONTROLS, MAX_VERSION_STEP, RolloutWorker, WorkerConfig
+from workers.inbox import MAX_PENDING_CONTROLS, MAX_VERSION_STEP, apply_weights
+from workers.rollout import RolloutWorker, WorkerConfig
 
 SMALL = PolicyConfig(hidden=8, layers=1)
 
@@ -36,8 +37,7 @@ def _weights(version: int, arrays: dict) -> bytes:
 
 
 def _offer(worker, payload: bytes, collector) -> None:
-    worker._latest_weights = {"rcgrasp/run/weights/1": payload}
-    worker._apply_weights(collector)
+    apply_weights(collector, {"rcgrasp/run/weights/1": payload}, worker.rate_log)
 
 
 def test_weights_that_do_not_fit_or_hold_nan_are_refused_before_they_reach_the_step_loop(worker_and_collector, caplog):
@@ -69,8 +69,9 @@ def test_a_control_flood_is_bounded(worker_and_collector):
     worker, _ = worker_and_collector
     sample = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: encode(Stop())))
     for _ in range(MAX_PENDING_CONTROLS + 50):
-        worker._on_control(sample)
-    assert len(worker._controls) == MAX_PENDING_CONTROLS and worker.dropped_controls == 50
+        worker.inbox.on_control(sample)
+    assert len(worker.inbox.controls) == MAX_PENDING_CONTROLS and worker.inbox.dropped_controls == 50
+    assert len(worker.inbox.take_controls()) == MAX_PENDING_CONTROLS and worker.inbox.take_controls() == []
 
 
 @pytest.mark.parametrize("episode,field", [
@@ -136,7 +137,7 @@ def test_the_learners_inbox_is_bounded_in_bytes():
         node._enqueue("trajectory", big)
         node._enqueue("trajectory", big)  # 1200 bytes would wait: refused, counted
         assert node.inbox.qsize() == 1 and node.rejected["inbox full"] == 1
-        node._next_message(timeout=0.1)
+        node.inbox.get(timeout=0.1)
         node._enqueue("trajectory", big)  # room again once the main loop took the first
         assert node.inbox.qsize() == 1 and node.rejected["inbox full"] == 1
     finally:

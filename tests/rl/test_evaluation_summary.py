@@ -1,0 +1,35 @@
+"""The summary of seeded episodes, from hand-made episode results (no simulator)."""
+
+from __future__ import annotations
+
+from ms_rcgrasp.rl.evaluation_summary import summarize
+from ms_rcgrasp.seeds import TEST
+
+
+def _episode(seed: int, cup: str, outcome: str, held: bool | None = None) -> dict:
+    result = dict(success=outcome == "success", steps=50, tasks_completed=3 if outcome == "success" else 1,
+                  outcome=outcome, seed=seed, cup=cup, task_steps=[20, 20, 10] if outcome == "success" else [20],
+                  failed_in=None if outcome == "success" else 2)
+    if held is not None:
+        result["hold"] = dict(held=held, rise=0.05 if held else 0.01, slip=0.001 if held else 0.02,
+                              depth_mm=-2.0, closing_mm=0.5, normal_mm=3.0 if held else 11.0, roll_deg=4.0)
+    return result
+
+
+def test_the_summary_says_which_successes_dropped_and_how_each_shape_fared():
+    results = [_episode(TEST.start, "mug-a", "success", held=True),
+               _episode(TEST.start + 1, "mug-b", "success", held=False),
+               _episode(TEST.start + 2, "mug-a", "collided_target"),
+               _episode(TEST.start + 3, "mug-b", "success", held=True)]
+    summary = summarize(results, "RCGrasp-Grasp-v1", 240.0, TEST, 0)
+    assert summary["success_rate"] == 0.75 and summary["held"] == 2 and summary["hold_tested"] == 3
+    assert summary["failed_seeds"] == [TEST.start + 2]
+    assert summary["dropped_seeds"] == [TEST.start + 1], "a dropped grasp is a success the lift did not carry"
+    assert summary["by_cup"] == {"mug-a": dict(episodes=2, success=1, held=1), "mug-b": dict(episodes=2, success=2, held=1)}
+    assert summary["hold_placement"]["dropped"]["normal_mm"] == 11.0 and summary["hold_placement"]["held"]["normal_mm"] == 3.0
+    assert summary["outcomes"]["collided_target"] == 1 and summary["failures_by_task"] == {"2": {"collided_target": 1}}
+
+
+def test_no_episodes_is_an_empty_summary_not_an_error():
+    summary = summarize([], "RCGrasp-Grasp-v1", 0.0, TEST, 0)
+    assert summary["episodes"] == 0 and summary["by_cup"] == {} and summary["hold_rate"] is None
