@@ -89,6 +89,11 @@ class MessageQueue:
     def qsize(self) -> int:
         return self._queue.qsize()
 
+    def waiting(self, kind: str) -> int:
+        """How many messages of `kind` wait (the pipeline tests watch a pause with it)."""
+        with self._queue.mutex:
+            return sum(k == kind for k, _, _ in self._queue.queue)
+
     def empty(self) -> bool:
         return self._queue.empty()
 

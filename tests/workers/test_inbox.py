@@ -18,6 +18,7 @@ def test_a_message_queue_is_bounded_by_count_and_bytes_and_keeps_order():
     q = MessageQueue(size=2, max_bytes=100)
     assert q.put("trajectory", "k", b"a" * 10) and q.put("heartbeat", "k", b"b")
     assert not q.put("trajectory", "k", b"c"), "a third message is over the count"
+    assert q.waiting("trajectory") == 1 and q.waiting("heartbeat") == 1
     assert q.get(timeout=0.1) == ("trajectory", "k", b"a" * 10) and q.bytes == 1
     assert not q.put("trajectory", "k", b"d" * 100), "100 more bytes would pass the byte budget"
     assert q.get(timeout=0.1)[2] == b"b" and q.empty()

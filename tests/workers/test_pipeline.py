@@ -78,7 +78,7 @@ def test_two_workers_and_a_learner_over_zenoh(tmp_path, caplog):
 
 
 def _queued_chunks(node: LearnerNode) -> int:
-    return sum(kind == "trajectory" for kind, _, _ in list(node.inbox.queue))
+    return node.inbox.waiting("trajectory")
 
 
 def test_paused_workers_send_no_chunks_and_go_on_after_the_pause(tmp_path):
