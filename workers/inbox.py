@@ -55,7 +55,8 @@ class Inbox:
 
     def clear(self) -> None:
         """Forget what waits: nothing of one phase reaches the next."""
-        self.take_weights(), self.take_controls()
+        with self._lock:
+            self.weights, self.controls = {}, []
 
 
 class MessageQueue:
