@@ -25,7 +25,8 @@ ANGLE_PRECISION = 0.15
 """angle scale (rad, about 9 deg) of the orientation precision potential 1 - tanh(angle / ANGLE_PRECISION):
 its rise lies within the tolerances' neighbourhood (Task 1 succeeds within 10 deg of direction, 15 of roll)"""
 CENTER_LENGTH = 0.005
-"""length scale (m) of Task 3's `centered_success`: half its value is gone 2.7 mm from the point"""
+"""length scale (m) of Task 3's `centered_success` and `grasp_precision`: half the potential is gone
+2.7 mm from the point"""
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,10 @@ class CloseHandRewards:
     """at success, per unit of 1 - tanh(d / CENTER_LENGTH) of the distance d to the grasp point: a
     grasp's quality, paid once, so (unlike a potential) it also raises the value Task 2 hands
     over into (docs/learning.md, *Why learned grasps drop the cup*)"""
+    grasp_precision: float = 0.0
+    """per unit the potential 1 - tanh(d / CENTER_LENGTH) of the distance to the grasp point rose
+    this step: a hand that arrives moving drifts past the point while its fingers close, and this
+    pays each step for staying on it (docs/learning.md, *A hand that stops to close*)"""
     success: float = 100.0
     """hand closed to the grasp at the grasp point, both fingers on the handle (the paper's 100)"""
     timeout: float = -5.0
@@ -146,6 +151,7 @@ def task_terms(task: int, now: GraspGeometry, before: GraspGeometry, events: Ste
         return dict(
             closing_progress=(before.opening - now.opening) * f(events.at_grasp_point),
             centered_success=f(events.success) * (1 - torch.tanh(now.grasp_distance / CENTER_LENGTH)),
+            grasp_precision=_precision(before.grasp_distance, now.grasp_distance, CENTER_LENGTH),
             success=f(events.success), timeout=f(events.timeout), collision_env=f(events.collided_env),
             moved_away=f(events.moved_away), dropped=f(events.dropped), step=step,
         )

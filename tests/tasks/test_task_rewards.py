@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from ms_rcgrasp.scripted import IKExpert, run_expert_episode
-from ms_rcgrasp.tasks.rewards import ANGLE_PRECISION, TASK_REWARDS
+from ms_rcgrasp.tasks.rewards import ANGLE_PRECISION, CENTER_LENGTH, TASK_REWARDS
 
 from .conftest import drive, offset
 
@@ -165,6 +165,26 @@ def test_task3_centered_success_pays_for_a_grasp_at_the_grasp_point(task_env, sh
     terms = _terms(history, "task3/centered_success")
     assert terms[:-1].sum() == 0.0, "paid at the success step only"
     assert paid[0] * weight <= terms[-1] <= paid[1] * weight
+
+
+def test_task3_grasp_precision_telescopes_and_charges_a_hand_that_drifts_past_the_point(task_env):
+    """Dense where `centered_success` is paid once: each step's term is the rise of the potential
+    1 - tanh(d / CENTER_LENGTH), so a close that ends 8 mm past the point (as a hand arriving at
+    speed does) sums to less than one that stays on it (weight 0 by default, set here)."""
+    weight = 50.0
+    sums = {}
+    for past_mm in (0.0, 8.0):
+        env = task_env("RCGrasp-CloseHand-v1", reward_weights={"3": {"grasp_precision": weight}})
+        _, start = env.reset(seed=0)
+        shift = np.eye(4)
+        shift[2, 3] = past_mm / 1000  # on along the hand's pointing axis
+        history = drive(env, lambda e: e.goal(3) @ shift, gripper=-1.0, steps=40)
+        d0, d1 = float(start["geometry"]["grasp_distance"][0]), float(history[-1][1]["geometry"]["grasp_distance"][0])
+        terms = _terms(history, "task3/grasp_precision")
+        expected = weight * (np.tanh(d0 / CENTER_LENGTH) - np.tanh(d1 / CENTER_LENGTH))
+        assert terms.sum() == pytest.approx(expected, rel=1e-3, abs=1e-4)
+        sums[past_mm] = terms.sum()
+    assert sums[0.0] > sums[8.0] + 0.3 * weight
 
 
 def test_task3_hand_moving_away_fails(task_env):
