@@ -19,7 +19,7 @@ from .scripted import IKExpert
 from .tasks.geometry import roll_error
 from .tasks.hold_check import HoldTest, lift
 
-__all__ = ["HoldTest", "lift_and_check", "grasp_placement", "close_expert_grasp", "PLACEMENT"]
+__all__ = ["HoldTest", "lift_and_check", "grasp_placement", "close_expert_grasp", "grasp_window", "PLACEMENT"]
 
 
 def lift_and_check(env, test: HoldTest = HoldTest()) -> dict:
@@ -60,3 +60,17 @@ def close_expert_grasp(env, seed: int, offset: tuple[float, float, float] = (0.0
     for _ in range(steps):
         _, _, _, _, info = base.step(torch.as_tensor(expert.action_to(goal, gripper=-1.0))[None])
     return info
+
+
+def grasp_window(held: dict[float, list[bool]]) -> float:
+    """The largest offset m (of those measured, mm) such that every grasp at every offset within
+    +-m of the exact point held: how precisely a shape must be grasped along one axis. 0 when the
+    exact grasp itself dropped, or when no offset beside it held on every try."""
+    if not all(held.get(0.0, [False])):
+        return 0.0
+    window = 0.0
+    for m in sorted({abs(o) for o in held if o != 0.0}):
+        if not all(all(held.get(o, [False])) for o in (-m, m)):
+            break
+        window = m
+    return window

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ms_rcgrasp  # noqa: F401
-from ms_rcgrasp.hold import HoldTest, close_expert_grasp, grasp_placement, lift_and_check
+from ms_rcgrasp.hold import HoldTest, close_expert_grasp, grasp_placement, grasp_window, lift_and_check
 
 
 def _make():
@@ -69,3 +69,22 @@ def test_the_placements_roll_is_the_envs_roll_error(env):
 def test_releasing_the_hand_during_the_lift_drops_the_cup(env):
     close_expert_grasp(env, seed=1)
     assert not lift_and_check(env, HoldTest(gripper=1.0))["held"]
+
+
+@pytest.mark.parametrize("held,window", [
+    ({0.0: [True], -3.0: [True], 3.0: [True], -6.0: [True], 6.0: [False, True], 9.0: [True], -9.0: [True]}, 3.0),
+    ({0.0: [True, True], -3.0: [True], 3.0: [True], -6.0: [True], 6.0: [True]}, 6.0),
+    ({0.0: [True], 3.0: [True]}, 0.0),  # one side unmeasured: no window is claimed past the point
+    ({0.0: [False], -3.0: [True], 3.0: [True]}, 0.0),
+])
+def test_grasp_window_is_the_widest_band_around_the_point_in_which_every_grasp_held(held, window):
+    assert grasp_window(held) == window
+
+
+def test_a_grasp_beyond_the_default_mugs_window_drops_it(env):
+    """The window the measurement reads is real: 9 mm short of the point along the approach the
+    fingertips alone hold the handle and the lift leaves the cup (docs/learning.md)."""
+    close_expert_grasp(env, seed=1, offset=(0.0, 0.0, -0.009))
+    assert not lift_and_check(env)["held"]
+    close_expert_grasp(env, seed=1, offset=(0.0, 0.0, -0.003))
+    assert lift_and_check(env)["held"]
