@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -88,3 +93,18 @@ def test_a_grasp_beyond_the_default_mugs_window_drops_it(env):
     assert not lift_and_check(env)["held"]
     close_expert_grasp(env, seed=1, offset=(0.0, 0.0, -0.003))
     assert lift_and_check(env)["held"]
+
+
+def test_the_grasp_window_measurement_writes_each_offsets_verdicts_and_refuses_bad_offsets(tmp_path):
+    """`scripts/measure_grasp_windows.py` on the default mug, one seed, 9 mm either way: the exact
+    grasp holds, 9 mm short of the point along the approach does not (as in the test above)."""
+    script = Path(__file__).resolve().parents[1] / "scripts" / "measure_grasp_windows.py"
+    out = tmp_path / "windows.json"
+    done = subprocess.run([sys.executable, str(script), "--cups", "default", "--seeds", "1", "--offsets", "9",
+                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    depth = json.loads(out.read_text())["mugs"]["default"]["depth"]
+    assert depth["held"]["+0"] == 1 and depth["held"]["-9"] == 0 and depth["window_mm"] == 0.0
+    bad = subprocess.run([sys.executable, str(script), "--offsets", "3,six", "--out", str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--offsets must be comma-separated numbers" in bad.stderr
