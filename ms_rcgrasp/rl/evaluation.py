@@ -7,7 +7,8 @@ rows, so every run is judged on the same episodes: the chained env for `rcgrasp 
 task's env for `rcgrasp learn-task --eval-episodes` (the 100-episode success window of training is too
 noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
 (`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it, and
-`hold_placement` where the held and the dropped grasps closed (mean absolute offsets);
+`hold_placement` how far off the held and the dropped grasps closed (mean absolute offsets),
+`hold_offsets` on which side (signed medians);
 `dropped_seeds` the successes it did not carry; `by_cup` the counts per shape drawn
 (`evaluation_summary.py`);
 `timeouts_by_task` why the timeouts ran out of steps (`failures.py`). The

@@ -23,8 +23,8 @@ def summarize(results: list[dict], env_id: str, demo_mean_steps: float, seeds: S
     tested = [r["hold"] for r in successes if "hold" in r]
     hold = dict(held=sum(h["held"] for h in tested), hold_tested=len(tested),
                 hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None,
-                hold_placement={group: _mean_placement([h for h in tested if h["held"] == (group == "held")])
-                                for group in ("held", "dropped")})
+                hold_placement={group: _placement(_group(tested, group), _mean_abs) for group in ("held", "dropped")},
+                hold_offsets={group: _placement(_group(tested, group), np.median) for group in ("held", "dropped")})
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
                 outcomes=outcomes, failures_by_task=failures_by_task(results), timeouts_by_task=timeouts_by_task(results),
@@ -67,8 +67,18 @@ def _perceived_counts(results: list[dict]) -> dict:
                 episodes_started_unestimated=int(sum(r["started_unestimated"] for r in results)))
 
 
-def _mean_placement(tests: list[dict]) -> dict[str, float] | None:
-    """Mean absolute grasp offsets (`ms_rcgrasp.hold.grasp_placement`) of some hold tests."""
+def _group(tests: list[dict], group: str) -> list[dict]:
+    return [t for t in tests if t["held"] == (group == "held")]
+
+
+def _mean_abs(values: list[float]) -> float:
+    return float(np.mean(np.abs(values)))
+
+
+def _placement(tests: list[dict], reduce) -> dict[str, float] | None:
+    """One figure per grasp offset (`ms_rcgrasp.hold.grasp_placement`) of some hold tests: the mean
+    absolute offset says how far off they closed (`hold_placement`), the signed median on which
+    side (`hold_offsets`: a hand that drifts past the point reads positive depth)."""
     if not tests:
         return None
-    return {key: round(float(np.mean([abs(t[key]) for t in tests])), 2) for key in PLACEMENT}
+    return {key: round(float(reduce([t[key] for t in tests])), 2) for key in PLACEMENT}

@@ -12,7 +12,7 @@ def _episode(seed: int, cup: str, outcome: str, held: bool | None = None) -> dic
                   failed_in=None if outcome == "success" else 2)
     if held is not None:
         result["hold"] = dict(held=held, rise=0.05 if held else 0.01, slip=0.001 if held else 0.02,
-                              depth_mm=-2.0, closing_mm=0.5, normal_mm=3.0 if held else 11.0, roll_deg=4.0)
+                              depth_mm=-2.0, closing_mm=0.5, normal_mm=3.0 if held else -11.0, roll_deg=4.0)
     return result
 
 
@@ -27,6 +27,8 @@ def test_the_summary_says_which_successes_dropped_and_how_each_shape_fared():
     assert summary["dropped_seeds"] == [TEST.start + 1], "a dropped grasp is a success the lift did not carry"
     assert summary["by_cup"] == {"mug-a": dict(episodes=2, success=1, held=1), "mug-b": dict(episodes=2, success=2, held=1)}
     assert summary["hold_placement"]["dropped"]["normal_mm"] == 11.0 and summary["hold_placement"]["held"]["normal_mm"] == 3.0
+    assert summary["hold_offsets"]["dropped"]["normal_mm"] == -11.0, "the signed figure keeps the side"
+    assert summary["hold_offsets"]["held"]["depth_mm"] == -2.0
     assert summary["outcomes"]["collided_target"] == 1 and summary["failures_by_task"] == {"2": {"collided_target": 1}}
 
 
