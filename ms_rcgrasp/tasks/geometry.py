@@ -32,6 +32,10 @@ class GraspThresholds:
     """Task 2 constraint: beyond this direction error the hand counts as not facing the grasp direction"""
     grasp_distance: float = 0.012
     """Task 2 success: the TCP within this of the grasp point"""
+    handover_speed: float = 10.0
+    """Task 2 success: the TCP slower than this (m/s) at the grasp point, so Task 3 starts from a
+    hand that has stopped rather than one that drifts past the point while its fingers close
+    (10 m/s, beyond the arm's reach: no limit)"""
     hold_distance: float = 0.03
     """Task 3 failure: the TCP farther than this from the grasp point (hand moved away)"""
     closed_margin: float = 0.008
@@ -120,5 +124,6 @@ def keeps_facing(g: GraspGeometry, t: GraspThresholds) -> torch.Tensor:
     return g.direction_error <= t.keep_facing_angle
 
 
-def at_grasp_point(g: GraspGeometry, t: GraspThresholds) -> torch.Tensor:
-    return g.grasp_distance <= t.grasp_distance
+def at_grasp_point(g: GraspGeometry, t: GraspThresholds, tcp_speed: torch.Tensor) -> torch.Tensor:
+    """Task 2's position condition: within `grasp_distance` of the point, slower than `handover_speed`."""
+    return (g.grasp_distance <= t.grasp_distance) & (tcp_speed <= t.handover_speed)

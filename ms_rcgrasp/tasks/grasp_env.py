@@ -199,7 +199,8 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             & (geometry.opening <= self.cup_spec.grasp_width + t.closed_margin)
         task = self.current_task()
         held = self._held(closed & (task == 3))
-        task_success = {1: facing & on_axis, 2: at_grasp_point(geometry, t) & still_facing, 3: closed & held}
+        tcp_speed = torch.linalg.norm(self.agent.tcp.linear_velocity, dim=-1)
+        task_success = {1: facing & on_axis, 2: at_grasp_point(geometry, t, tcp_speed) & still_facing, 3: closed & held}
         flags = dict(
             collided_target=forces.with_cup.amax(1) > t.contact_force,
             collided_env=forces.with_env.amax(1) > t.contact_force,
@@ -225,6 +226,7 @@ class RCGraspTaskEnv(RCGraspBaseEnv):
             facing=facing,
             on_axis=on_axis,
             keeps_facing=still_facing,
+            tcp_speed=tcp_speed,
             geometry=dict(vars(geometry)),
             grasp_point=point,
             approach_direction=approach,

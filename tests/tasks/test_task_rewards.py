@@ -187,6 +187,22 @@ def test_task3_grasp_precision_telescopes_and_charges_a_hand_that_drifts_past_th
     assert sums[0.0] > sums[8.0] + 0.3 * weight
 
 
+def test_task2_with_a_handover_speed_hands_over_a_hand_that_has_slowed(task_env):
+    """The expert reaches the point moving (about 0.1 m/s): by default that is Task 2's success;
+    with `handover_speed` it succeeds only once the hand has slowed, nearer the point."""
+    ended = {}
+    for thresholds in ({}, {"handover_speed": 0.02}):
+        env = task_env("RCGrasp-ApproachGraspPoint-v1", thresholds=thresholds)
+        env.reset(seed=0)
+        history = drive(env, lambda e: e.goal(2), steps=80, until=lambda i: bool(i["success"][0]))
+        info = history[-1][1]
+        assert info["success"][0]
+        ended[bool(thresholds)] = (len(history), float(info["tcp_speed"][0]), float(info["geometry"]["grasp_distance"][0]))
+    (steps, speed, distance), (slow_steps, slow_speed, slow_distance) = ended[False], ended[True]
+    assert speed > 0.05 and slow_speed <= 0.02
+    assert slow_steps > steps and slow_distance < distance
+
+
 def test_task3_hand_moving_away_fails(task_env):
     env = task_env("RCGrasp-CloseHand-v1")
     env.reset(seed=0)
