@@ -46,7 +46,7 @@ def measure(cup: str, offsets_mm: list[float], seeds: int) -> dict:
                 offset = [0.0, 0.0, 0.0]
                 offset[index] = mm / 1000
                 held[mm] = [_held(env, EVALUATION.seed(i), tuple(offset)) for i in range(seeds)]
-            result[axis] = dict(window_mm=grasp_window(held), held={f"{mm:+.0f}": sum(h) for mm, h in held.items()})
+            result[axis] = dict(window_mm=grasp_window(held), held={f"{mm:+g}": sum(h) for mm, h in held.items()})
         return result
     finally:
         env.close()
