@@ -1,13 +1,12 @@
 """Measure how precisely each mug must be grasped: its grasp window along the approach and the bar.
 
 The family keeps mugs the expert's exact grasp carries (`scripts/measure_mug_lifts.py`), but a
-learned hand closes some millimetres off the point, and whether that still carries the mug depends
-on the shape: a thick bar forgives 6-9 mm, a thin bar under a heavy mug about 3 (docs/learning.md,
-*A hand that stops to close*). Here the expert's Task 3 closes with its goal moved along the grasp
-frame's approach axis (`depth`) and its third axis (`normal`, mostly along the bar), on the first
-`--seeds` evaluation seeds (never the test seeds), and the judge's hold test lifts each grasp. A
-mug's window on an axis is the largest offset within which every grasp held (`hold.grasp_window`).
-Run from the repository root (about 30 s a mug):
+learned hand closes some millimetres off the point, and how far off a mug still lifts depends on
+its shape (docs/tasks.md, *How precisely each mug must be grasped*). The expert's Task 3 closes
+with its goal moved along the grasp frame's approach axis (`depth`) and its third axis (`normal`,
+mostly along the bar), on the first `--seeds` evaluation seeds (never the test seeds), and the
+judge's hold test lifts each grasp. A mug's window on an axis is the largest offset within which every grasp held (`hold.grasp_window`).
+Run from the repository root:
 
     python scripts/measure_grasp_windows.py --cups test --out benchmarks/results/grasp_windows.json
 """

@@ -21,10 +21,11 @@ def summarize(results: list[dict], env_id: str, demo_mean_steps: float, seeds: S
     successes = [r for r in results if r["success"]]
     outcomes = {k: sum(r["outcome"] == k for r in results) for k in OUTCOMES}
     tested = [r["hold"] for r in successes if "hold" in r]
+    groups = {group: [t for t in tested if t["held"] == (group == "held")] for group in ("held", "dropped")}
     hold = dict(held=sum(h["held"] for h in tested), hold_tested=len(tested),
                 hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None,
-                hold_placement={group: _placement(_group(tested, group), _mean_abs) for group in ("held", "dropped")},
-                hold_offsets={group: _placement(_group(tested, group), np.median) for group in ("held", "dropped")})
+                hold_placement={group: _placement(tests, _mean_abs) for group, tests in groups.items()},
+                hold_offsets={group: _placement(tests, np.median) for group, tests in groups.items()})
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
                 outcomes=outcomes, failures_by_task=failures_by_task(results), timeouts_by_task=timeouts_by_task(results),
@@ -65,10 +66,6 @@ def _perceived_counts(results: list[dict]) -> dict:
         return {}
     return dict(unestimated_steps=int(sum(r["unestimated_steps"] for r in results)),
                 episodes_started_unestimated=int(sum(r["started_unestimated"] for r in results)))
-
-
-def _group(tests: list[dict], group: str) -> list[dict]:
-    return [t for t in tests if t["held"] == (group == "held")]
 
 
 def _mean_abs(values: list[float]) -> float:
