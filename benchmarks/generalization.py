@@ -37,7 +37,7 @@ def _held_out() -> list[str]:
 def _figures(e: dict) -> dict:
     return {k: e[k] for k in ("episodes", "success_rate", "hold_rate", "held", "hold_tested", "mean_steps",
                               "mean_success_steps", "mean_success_task_steps", "outcomes", "failures_by_task", "timeouts_by_task", "failed_seeds",
-                              "dropped_seeds", "hold_placement", "hold_offsets", "by_cup")}
+                              "dropped_seeds", "hold_placement", "hold_offsets", "task3_handover", "by_cup")}
 
 
 def run_row(run_dir: Path, episodes: int) -> dict:

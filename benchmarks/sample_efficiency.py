@@ -117,8 +117,8 @@ def figures(orchestrator: Orchestrator, run_dir: Path) -> dict:
 
 def _brief(evaluation: dict | None) -> dict | None:
     keys = ("episodes", "seed_range", "first_seed", "success_rate", "mean_steps", "mean_success_steps",
-            "mean_success_task_steps", "hold_rate", "held", "hold_tested", "hold_placement", "hold_offsets", "thresholds", "outcomes",
-            "failures_by_task", "timeouts_by_task", "failed_seeds", "demo_mean_steps")
+            "mean_success_task_steps", "hold_rate", "held", "hold_tested", "hold_placement", "hold_offsets",
+            "task3_handover", "thresholds", "outcomes", "failures_by_task", "timeouts_by_task", "failed_seeds", "demo_mean_steps")
     return None if evaluation is None else {k: evaluation.get(k) for k in keys}
 
 

@@ -107,7 +107,11 @@ def _eval(args: argparse.Namespace) -> int:
     result = evaluate(policies, args.episodes, single_policy=config.experiment != "fused",
                       demo_mean_steps=state.demo_mean_steps, seeds=seeds,
                       video_dir=run_dir / "videos" if args.video else None, env_kwargs=env_kwargs,
-                      processes=args.processes)
+                      processes=args.processes, records=args.records is not None)
+    if args.records is not None:
+        records = result.pop("records")
+        Path(args.records).write_text("".join(json.dumps(r) + "\n" for r in records))
+        print(f"wrote {len(records)} episode records to {args.records}", file=sys.stderr)
     print(json.dumps(result, indent=1))
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}", file=sys.stderr)
@@ -124,6 +128,9 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="result file (default: the run's eval.json; eval_seed<N>.json with --seed-base, "
                                  "so the run's own evaluation stays)")
     p.add_argument("--video", action="store_true", help="also write videos of the first episodes (RecordEpisode)")
+    p.add_argument("--records", metavar="FILE.jsonl",
+                   help="also write each episode's record, one JSON line each: seed, shape, outcome, steps per "
+                        "task, the hand's speed and place at each handover, the hold test's lift and placement")
     p.add_argument("--processes", type=int, default=1,
                    help="processes sharing the episodes (each its own env; the records are the same; default 1)")
     p.add_argument("--perceived", action="store_true",

@@ -8,7 +8,8 @@ task's env for `rcgrasp learn-task --eval-episodes` (the 100-episode success win
 noisy to rank two runs by). After each success of an env that ends with Task 3 the hold test
 (`ms_rcgrasp.hold`) lifts the cup: `hold_rate` is the share of successes that carried it, and
 `hold_placement` how far off the held and the dropped grasps closed (mean absolute offsets),
-`hold_offsets` on which side (signed medians);
+`hold_offsets` on which side (signed medians), `task3_handover` how fast and where Task 3 took
+the hand over; `records=True` keeps each episode's record beside the summary;
 `dropped_seeds` the successes it did not carry; `by_cup` the counts per shape drawn
 (`evaluation_summary.py`);
 `timeouts_by_task` why the timeouts ran out of steps (`failures.py`). The
@@ -26,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..hold import HoldTest, lift_and_check
+from ..hold import HoldTest, grasp_placement, lift_and_check
 from ..scripted import IKExpert
 from ..seeds import EVALUATION, SeedRange
 from ..tasks import CHAINED_ENV_ID
@@ -69,7 +70,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
     start, steps, completed, unestimated = True, 0, 0, 0
     perceived = "target_estimated" in info  # `target_source="perceived"`: count what the policy saw
     started_unestimated = perceived and not bool(info["target_estimated"])
-    watch = TimeoutWatch()
+    watch, handovers = TimeoutWatch(), {}
     while True:
         action = act(obs, task, start)
         obs, _, terminated, truncated, info = env.step(action)
@@ -82,7 +83,8 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
             sequence = env.unwrapped.task_sequence
             result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
                           seed=seed, cup=env.unwrapped.cup_spec.name, task_steps=_task_steps(info),
-                          failed_in=None if info["success"] else sequence[min(completed, len(sequence) - 1)])
+                          failed_in=None if info["success"] else sequence[min(completed, len(sequence) - 1)],
+                          handovers=handovers)
             if result["outcome"] == "timeout":
                 result["timeout_kind"] = watch.kind(env, action)
             if perceived:
@@ -90,7 +92,17 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
             if hold is not None and result["success"] and sequence[-1] == 3:
                 result["hold"] = lift_and_check(env, hold)
             return result
+        if next_task != task:
+            handovers[str(next_task)] = _handover(env, info)
         start, task = next_task != task, next_task
+
+
+def _handover(env, info: dict) -> dict[str, float]:
+    """How the hand was handed to the next task: its TCP speed (m/s) and where it stood against
+    the grasp frame (`grasp_placement`). A hand handed to Task 3 still moving closes past the
+    point (docs/learning.md, *A hand that stops to close*)."""
+    placement = {k: round(v, 2) for k, v in grasp_placement(env.unwrapped).items()}
+    return dict(tcp_speed=round(float(np.asarray(info["tcp_speed"])), 4), **placement)
 
 
 def _task_steps(info: dict) -> list[int]:
@@ -138,7 +150,9 @@ class SeededEvaluation:
 
     def __call__(self, policies: dict[int, RecurrentPolicy], episodes: int, single_policy: bool = False,
                  seeds: SeedRange = EVALUATION, first: int = 0, hold: HoldTest | None = HoldTest(),
-                 demo_mean_steps: float = 0.0) -> dict:
+                 demo_mean_steps: float = 0.0, records: bool = False) -> dict:
+        """The summary of the seeded episodes; with `records`, each episode's own record too (in
+        seed order, under "records")."""
         for policy in policies.values():
             policy.eval()
         order = [seeds.seed(first + i) for i in range(episodes)]
@@ -154,8 +168,9 @@ class SeededEvaluation:
             for helper in self.helpers:  # nothing of this evaluation may reach the next one
                 helper.drain()
             raise
-        return summarize([played[seed] for seed in order], self.env_id, demo_mean_steps, seeds, first) | {
-            "thresholds": self.env_kwargs.get("thresholds", {})}
+        results = [played[seed] for seed in order]
+        return summarize(results, self.env_id, demo_mean_steps, seeds, first) | {
+            "thresholds": self.env_kwargs.get("thresholds", {})} | ({"records": results} if records else {})
 
     def close(self) -> None:
         for helper in self.helpers:
@@ -268,14 +283,14 @@ def _policy(config, state: dict) -> RecurrentPolicy:
 def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_policy: bool = False,
              demo_mean_steps: float = 0.0, video_dir: str | Path | None = None, video_episodes: int = 3,
              env_id: str = CHAINED_ENV_ID, env_kwargs: dict | None = None, seeds: SeedRange = EVALUATION,
-             first: int = 0, hold: HoldTest | None = HoldTest(), processes: int = 1) -> dict:
+             first: int = 0, hold: HoldTest | None = HoldTest(), processes: int = 1, records: bool = False) -> dict:
     """`policies` by task (1, 2, 3; only the env's tasks are needed); `env_kwargs` as for `gym.make`
     (e.g. a run's `thresholds`); episodes `first` .. `first + episodes - 1` of the range `seeds`,
-    shared among `processes` (`SeededEvaluation`)."""
+    shared among `processes` (`SeededEvaluation`); `records`: keep each episode's record."""
     env_kwargs = dict(env_kwargs or {})
     evaluation = SeededEvaluation(env_id, env_kwargs, processes)
     try:
-        result = evaluation(policies, episodes, single_policy, seeds, first, hold, demo_mean_steps)
+        result = evaluation(policies, episodes, single_policy, seeds, first, hold, demo_mean_steps, records)
     finally:
         evaluation.close()
     videos = []
@@ -292,7 +307,7 @@ def evaluate(policies: dict[int, RecurrentPolicy], episodes: int = 100, single_p
 
 def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: str = CHAINED_ENV_ID,
                     env_kwargs: dict | None = None, seeds: SeedRange = EVALUATION,
-                    hold: HoldTest | None = HoldTest()) -> dict:
+                    hold: HoldTest | None = HoldTest(), records: bool = False) -> dict:
     """`evaluate`'s figures for the privileged IK expert: it reads the true grasp pose and steers
     with the teleop client's Jacobian IK, with no learning and no demos."""
     env = _make(None, env_id, dict(env_kwargs or {}))
@@ -302,4 +317,4 @@ def evaluate_expert(episodes: int = 100, demo_mean_steps: float = 0.0, env_id: s
                    for i in range(episodes)]
     finally:
         env.close()
-    return summarize(results, env_id, demo_mean_steps, seeds, 0)
+    return summarize(results, env_id, demo_mean_steps, seeds, 0) | ({"records": results} if records else {})

@@ -25,7 +25,8 @@ def summarize(results: list[dict], env_id: str, demo_mean_steps: float, seeds: S
     hold = dict(held=sum(h["held"] for h in tested), hold_tested=len(tested),
                 hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None,
                 hold_placement={group: _placement(tests, _mean_abs) for group, tests in groups.items()},
-                hold_offsets={group: _placement(tests, np.median) for group, tests in groups.items()})
+                hold_offsets={group: _placement(tests, np.median) for group, tests in groups.items()},
+                task3_handover=_task3_handover(successes))
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
                 outcomes=outcomes, failures_by_task=failures_by_task(results), timeouts_by_task=timeouts_by_task(results),
@@ -37,6 +38,18 @@ def summarize(results: list[dict], env_id: str, demo_mean_steps: float, seeds: S
                 mean_success_task_steps=_mean_task_steps(successes),
                 env_steps=int(sum(r["steps"] for r in results)), demo_mean_steps=demo_mean_steps,
                 **_perceived_counts(results))
+
+
+def _task3_handover(successes: list[dict]) -> dict[str, dict[str, float] | None]:
+    """Median TCP speed (m/s) and depth (mm, negative: short of the point) where Task 3 took the
+    hand over, for the held and the dropped grasps: whether drops follow a hand handed over moving."""
+    figures: dict[str, dict[str, float] | None] = {}
+    for group in ("held", "dropped"):
+        handovers = [r["handovers"]["3"] for r in successes
+                     if "hold" in r and r["hold"]["held"] == (group == "held") and "3" in r.get("handovers", {})]
+        figures[group] = {key: round(float(np.median([h[key] for h in handovers])), 4 if key == "tcp_speed" else 2)
+                          for key in ("tcp_speed", "depth_mm")} if handovers else None
+    return figures
 
 
 def _by_cup(results: list[dict]) -> dict[str, dict[str, int]]:

@@ -125,10 +125,12 @@ def test_a_run_directory_moved_elsewhere_evaluates_and_resumes_from_any_director
     assert resumed.returncode == 0 and "## Final evaluation" in resumed.stdout, resumed.stderr[-2000:]
     own = (moved / "eval.json").read_text() if (moved / "eval.json").exists() else None
     other = _rcgrasp("eval", str(moved), "--episodes", "2", "--seed-base", "777", "--out", str(tmp_path / "other.json"),
-                     cwd=elsewhere)
+                     "--records", str(tmp_path / "records.jsonl"), cwd=elsewhere)
     assert other.returncode == 0, other.stderr[-2000:]
     result = json.loads((tmp_path / "other.json").read_text())
-    assert result["first_seed"] == 777 and result["episodes"] == 2
+    assert result["first_seed"] == 777 and result["episodes"] == 2 and "records" not in result
+    records = [json.loads(line) for line in (tmp_path / "records.jsonl").read_text().splitlines()]
+    assert [r["seed"] for r in records] == [777, 778] and all("handovers" in r and r["outcome"] for r in records)
     shared = _rcgrasp("eval", str(moved), "--episodes", "2", "--seed-base", "777", "--processes", "2", "--out",
                       str(tmp_path / "shared.json"), cwd=elsewhere)
     assert shared.returncode == 0, shared.stderr[-2000:]

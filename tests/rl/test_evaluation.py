@@ -147,3 +147,20 @@ def test_a_chained_evaluation_says_how_many_steps_each_task_took():
     none = evaluate({1: RecurrentPolicy(PolicyConfig(hidden=16, layers=1))}, episodes=1,
                     env_id="RCGrasp-FaceGraspDirection-v1", env_kwargs={"max_episode_steps": 2})
     assert none["success_rate"] == 0 and none["mean_success_task_steps"] is None
+
+
+def test_records_say_how_fast_and_where_each_task_took_the_hand_over():
+    """Each episode's record keeps the hand's speed and place at each handover; the summary's
+    `task3_handover` reads them for the held grasps. The expert arrives at the grasp point moving
+    (about 0.1 m/s) unless Task 2 waits for a slower hand (`handover_speed`)."""
+    moving = evaluate_expert(episodes=1, records=True)
+    (record,) = moving["records"]
+    assert record["seed"] == EVALUATION.start and set(record["handovers"]) == {"2", "3"}
+    to_task3 = record["handovers"]["3"]
+    assert to_task3["tcp_speed"] > 0.05 and to_task3["depth_mm"] < 0, "handed over moving, short of the point"
+    assert record["hold"]["held"] and moving["task3_handover"]["held"]["tcp_speed"] == to_task3["tcp_speed"]
+    assert moving["task3_handover"]["dropped"] is None
+    json.dumps(record)  # a record is plain JSON (the CLI writes one a line)
+    slowed = evaluate_expert(episodes=1, records=True, env_kwargs={"thresholds": {"handover_speed": 0.02}})
+    assert slowed["records"][0]["handovers"]["3"]["tcp_speed"] <= 0.02
+    assert "records" not in evaluate_expert(episodes=1, env_id="RCGrasp-FaceGraspDirection-v1")
