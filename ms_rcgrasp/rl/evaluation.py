@@ -70,7 +70,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
     start, steps, completed, unestimated = True, 0, 0, 0
     perceived = "target_estimated" in info  # `target_source="perceived"`: count what the policy saw
     started_unestimated = perceived and not bool(info["target_estimated"])
-    watch, handovers = TimeoutWatch(), {}
+    watch, handovers, cup_at_start = TimeoutWatch(), {}, _cup_position(env)
     while True:
         action = act(obs, task, start)
         obs, _, terminated, truncated, info = env.step(action)
@@ -84,7 +84,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
             result = dict(success=bool(info["success"]), steps=steps, tasks_completed=completed, outcome=_outcome(info),
                           seed=seed, cup=env.unwrapped.cup_spec.name, task_steps=_task_steps(info),
                           failed_in=None if info["success"] else sequence[min(completed, len(sequence) - 1)],
-                          handovers=handovers)
+                          handovers=handovers, cup_shift_mm=_cup_shift_mm(env, cup_at_start))
             if result["outcome"] == "timeout":
                 result["timeout_kind"] = watch.kind(env, action)
             if perceived:
@@ -93,7 +93,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
                 result["hold"] = lift_and_check(env, hold)
             return result
         if next_task != task:
-            handovers[str(next_task)] = _handover(env, info)
+            handovers[str(next_task)], cup_at_start = _handover(env, info), _cup_position(env)
         start, task = next_task != task, next_task
 
 
@@ -103,6 +103,16 @@ def _handover(env, info: dict) -> dict[str, float]:
     point (docs/learning.md, *A hand that stops to close*)."""
     placement = {k: round(v, 2) for k, v in grasp_placement(env.unwrapped).items()}
     return dict(tcp_speed=round(float(np.asarray(info["tcp_speed"])), 4), **placement)
+
+
+def _cup_position(env) -> np.ndarray:
+    return env.unwrapped.cup.pose.p[0].cpu().numpy().astype(np.float64)
+
+
+def _cup_shift_mm(env, before: np.ndarray) -> float:
+    """How far (mm) the cup moved during the task the episode ended in, before any lift: a hand
+    that pushes the handle while its fingers close moves the grasp it is judged against."""
+    return round(1000 * float(np.linalg.norm(_cup_position(env) - before)), 2)
 
 
 def _task_steps(info: dict) -> list[int]:

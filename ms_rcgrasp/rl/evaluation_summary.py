@@ -41,14 +41,17 @@ def summarize(results: list[dict], env_id: str, demo_mean_steps: float, seeds: S
 
 
 def _task3_handover(successes: list[dict]) -> dict[str, dict[str, float] | None]:
-    """Median TCP speed (m/s) and depth (mm, negative: short of the point) where Task 3 took the
-    hand over, for the held and the dropped grasps: whether drops follow a hand handed over moving."""
+    """Medians, for the held and the dropped grasps, of the TCP speed (m/s) and depth (mm,
+    negative: short of the point) where Task 3 took the hand over, and of how far the cup moved
+    while Task 3 closed (mm): whether drops follow a hand handed over moving or a pushed cup."""
     figures: dict[str, dict[str, float] | None] = {}
     for group in ("held", "dropped"):
-        handovers = [r["handovers"]["3"] for r in successes
-                     if "hold" in r and r["hold"]["held"] == (group == "held") and "3" in r.get("handovers", {})]
-        figures[group] = {key: round(float(np.median([h[key] for h in handovers])), 4 if key == "tcp_speed" else 2)
-                          for key in ("tcp_speed", "depth_mm")} if handovers else None
+        tested = [r for r in successes
+                  if "hold" in r and r["hold"]["held"] == (group == "held") and "3" in r.get("handovers", {})]
+        figures[group] = dict(
+            tcp_speed=round(float(np.median([r["handovers"]["3"]["tcp_speed"] for r in tested])), 4),
+            depth_mm=round(float(np.median([r["handovers"]["3"]["depth_mm"] for r in tested])), 2),
+            cup_shift_mm=round(float(np.median([r["cup_shift_mm"] for r in tested])), 2)) if tested else None
     return figures
 
 

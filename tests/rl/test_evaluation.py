@@ -159,6 +159,7 @@ def test_records_say_how_fast_and_where_each_task_took_the_hand_over():
     to_task3 = record["handovers"]["3"]
     assert to_task3["tcp_speed"] > 0.05 and to_task3["depth_mm"] < 0, "handed over moving, short of the point"
     assert record["hold"]["held"] and moving["task3_handover"]["held"]["tcp_speed"] == to_task3["tcp_speed"]
+    assert 0 <= record["cup_shift_mm"] < 1, "the expert's close leaves the cup where it stood"
     assert moving["task3_handover"]["dropped"] is None
     json.dumps(record)  # a record is plain JSON (the CLI writes one a line)
     slowed = evaluate_expert(episodes=1, records=True, env_kwargs={"thresholds": {"handover_speed": 0.02}})

@@ -9,7 +9,7 @@ from ms_rcgrasp.seeds import TEST
 def _episode(seed: int, cup: str, outcome: str, held: bool | None = None) -> dict:
     result = dict(success=outcome == "success", steps=50, tasks_completed=3 if outcome == "success" else 1,
                   outcome=outcome, seed=seed, cup=cup, task_steps=[20, 20, 10] if outcome == "success" else [20],
-                  failed_in=None if outcome == "success" else 2)
+                  failed_in=None if outcome == "success" else 2, cup_shift_mm=0.5 if held else 6.0)
     if outcome == "success":
         result["handovers"] = {"2": dict(tcp_speed=0.2, depth_mm=-100.0), "3": dict(tcp_speed=0.01 if held else 0.15,
                                                                                    depth_mm=-1.0 if held else -9.0)}
@@ -32,7 +32,8 @@ def test_the_summary_says_which_successes_dropped_and_how_each_shape_fared():
     assert summary["hold_placement"]["dropped"]["normal_mm"] == 11.0 and summary["hold_placement"]["held"]["normal_mm"] == 3.0
     assert summary["hold_offsets"]["dropped"]["normal_mm"] == -11.0, "the signed figure keeps the side"
     assert summary["hold_offsets"]["held"]["depth_mm"] == -2.0
-    assert summary["task3_handover"] == {"held": dict(tcp_speed=0.01, depth_mm=-1.0), "dropped": dict(tcp_speed=0.15, depth_mm=-9.0)}
+    assert summary["task3_handover"] == {"held": dict(tcp_speed=0.01, depth_mm=-1.0, cup_shift_mm=0.5),
+                                         "dropped": dict(tcp_speed=0.15, depth_mm=-9.0, cup_shift_mm=6.0)}
     assert summary["outcomes"]["collided_target"] == 1 and summary["failures_by_task"] == {"2": {"collided_target": 1}}
 
 
