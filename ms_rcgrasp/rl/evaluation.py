@@ -99,8 +99,7 @@ def _episode(env, act: Actor, seed: int, single_policy: bool = False, hold: Hold
 
 def _handover(env, info: dict) -> dict[str, float]:
     """How the hand was handed to the next task: its TCP speed (m/s) and where it stood against
-    the grasp frame (`grasp_placement`). A hand handed to Task 3 still moving closes past the
-    point (docs/learning.md, *A hand that stops to close*)."""
+    the grasp frame (`grasp_placement`), so a drop can be read against the handover before it."""
     placement = {k: round(v, 2) for k, v in grasp_placement(env.unwrapped).items()}
     return dict(tcp_speed=round(float(np.asarray(info["tcp_speed"])), 4), **placement)
 

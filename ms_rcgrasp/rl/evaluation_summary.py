@@ -20,13 +20,14 @@ OUTCOMES = ("success", "collided_env", "collided_target", "too_far", "moved_away
 def summarize(results: list[dict], env_id: str, demo_mean_steps: float, seeds: SeedRange, first: int) -> dict:
     successes = [r for r in results if r["success"]]
     outcomes = {k: sum(r["outcome"] == k for r in results) for k in OUTCOMES}
-    tested = [r["hold"] for r in successes if "hold" in r]
-    groups = {group: [t for t in tested if t["held"] == (group == "held")] for group in ("held", "dropped")}
-    hold = dict(held=sum(h["held"] for h in tested), hold_tested=len(tested),
-                hold_rate=sum(h["held"] for h in tested) / len(tested) if tested else None,
-                hold_placement={group: _placement(tests, _mean_abs) for group, tests in groups.items()},
-                hold_offsets={group: _placement(tests, np.median) for group, tests in groups.items()},
-                task3_handover=_task3_handover(successes))
+    tested = [r for r in successes if "hold" in r]
+    groups = {group: [r for r in tested if r["hold"]["held"] == (group == "held")] for group in ("held", "dropped")}
+    lifts = {group: [r["hold"] for r in episodes] for group, episodes in groups.items()}
+    hold = dict(held=len(groups["held"]), hold_tested=len(tested),
+                hold_rate=len(groups["held"]) / len(tested) if tested else None,
+                hold_placement={group: _placement(tests, _mean_abs) for group, tests in lifts.items()},
+                hold_offsets={group: _placement(tests, np.median) for group, tests in lifts.items()},
+                task3_handover={group: _task3_handover(episodes) for group, episodes in groups.items()})
     return dict(env=env_id, episodes=len(results), seed_range=seeds.name, first_seed=seeds.seed(first) if results else None,
                 success_rate=len(successes) / max(1, len(results)), **hold,
                 outcomes=outcomes, failures_by_task=failures_by_task(results), timeouts_by_task=timeouts_by_task(results),
@@ -40,19 +41,17 @@ def summarize(results: list[dict], env_id: str, demo_mean_steps: float, seeds: S
                 **_perceived_counts(results))
 
 
-def _task3_handover(successes: list[dict]) -> dict[str, dict[str, float] | None]:
-    """Medians, for the held and the dropped grasps, of the TCP speed (m/s) and depth (mm,
-    negative: short of the point) where Task 3 took the hand over, and of how far the cup moved
-    while Task 3 closed (mm): whether drops follow a hand handed over moving or a pushed cup."""
-    figures: dict[str, dict[str, float] | None] = {}
-    for group in ("held", "dropped"):
-        tested = [r for r in successes
-                  if "hold" in r and r["hold"]["held"] == (group == "held") and "3" in r.get("handovers", {})]
-        figures[group] = dict(
-            tcp_speed=round(float(np.median([r["handovers"]["3"]["tcp_speed"] for r in tested])), 4),
-            depth_mm=round(float(np.median([r["handovers"]["3"]["depth_mm"] for r in tested])), 2),
-            cup_shift_mm=round(float(np.median([r["cup_shift_mm"] for r in tested])), 2)) if tested else None
-    return figures
+def _task3_handover(episodes: list[dict]) -> dict[str, float] | None:
+    """Medians over some hold-tested episodes of the TCP speed (m/s) and depth (mm, negative: short
+    of the point) where Task 3 took the hand over, and of how far the cup moved while Task 3 closed
+    (mm): whether the drops follow a hand handed over moving or a pushed cup."""
+    episodes = [r for r in episodes if "3" in r.get("handovers", {})]
+    if not episodes:
+        return None
+    handovers = [r["handovers"]["3"] for r in episodes]
+    return dict(tcp_speed=round(float(np.median([h["tcp_speed"] for h in handovers])), 4),
+                depth_mm=round(float(np.median([h["depth_mm"] for h in handovers])), 2),
+                cup_shift_mm=round(float(np.median([r["cup_shift_mm"] for r in episodes])), 2))
 
 
 def _by_cup(results: list[dict]) -> dict[str, dict[str, int]]:

@@ -34,8 +34,7 @@ class GraspThresholds:
     """Task 2 success: the TCP within this of the grasp point"""
     handover_speed: float = 10.0
     """Task 2 success: the TCP slower than this (m/s) at the grasp point, so Task 3 starts from a
-    hand that has stopped rather than one that drifts past the point while its fingers close
-    (10 m/s, beyond the arm's reach: no limit)"""
+    hand at rest (10 m/s, beyond the arm's reach: no limit)"""
     hold_distance: float = 0.03
     """Task 3 failure: the TCP farther than this from the grasp point (hand moved away)"""
     closed_margin: float = 0.008
